@@ -1,0 +1,1 @@
+"""The ``rumpl`` command-line tool: one module per subcommand."""

@@ -1,0 +1,68 @@
+"""``rumpl``: the user command line (demo, train, export, eval, make-bag, play, record, ...).
+
+Each subcommand lives in its own module under ``rumpl_ros.cli`` and exposes
+``add_parser(subparsers)`` which registers itself and sets ``func``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from rumpl_ros import __version__
+
+__all__ = ["build_parser", "main"]
+
+#: Subcommand modules, in the order shown by ``rumpl --help``.
+SUBCOMMANDS: tuple[str, ...] = (
+    "demo",
+    "train",
+    "export",
+    "evaluate",
+    "make_bag",
+    "eval_bag",
+    "play",
+    "record",
+    "convert",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rumpl",
+        description="RUMPL multi-view 3D human pose lifting: demo, training, export, evaluation and bag tools.",
+    )
+    parser.add_argument("--version", action="version", version=f"rumpl_ros {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"rumpl_ros.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"rumpl_ros.cli.{name}":
+                continue  # subcommand not implemented yet
+            raise
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="[%(levelname)s] %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+"""Build script for rumpl_ros (ament_python for colcon, plain setuptools for pip)."""
+
+import re
+from glob import glob
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+PACKAGE = "rumpl_ros"
+HERE = Path(__file__).resolve().parent
+
+
+def _version() -> str:
+    """The single version number, read from package.xml."""
+    text = (HERE / "package.xml").read_text(encoding="utf-8")
+    match = re.search(r"<version>([^<]+)</version>", text)
+    if match is None:
+        raise RuntimeError("package.xml has no <version>")
+    return match.group(1).strip()
+
+
+def _files(pattern: str) -> list[str]:
+    return sorted(p for p in glob(pattern) if Path(p).is_file())
+
+
+setup(
+    name=PACKAGE,
+    version=_version(),
+    packages=find_packages(include=["rumpl_ros", "rumpl_ros.*", "msg_adapters", "msg_adapters.*"]),
+    package_data={"msg_adapters": ["msg/*/*.msg"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", _files("config/*")),
+        ("share/" + PACKAGE + "/resource/models", _files("resource/models/*")),
+        ("share/" + PACKAGE + "/resource/bags", _files("resource/bags/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="rumpl_ros maintainers",
+    maintainer_email="rumpl-ros@example.com",
+    description="Live multi-camera 3D human pose lifting (RUMPL) for ROS 2",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "lifter_node = rumpl_ros.node:main",
+            "rumpl = rumpl_ros.cli.main:main",
+        ],
+    },
+)
