@@ -1,5 +1,6 @@
 """Geometry core: cameras, distortion, world rays and triangulation (numpy, OpenCV)."""
 
+from .calibration import load_calibration_toml
 from .camera import DISTORTION_LENGTHS, Camera, DistortionModel, look_at_rotation
 from .errors import CalibrationError, CameraError, GeometryError
 from .projection import (
@@ -20,6 +21,7 @@ __all__ = [
     "DistortionModel",
     "GeometryError",
     "distort_normalized",
+    "load_calibration_toml",
     "look_at_rotation",
     "normalized_to_pixels",
     "pixels_to_normalized",
