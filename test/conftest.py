@@ -1,0 +1,70 @@
+"""Test-wide setup: keep ROS traffic private to this test run and on loopback.
+
+Environment (set once, in ``pytest_configure``, before any test can call
+``rclpy.init``; subprocesses started by tests inherit it):
+
+* ``ROS_DOMAIN_ID`` in 1..100, derived from the pytest process id, so two test
+  runs on one machine (or a developer's live ROS graph on domain 0) do not see
+  each other's topics. ``RUMPL_TEST_ROS_DOMAIN_ID`` overrides it.
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` with no static peers: discovery
+  stays on loopback. The deprecated ``ROS_LOCALHOST_ONLY`` is removed so Jazzy's
+  rmw does not warn about both being set.
+* ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``: the only rmw the PyPI wheels ship.
+
+Deeper ``conftest.py`` files add their own fixtures; keep this one generic.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+#: Domain ids used for test runs; 0 (the ROS default) is avoided on purpose.
+DOMAIN_ID_RANGE = range(1, 101)
+
+
+def _test_domain_id() -> int:
+    override = os.environ.get("RUMPL_TEST_ROS_DOMAIN_ID")
+    if override:
+        value = int(override)
+        if value not in DOMAIN_ID_RANGE:
+            raise pytest.UsageError(f"RUMPL_TEST_ROS_DOMAIN_ID={value} is outside 1..100")
+        return value
+    return DOMAIN_ID_RANGE.start + os.getpid() % len(DOMAIN_ID_RANGE)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    os.environ["ROS_DOMAIN_ID"] = str(_test_domain_id())
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_STATIC_PEERS"] = ""
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    os.environ["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"
+
+
+@pytest.fixture(scope="session")
+def ros_domain_id() -> int:
+    """The ROS domain id this test run uses (also in ``os.environ``)."""
+    return int(os.environ["ROS_DOMAIN_ID"])
+
+
+@pytest.fixture
+def rclpy_context(ros_domain_id: int) -> Iterator[Any]:
+    """A fresh, initialised ``rclpy.context.Context``; shut down after the test.
+
+    Pass it on as ``context=`` to ``rclpy.create_node`` and executors. rclpy is
+    imported here, not at module level, so tests that never touch ROS do not
+    pay for it (and fail loudly, rather than skip, if it is missing).
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        yield context
+    finally:
+        if context.ok():
+            rclpy.shutdown(context=context)
