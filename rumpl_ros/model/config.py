@@ -1,0 +1,71 @@
+"""Lifter network configuration: one frozen dataclass with named presets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["PRESETS", "LifterConfig", "preset"]
+
+
+@dataclass(frozen=True)
+class LifterConfig:
+    """Size of the RUMPL lifter.
+
+    Attributes:
+        dim: token width D.
+        heads: attention heads H (``dim`` must be divisible by it).
+        vft_depth: View Fusion Transformer blocks.
+        pft_depth: Pose Fusion Transformer blocks.
+        mlp_ratio: MLP hidden width as a multiple of ``dim``.
+        num_joints: joints per skeleton (COCO-17).
+        ray_features: per-(view, joint) geometric features (see ``model.features``).
+        ln_eps: LayerNorm epsilon.
+    """
+
+    dim: int = 128
+    heads: int = 4
+    vft_depth: int = 2
+    pft_depth: int = 4
+    mlp_ratio: float = 2.0
+    num_joints: int = 17
+    ray_features: int = 14
+    ln_eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:
+            raise ValueError(f"dim ({self.dim}) must be a positive multiple of heads ({self.heads})")
+        if self.dim % 2:
+            raise ValueError(f"dim ({self.dim}) must be even (ray and confidence embeddings take D/2 each)")
+        if self.vft_depth < 1 or self.pft_depth < 1:
+            raise ValueError("vft_depth and pft_depth must be >= 1")
+        if self.mlp_ratio <= 0:
+            raise ValueError("mlp_ratio must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(values: dict[str, Any]) -> LifterConfig:
+        known = {f.name for f in dataclasses.fields(LifterConfig)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown lifter config keys: {unknown}; known: {sorted(known)}")
+        return LifterConfig(**values)
+
+
+#: ``paper``: the size in the RUMPL paper (D=256, H=8, L=12 in each transformer).
+#: ``default``: small enough to lift in real time on a CPU (chosen by measured trade-off).
+PRESETS: dict[str, LifterConfig] = {
+    "default": LifterConfig(dim=128, heads=4, vft_depth=2, pft_depth=4, mlp_ratio=2.0),
+    "small": LifterConfig(dim=64, heads=4, vft_depth=1, pft_depth=2, mlp_ratio=2.0),
+    "paper": LifterConfig(dim=256, heads=8, vft_depth=12, pft_depth=12, mlp_ratio=2.0),
+}
+
+
+def preset(name: str) -> LifterConfig:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise KeyError(f"unknown lifter preset {name!r}; known: {sorted(PRESETS)}") from None

@@ -1,0 +1,130 @@
+"""The RUMPL lifter network (PyTorch, TorchScript-compatible).
+
+Reads top to bottom as: ray/confidence embedding -> View Fusion Transformer (per
+joint, a learned fusion token attends over that joint's view tokens) -> Pose
+Fusion Transformer (17 joint tokens + anatomical embeddings) -> per-joint head.
+
+Differences from the reference implementation (see docs/model.md):
+  * padded views with attention masks: a missing (view, joint) token is masked,
+    the fusion token always attends, so a batch mixes persons seen by any number
+    of views;
+  * inputs are recentred (the model never sees absolute world positions);
+  * the head predicts a correction to a starting estimate (the robust
+    triangulation where it exists), not absolute coordinates.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .config import LifterConfig
+
+__all__ = ["Block", "RumplLifter"]
+
+
+class Attention(nn.Module):
+    """Multi-head self-attention with a boolean key mask (True = attend)."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.heads = heads
+        self.qkv = nn.Linear(dim, dim * 3, bias=True)
+        self.proj = nn.Linear(dim, dim)
+
+    def forward(self, x: Tensor, key_mask: Tensor) -> Tensor:
+        n, s, d = x.shape
+        qkv = self.qkv(x).reshape(n, s, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        attn_mask = key_mask[:, None, None, :]
+        out = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2], attn_mask=attn_mask)
+        return self.proj(out.transpose(1, 2).reshape(n, s, d))
+
+
+class Mlp(nn.Module):
+    def __init__(self, dim: int, hidden: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(dim, hidden)
+        self.fc2 = nn.Linear(hidden, dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.fc2(F.gelu(self.fc1(x)))
+
+
+class Block(nn.Module):
+    """Pre-norm transformer block: attention residual, then MLP residual."""
+
+    def __init__(self, dim: int, heads: int, mlp_ratio: float, eps: float) -> None:
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=eps)
+        self.attn = Attention(dim, heads)
+        self.norm2 = nn.LayerNorm(dim, eps=eps)
+        self.mlp = Mlp(dim, int(dim * mlp_ratio))
+
+    def forward(self, x: Tensor, key_mask: Tensor) -> Tensor:
+        x = x + self.attn(self.norm1(x), key_mask)
+        x = x + self.mlp(self.norm2(x))
+        return x
+
+
+class RumplLifter(nn.Module):
+    """Multi-view ray lifter.
+
+    Inputs (recentred world frame, see ``model.features``):
+        ray_features: (B, V, J, F) float32 per-(view, joint) geometric features.
+        confidence: (B, V, J) float32 detector confidence in [0, 1].
+        token_mask: (B, V, J) bool, True where the (view, joint) observation exists.
+        init_joints: (B, J, 3) float32 starting estimate, recentred metres.
+        init_state: (B, J, 2) float32 flags [triangulated, single-ray guess].
+
+    Output:
+        (B, J, 3) float32 joints, recentred metres (add the centre back for world).
+    """
+
+    def __init__(self, cfg: LifterConfig) -> None:
+        super().__init__()
+        d = cfg.dim
+        self.num_joints = cfg.num_joints
+        self.ray_embed = nn.Linear(cfg.ray_features, d // 2)
+        self.conf_embed = nn.Linear(1, d // 2)
+        self.fusion_token = nn.Parameter(torch.zeros(1, 1, d))
+        self.vft = nn.ModuleList([Block(d, cfg.heads, cfg.mlp_ratio, cfg.ln_eps) for _ in range(cfg.vft_depth)])
+        self.vft_norm = nn.LayerNorm(d, eps=cfg.ln_eps)
+        self.joint_embed = nn.Parameter(torch.zeros(1, cfg.num_joints, d))
+        self.init_embed = nn.Linear(5, d)
+        self.pft = nn.ModuleList([Block(d, cfg.heads, cfg.mlp_ratio, cfg.ln_eps) for _ in range(cfg.pft_depth)])
+        self.pft_norm = nn.LayerNorm(d, eps=cfg.ln_eps)
+        self.head_norm = nn.LayerNorm(d, eps=cfg.ln_eps)
+        self.head_weight = nn.Parameter(torch.zeros(cfg.num_joints, d, 3))
+        self.head_bias = nn.Parameter(torch.zeros(cfg.num_joints, 3))
+        nn.init.trunc_normal_(self.fusion_token, std=0.02)
+        nn.init.trunc_normal_(self.joint_embed, std=0.02)
+        nn.init.trunc_normal_(self.head_weight, std=1e-3)
+
+    def forward(
+        self,
+        ray_features: Tensor,
+        confidence: Tensor,
+        token_mask: Tensor,
+        init_joints: Tensor,
+        init_state: Tensor,
+    ) -> Tensor:
+        b, v, j = ray_features.shape[0], ray_features.shape[1], ray_features.shape[2]
+        tokens = torch.cat([self.ray_embed(ray_features), self.conf_embed(confidence.unsqueeze(-1))], dim=-1)
+        tokens = tokens * token_mask.unsqueeze(-1).to(tokens.dtype)
+        # View Fusion Transformer: one sequence per (person, joint) = [fusion, view_1..view_V].
+        seq = tokens.permute(0, 2, 1, 3).reshape(b * j, v, -1)
+        seq = torch.cat([self.fusion_token.expand(b * j, 1, -1), seq], dim=1)
+        mask = token_mask.permute(0, 2, 1).reshape(b * j, v)
+        mask = torch.cat([torch.ones(b * j, 1, dtype=torch.bool, device=mask.device), mask], dim=1)
+        for blk in self.vft:
+            seq = blk(seq, mask)
+        fused = self.vft_norm(seq[:, 0]).reshape(b, j, -1)
+        # Pose Fusion Transformer over the joints.
+        x = fused + self.joint_embed + self.init_embed(torch.cat([init_joints, init_state], dim=-1))
+        joint_mask = torch.ones(b, j, dtype=torch.bool, device=x.device)
+        for blk in self.pft:
+            x = blk(x, joint_mask)
+        x = self.head_norm(self.pft_norm(x))
+        delta = torch.einsum("bjd,jdk->bjk", x, self.head_weight) + self.head_bias
+        return init_joints + delta
