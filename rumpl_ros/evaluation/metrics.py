@@ -1,0 +1,107 @@
+"""Pose accuracy metrics.
+
+Conventions: predictions and ground truth are (N, J, 3) world metres; a joint
+enters a metric only where both are finite and the optional ``mask`` is True.
+Reported errors are millimetres.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from rumpl_ros.skeleton import KPSTAR_INDICES
+
+__all__ = ["JointErrors", "joint_errors_m", "mpjpe_mm", "pa_align", "pck", "summarize"]
+
+
+class JointErrors(NamedTuple):
+    """Per-joint Euclidean errors (metres) and which entries count."""
+
+    errors_m: np.ndarray  # (N, J)
+    mask: np.ndarray  # (N, J) bool
+
+
+def joint_errors_m(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> JointErrors:
+    pred = np.asarray(pred, dtype=np.float64)
+    gt = np.asarray(gt, dtype=np.float64)
+    if pred.shape != gt.shape or pred.shape[-1] != 3:
+        raise ValueError(f"pred {pred.shape} and gt {gt.shape} must both be (N, J, 3)")
+    ok = np.all(np.isfinite(pred), axis=-1) & np.all(np.isfinite(gt), axis=-1)
+    if mask is not None:
+        ok &= np.asarray(mask, dtype=bool)
+    err = np.linalg.norm(np.nan_to_num(pred) - np.nan_to_num(gt), axis=-1)
+    return JointErrors(np.where(ok, err, np.nan), ok)
+
+
+def mpjpe_mm(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None, joints=None) -> float:
+    """Mean per-joint position error in millimetres (NaN when nothing counts)."""
+    e = joint_errors_m(pred, gt, mask)
+    err, ok = e.errors_m, e.mask
+    if joints is not None:
+        idx = list(joints)
+        err, ok = err[:, idx], ok[:, idx]
+    return float(np.nanmean(err[ok]) * 1000.0) if ok.any() else float("nan")
+
+
+def pa_align(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Procrustes-align each predicted pose to its ground truth (rotation, scale, translation).
+
+    Args:
+        pred, gt: (N, J, 3).
+        mask: (N, J) joints used for the fit (and kept); others become NaN.
+    Returns:
+        (N, J, 3) aligned predictions.
+    """
+    pred = np.asarray(pred, dtype=np.float64)
+    gt = np.asarray(gt, dtype=np.float64)
+    ok = np.all(np.isfinite(pred), axis=-1) & np.all(np.isfinite(gt), axis=-1)
+    if mask is not None:
+        ok &= np.asarray(mask, dtype=bool)
+    out = np.full_like(pred, np.nan)
+    for i in range(pred.shape[0]):
+        m = ok[i]
+        if m.sum() < 3:
+            continue
+        X, Y = pred[i, m], gt[i, m]
+        mx, my = X.mean(0), Y.mean(0)
+        X0, Y0 = X - mx, Y - my
+        U, S, Vt = np.linalg.svd(X0.T @ Y0)
+        sign = np.sign(np.linalg.det(U @ Vt))
+        D = np.diag([1.0, 1.0, sign])
+        R = U @ D @ Vt
+        denom = float((X0**2).sum())
+        scale = float((S * np.diag(D)).sum()) / denom if denom > 0 else 1.0
+        out[i, m] = scale * X0 @ R + my
+    return out
+
+
+def pck(pred: np.ndarray, gt: np.ndarray, threshold_m: float, mask: np.ndarray | None = None, joints=None) -> float:
+    """Percentage of joints within ``threshold_m`` metres (0-100)."""
+    e = joint_errors_m(pred, gt, mask)
+    err, ok = e.errors_m, e.mask
+    if joints is not None:
+        idx = list(joints)
+        err, ok = err[:, idx], ok[:, idx]
+    return float((err[ok] < threshold_m).mean() * 100.0) if ok.any() else float("nan")
+
+
+def summarize(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float]:
+    """MPJPE, PA-MPJPE and PCK@50/100/150 mm, for all joints and KP*, plus coverage."""
+    ok = np.all(np.isfinite(np.asarray(pred, dtype=np.float64)), axis=-1)
+    if mask is not None:
+        ok &= np.asarray(mask, dtype=bool)
+    aligned = pa_align(pred, gt, ok)
+    kp = KPSTAR_INDICES
+    out = {
+        "mpjpe_mm": mpjpe_mm(pred, gt, ok),
+        "mpjpe_kpstar_mm": mpjpe_mm(pred, gt, ok, kp),
+        "pa_mpjpe_mm": mpjpe_mm(aligned, gt, ok),
+        "pa_mpjpe_kpstar_mm": mpjpe_mm(aligned, gt, ok, kp),
+    }
+    for t in (50, 100, 150):
+        out[f"pck{t}"] = pck(pred, gt, t / 1000.0, ok)
+        out[f"pck{t}_kpstar"] = pck(pred, gt, t / 1000.0, ok, kp)
+    out["coverage"] = float(ok.mean() * 100.0) if ok.size else float("nan")
+    return out

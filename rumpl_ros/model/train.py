@@ -1,0 +1,319 @@
+"""Training loop for the RUMPL lifter on synthetic 2D-3D pairs (CPU-friendly).
+
+Data are generated on the fly (``synth.dataset``): every sample gets a fresh
+random rig, so the model never sees the same camera layout twice. Model
+selection uses the validation subjects only; the test subjects are never used
+here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from rumpl_ros.evaluation import mpjpe_mm
+from rumpl_ros.skeleton import KPSTAR_INDICES
+
+from .config import LifterConfig, preset
+from .features import POSITION_SCALE_M, LifterInputs, build_inputs
+from .network import RumplLifter
+
+__all__ = ["TrainConfig", "batch_to_inputs", "load_train_config", "train"]
+
+log = logging.getLogger("rumpl.train")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs (loaded from YAML, see config/train_*.yaml).
+
+    Attributes:
+        model: preset name (``default``, ``small``, ``paper``) or a dict of ``LifterConfig`` fields.
+        steps: optimiser steps.
+        batch_size: samples per step.
+        lr: peak learning rate (AdamW), cosine decay after ``warmup_steps``.
+        weight_decay: AdamW weight decay.
+        warmup_steps: linear warm-up.
+        grad_clip: gradient-norm clip.
+        views: (min, max) views per sample, drawn per sample.
+        view_weights: optional sampling weights for view counts min..max.
+        eval_every: steps between validations and checkpoints.
+        val_samples: samples per validation view count.
+        val_views: view counts validated.
+        seed: master seed.
+        threads: torch intra-op threads.
+        target_fps: motion resampling rate for the pose pool.
+        augment: enable pose augmentation.
+        data_root: CMU mocap folder (None: the shared data folder).
+        cache_dir: motion cache folder.
+    """
+
+    model: Any = "default"
+    steps: int = 20000
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    warmup_steps: int = 500
+    grad_clip: float = 1.0
+    views: tuple[int, int] = (1, 5)
+    view_weights: tuple[float, ...] | None = (0.5, 2.0, 1.5, 1.0, 1.0)
+    eval_every: int = 500
+    val_samples: int = 1024
+    val_views: tuple[int, ...] = (2, 3, 5)
+    seed: int = 0
+    threads: int = 2
+    target_fps: float = 30.0
+    augment: bool = True
+    data_root: str | None = None
+    cache_dir: str | None = ".cache/motion"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def lifter_config(self) -> LifterConfig:
+        if isinstance(self.model, str):
+            return preset(self.model)
+        return LifterConfig.from_dict(dict(self.model))
+
+
+def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
+    """Read a training YAML; unknown keys are an error naming the file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: cannot read training config: {exc}") from None
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"{path}: unknown training config keys {unknown}; known: {sorted(known)}")
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    for key in ("views", "view_weights", "val_views"):
+        if data.get(key) is not None:
+            data[key] = tuple(data[key])
+    return TrainConfig(**data)
+
+
+def batch_to_inputs(batch: Any) -> LifterInputs:
+    """Synthetic ``Batch`` -> network inputs (the same function the runtime uses)."""
+    focal = np.asarray(batch.focal_px) if hasattr(batch, "focal_px") else None
+    if focal is None:
+        focal = _focal_from_pixels(batch)
+    return build_inputs(
+        batch.ray_dirs,
+        batch.cam_centres,
+        batch.confidence,
+        batch.joint_mask & batch.view_mask[..., None],
+        batch.points_norm,
+        batch.projections,
+        focal,
+    )
+
+
+def _focal_from_pixels(batch: Any) -> np.ndarray:
+    """Approximate focal length (px) from image width when the batch does not carry it."""
+    wh = np.asarray(batch.image_wh, dtype=np.float64)
+    return np.maximum(wh[..., 0], wh[..., 1]) * 0.8
+
+
+def to_tensors(inp: LifterInputs) -> tuple[torch.Tensor, ...]:
+    return (
+        torch.from_numpy(inp.ray_features),
+        torch.from_numpy(inp.confidence),
+        torch.from_numpy(inp.token_mask),
+        torch.from_numpy(inp.init_joints),
+        torch.from_numpy(inp.init_state),
+    )
+
+
+def predict_world(model: torch.nn.Module, inp: LifterInputs) -> np.ndarray:
+    """Run the network and undo recentring: (B, J, 3) world metres, NaN where unobserved."""
+    with torch.inference_mode():
+        out = model(*to_tensors(inp)).double().numpy()
+    world = out * POSITION_SCALE_M + inp.centre_world[:, None, :]
+    return np.where(inp.observed[..., None], world, np.nan)
+
+
+def _loss(pred: torch.Tensor, inp: LifterInputs, joints_world: np.ndarray) -> torch.Tensor:
+    target = (joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
+    tgt = torch.from_numpy(target.astype(np.float32))
+    w = torch.from_numpy(inp.observed.astype(np.float32))
+    err = torch.linalg.vector_norm(pred - tgt, dim=-1) * POSITION_SCALE_M
+    return (err * w).sum() / w.sum().clamp_min(1.0)
+
+
+def _lr_at(step: int, cfg: TrainConfig) -> float:
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def evaluate_sets(model: torch.nn.Module, sets: dict[int, Any]) -> dict[str, float]:
+    """Lifter vs robust triangulation on fixed batches (MPJPE mm, all joints and KP*).
+
+    The lifter is scored on every observed joint; ``*_on_tri`` scores both methods
+    on exactly the joints the triangulation returns.
+    """
+    model.eval()
+    out: dict[str, float] = {}
+    for v, batch in sets.items():
+        inp = batch_to_inputs(batch)
+        pred = predict_world(model, inp)
+        gt = batch.joints_world
+        tri_ok = np.all(np.isfinite(inp.triangulated_world), axis=-1)
+        out[f"v{v}_lifter_mpjpe"] = mpjpe_mm(pred, gt)
+        out[f"v{v}_lifter_kpstar"] = mpjpe_mm(pred, gt, None, KPSTAR_INDICES)
+        out[f"v{v}_lifter_kpstar_on_tri"] = mpjpe_mm(pred, gt, tri_ok, KPSTAR_INDICES)
+        out[f"v{v}_tri_kpstar"] = mpjpe_mm(inp.triangulated_world, gt, tri_ok, KPSTAR_INDICES)
+        out[f"v{v}_tri_coverage"] = float(tri_ok.mean() * 100)
+    model.train()
+    return out
+
+
+def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
+    import matplotlib  # deferred: only needed when plotting
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not history:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    steps = [h["step"] for h in history]
+    axes[0].plot(steps, [h["train_loss_mm"] for h in history], label="train loss (MPJPE)")
+    axes[0].set_xlabel("step")
+    axes[0].set_ylabel("mm")
+    axes[0].set_yscale("log")
+    axes[0].legend()
+    keys = sorted(k for k in history[-1] if k.endswith("_lifter_kpstar_on_tri"))
+    for k in keys:
+        v = k.split("_")[0]
+        line = axes[1].plot(steps, [h.get(k, np.nan) for h in history], label=f"lifter {v}")[0]
+        axes[1].plot(steps, [h.get(f"{v}_tri_kpstar", np.nan) for h in history], "--", color=line.get_color(),
+                     label=f"triangulation {v}")
+    axes[1].set_xlabel("step")
+    axes[1].set_ylabel("validation MPJPE KP* (mm)")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _make_data(cfg: TrainConfig):
+    """Pose pools (train / val subjects) and the synthetic batch generator class."""
+    from rumpl_ros.synth import augment as aug_mod
+    from rumpl_ros.synth import dataset, motion
+
+    root = Path(cfg.data_root) if cfg.data_root else None
+    motions = motion.load_cmu_corpus(root, target_fps=cfg.target_fps, cache_dir=cfg.cache_dir)
+    split = motion.split_subjects()
+    train_subjects, val_subjects = set(split.train), set(split.val)
+    train_poses = np.concatenate([m.joints_world_m for m in motions if m.subject in train_subjects])
+    val_poses = np.concatenate([m.joints_world_m for m in motions if m.subject in val_subjects])
+    augment = None
+    if cfg.augment:
+        acfg = aug_mod.AugmentConfig()
+
+        def augment(poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+            return aug_mod.augment_poses(poses, rng, acfg)
+
+    train_gen = dataset.SyntheticBatchGenerator(train_poses, augment=augment)
+    val_gen = dataset.SyntheticBatchGenerator(val_poses)
+    return train_gen, val_gen, len(train_poses), len(val_poses)
+
+
+def _sample_views(rng: np.random.Generator, cfg: TrainConfig) -> int:
+    lo, hi = cfg.views
+    counts = np.arange(lo, hi + 1)
+    if cfg.view_weights is None or len(cfg.view_weights) != len(counts):
+        return int(rng.choice(counts))
+    p = np.asarray(cfg.view_weights, dtype=np.float64)
+    return int(rng.choice(counts, p=p / p.sum()))
+
+
+def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = True, progress: bool = True) -> Path:
+    """Train (or resume) into ``out_dir``; returns the best checkpoint path.
+
+    Files: ``last.pt`` (resume point), ``best.pt`` (best validation KP* MPJPE at
+    2 views), ``history.json``, ``learning_curve.png``, ``train_config.yaml``.
+    """
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    model_cfg = cfg.lifter_config()
+    model = RumplLifter(model_cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    step, history, best = 0, [], float("inf")
+    rng = np.random.default_rng(cfg.seed)
+    last = out / "last.pt"
+    if resume and last.exists():
+        ckpt = torch.load(last, map_location="cpu", weights_only=False)
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step, history, best = ckpt["step"], ckpt["history"], ckpt["best"]
+        rng.bit_generator.state = ckpt["rng"]
+        log.info("resumed from %s at step %d", last, step)
+    (out / "train_config.yaml").write_text(yaml.safe_dump(_plain(dataclasses.asdict(cfg)), sort_keys=False))
+
+    train_gen, val_gen, n_train, n_val = _make_data(cfg)
+    log.info("pose pools: %d train, %d validation frames", n_train, n_val)
+    val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), cfg.val_samples, num_views=v)
+                for v in cfg.val_views}
+    model.train()
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="train", unit="step")
+    running, t0 = [], time.perf_counter()
+    while step < cfg.steps:
+        for group in opt.param_groups:
+            group["lr"] = _lr_at(step, cfg)
+        batch = train_gen.sample(rng, cfg.batch_size, num_views=_sample_views(rng, cfg))
+        inp = batch_to_inputs(batch)
+        pred = model(*to_tensors(inp))
+        loss = _loss(pred, inp, batch.joints_world)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        opt.step()
+        running.append(float(loss))
+        step += 1
+        bar.update(1)
+        bar.set_postfix(loss_mm=f"{np.mean(running[-50:]) * 1:.1f}")
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            metrics = evaluate_sets(model, val_sets)
+            rec = {"step": step, "train_loss_mm": float(np.mean(running)), "elapsed_s": time.perf_counter() - t0,
+                   "lr": _lr_at(step, cfg), **metrics}
+            history.append(rec)
+            running = []
+            score = metrics.get("v2_lifter_kpstar", float("inf"))
+            state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step, "history": history,
+                     "best": min(best, score), "rng": rng.bit_generator.state, "model_config": model_cfg.to_dict(),
+                     "train_config": _plain(dataclasses.asdict(cfg))}
+            if score < best:
+                best = score
+                torch.save(state, out / "best.pt")
+            torch.save(state, last)
+            (out / "history.json").write_text(json.dumps(history, indent=1))
+            _plot_curve(history, out / "learning_curve.png")
+            summary = " ".join(f"{k}={metrics[k]:.1f}" for k in sorted(metrics) if "kpstar" in k)
+            log.info("step %d: %s", step, summary)
+    bar.close()
+    return out / "best.pt"
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    return obj
