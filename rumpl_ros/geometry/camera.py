@@ -105,7 +105,10 @@ class Camera:
         if model not in DISTORTION_LENGTHS:
             known = sorted(DISTORTION_LENGTHS)
             raise CameraError(name, "distortion_model", f"unknown model {model!r}; expected one of {known}")
-        D = np.asarray(self.D, dtype=np.float64).reshape(-1) if np.size(self.D) else np.zeros(0)
+        try:
+            D = np.asarray(self.D, dtype=np.float64).reshape(-1) if np.size(self.D) else np.zeros(0)
+        except (TypeError, ValueError):
+            raise CameraError(name, "D", f"not numeric: {self.D!r}") from None
         if D.size not in DISTORTION_LENGTHS[model]:
             wanted = " or ".join(map(str, DISTORTION_LENGTHS[model]))
             raise CameraError(name, "D", f"{model} needs {wanted} coefficients, got {D.size}")

@@ -15,11 +15,13 @@ class CameraError(GeometryError):
     Attributes:
         camera: camera name (or ``"<unnamed>"``).
         field: offending field, e.g. ``"K"``, ``"D"``, ``"R"``, ``"image_size"``.
+        problem: what is wrong, without the camera and field.
     """
 
     def __init__(self, camera: str, field: str, problem: str) -> None:
         self.camera = camera or "<unnamed>"
         self.field = field
+        self.problem = problem
         super().__init__(f"camera {self.camera!r}: field {field!r}: {problem}")
 
 
