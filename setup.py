@@ -41,7 +41,6 @@ setup(
     maintainer_email="rumpl-ros@example.com",
     description="Live multi-camera 3D human pose lifting (RUMPL) for ROS 2",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "lifter_node = rumpl_ros.node:main",
