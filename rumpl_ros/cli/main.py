@@ -20,7 +20,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "demo",
     "train",
     "export",
-    "evaluate",
+    "evaluate",  # eval-model
     "make_bag",
     "eval_bag",
     "play",

@@ -1,0 +1,59 @@
+"""``rumpl eval-model``: score a lifter against robust triangulation.
+
+Synthetic: the held-out *test* subjects (never used in training or model
+selection), seeded rigs, 1-5 views, on exactly the same 2D inputs.
+Real (``--real``): the Pose2Sim demo recording; each 2-camera subset's lift and
+triangulation against the 4-camera triangulation as the reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval-model", help="evaluate a lifter on synthetic test subjects / real data",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default=None, help="TorchScript lifter (default: the shipped model)")
+    p.add_argument("--views", default="1,2,3,4,5", help="comma-separated view counts")
+    p.add_argument("--samples", type=int, default=2000, help="samples per view count")
+    p.add_argument("--seed", type=int, default=0, help="seed of rigs and 2D errors")
+    p.add_argument("--real", action="store_true", help="also evaluate on the Pose2Sim demo recording")
+    p.add_argument("--out", default="runs/eval", help="folder for the table, JSON and plots")
+    p.add_argument("--json", action="store_true", help="print the JSON summary")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from rumpl_ros.evaluation.synthetic import evaluate_synthetic, format_table, plot_results
+    from rumpl_ros.model.runtime import Lifter
+    from rumpl_ros.synth import motion
+
+    lifter = Lifter(args.model, threads=2)
+    motions = motion.load_cmu_corpus(None, target_fps=30, cache_dir=".cache/motion")
+    test_subjects = set(motion.split_subjects().test)
+    poses = np.concatenate([m.joints_world_m for m in motions if m.subject in test_subjects])
+    views = [int(v) for v in args.views.split(",")]
+    results = evaluate_synthetic(lifter, poses, views=views, samples=args.samples, seed=args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = format_table(results)
+    summary: dict = {"model": str(lifter.path), "synthetic": results}
+    if args.real:
+        from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
+
+        real = evaluate_pose2sim(lifter)
+        summary["real"] = real
+        table += "\n\nPose2Sim demo (2-camera subsets vs 4-camera triangulation, mm):\n\n" + format_real_table(real)
+    (out / "results.md").write_text(table + "\n", encoding="utf-8")
+    (out / "results.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    plot_results(results, str(out / "mpjpe_vs_views.png"))
+    print(json.dumps(summary, indent=1) if args.json else table)
+    print(f"\nwritten: {out / 'results.md'}, {out / 'results.json'}, {out / 'mpjpe_vs_views.png'}")
+    return 0
