@@ -1,0 +1,183 @@
+"""The per-set lifting step shared by the live node and offline bag replay.
+
+One synchronised set (camera name -> ``Detections2D``) goes in; a
+``SkeletonFrame`` in the world frame comes out. Input checks happen here, so both
+drivers reject the same bad data with the same diagnostics:
+
+* keypoints that are NaN/inf, have non-positive confidence, or lie outside the
+  camera's image (beyond ``image_margin_px``) are dropped and counted;
+* detections from a camera with no valid calibration are skipped and counted;
+* persons seen by fewer than ``min_views`` cameras are not lifted;
+* no NaN ever leaves: invalid joints are flagged and left out by the adapters.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rumpl_ros.geometry import Camera
+from rumpl_ros.model.runtime import Lifter, PersonViews
+from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
+
+from .association import Association, associate_single
+
+__all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig"]
+
+log = logging.getLogger("rumpl.pipeline")
+
+Associator = Callable[[Mapping[str, Detections2D]], list[Association]]
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Settings of the lifting step.
+
+    Attributes:
+        world_frame: frame id of the output skeletons.
+        min_views: cameras a person must be seen by to be lifted (>= 1).
+        min_joint_confidence: keypoints below this confidence are ignored.
+        image_margin_px: keypoints further than this outside the image are dropped.
+        min_keypoints_per_view: a view's person counts only with this many keypoints.
+    """
+
+    world_frame: str = "world"
+    min_views: int = 2
+    min_joint_confidence: float = 0.05
+    image_margin_px: float = 50.0
+    min_keypoints_per_view: int = 3
+
+    def __post_init__(self) -> None:
+        if self.min_views < 1:
+            raise ValueError(f"min_views must be >= 1, got {self.min_views}")
+        if not 0.0 <= self.min_joint_confidence < 1.0:
+            raise ValueError(f"min_joint_confidence must be in [0, 1), got {self.min_joint_confidence}")
+
+
+@dataclass
+class LatencyStats:
+    """Rolling lift latency (seconds) over the last ``window`` sets."""
+
+    window: int = 1000
+    samples: deque = field(default_factory=lambda: deque(maxlen=1000))
+
+    def add(self, seconds: float) -> None:
+        self.samples.append(seconds)
+
+    def percentile_ms(self, q: float) -> float:
+        return float(np.percentile(np.asarray(self.samples), q) * 1000.0) if self.samples else float("nan")
+
+
+class LiftingPipeline:
+    """Detections of one synchronised set -> 3D skeletons (ROS-free).
+
+    Args:
+        lifter: the runtime lifter.
+        cameras: camera name -> calibrated ``Camera`` (may be updated with ``set_camera``).
+        config: pipeline settings.
+        associate: association function (default: single person).
+    """
+
+    def __init__(
+        self,
+        lifter: Lifter,
+        cameras: Mapping[str, Camera] | None = None,
+        config: PipelineConfig | None = None,
+        associate: Associator | None = None,
+    ) -> None:
+        self.lifter = lifter
+        self.config = config or PipelineConfig()
+        self.cameras: dict[str, Camera] = dict(cameras or {})
+        self._associate = associate or (
+            lambda views: associate_single(views, min_keypoints=self.config.min_keypoints_per_view)
+        )
+        self.counters: Counter[str] = Counter()
+        self.latency = LatencyStats()
+        self._warned: set[str] = set()
+
+    def set_camera(self, name: str, camera: Camera | None) -> None:
+        """Install or remove (``None``) the calibration of a camera."""
+        if camera is None:
+            self.cameras.pop(name, None)
+        else:
+            self.cameras[name] = camera
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning(message)
+
+    def clean(self, camera: Camera, det: Detections2D) -> Detections2D:
+        """Drop non-finite, low-confidence and out-of-image keypoints (counted in ``counters``)."""
+        px, conf = det.pixels.copy(), det.confidence.copy()
+        w, h = camera.image_size
+        m = self.config.image_margin_px
+        finite = np.all(np.isfinite(px), axis=-1)
+        present = conf > 0
+        low = present & (conf < self.config.min_joint_confidence)
+        with np.errstate(invalid="ignore"):
+            outside = finite & ((px[..., 0] < -m) | (px[..., 0] > w + m) | (px[..., 1] < -m) | (px[..., 1] > h + m))
+        drop = low | outside
+        n_out = int((outside & present).sum())
+        if n_out:
+            self.counters[f"keypoints_out_of_image/{camera.name}"] += n_out
+            self._warn_once(f"out/{camera.name}", f"camera {camera.name!r}: {n_out} keypoints outside the "
+                            f"{w}x{h} image (+{m:.0f} px margin) dropped; check the camera's image size and topic")
+        px[drop] = np.nan
+        conf[drop] = 0.0
+        return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
+
+    def process(self, stamp_ns: int, views: Mapping[str, Detections2D]) -> SkeletonFrame:
+        """Lift one synchronised set.
+
+        Args:
+            stamp_ns: reference stamp of the set (nanoseconds).
+            views: camera name -> detections.
+
+        Returns:
+            The frame; empty when no person has enough views.
+        """
+        usable: dict[str, Detections2D] = {}
+        for name, det in views.items():
+            cam = self.cameras.get(name)
+            if cam is None:
+                self.counters[f"no_calibration/{name}"] += 1
+                self._warn_once(f"nocal/{name}", f"camera {name!r}: no valid calibration yet; its keypoints are "
+                                "ignored until camera_info / the calibration file provides one")
+                continue
+            usable[name] = self.clean(cam, det)
+        persons: list[PersonViews] = []
+        ids: list[int] = []
+        for assoc in self._associate(usable):
+            members = {c: i for c, i in assoc.members.items() if c in usable}
+            if len(members) < self.config.min_views:
+                self.counters["persons_below_min_views"] += 1
+                continue
+            names = sorted(members)
+            persons.append(PersonViews(
+                cameras=[self.cameras[c] for c in names],
+                pixels=np.stack([usable[c].pixels[members[c]] for c in names]),
+                confidence=np.stack([usable[c].confidence[members[c]] for c in names]),
+            ))
+            ids.append(-1)
+        skeletons: list[Skeleton3D] = []
+        if persons:
+            t0 = time.perf_counter()
+            res = self.lifter.lift(persons)
+            self.latency.add(time.perf_counter() - t0)
+            for k, pid in enumerate(ids):
+                valid = res.valid[k] & np.all(np.isfinite(res.joints_world_m[k]), axis=-1)
+                if not valid.any():
+                    self.counters["persons_without_valid_joints"] += 1
+                    continue
+                joints = np.where(valid[:, None], res.joints_world_m[k], np.nan)
+                skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, pid))
+        self.counters["sets_processed"] += 1
+        if skeletons:
+            self.counters["sets_with_skeletons"] += 1
+        return SkeletonFrame(int(stamp_ns), self.config.world_frame, tuple(skeletons), tuple(sorted(usable)))
