@@ -1,6 +1,6 @@
 # Training config of the shipped default model (rumpl train --config config/train_default.yaml).
 # Sizes: see rumpl_ros/model/config.py presets. Units: metres; steps are optimiser steps.
-model: default          # D=128, H=4, VFT 2 blocks, PFT 4 blocks (real time on a CPU)
+model: default          # D=128, H=4, VFT 1 block, PFT 3 blocks (real time on a CPU)
 steps: 20000
 batch_size: 256
 lr: 0.001               # AdamW peak, linear warm-up then cosine decay

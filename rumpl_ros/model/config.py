@@ -58,7 +58,7 @@ class LifterConfig:
 #: ``paper``: the size in the RUMPL paper (D=256, H=8, L=12 in each transformer).
 #: ``default``: small enough to lift in real time on a CPU (chosen by measured trade-off).
 PRESETS: dict[str, LifterConfig] = {
-    "default": LifterConfig(dim=128, heads=4, vft_depth=2, pft_depth=4, mlp_ratio=2.0),
+    "default": LifterConfig(dim=128, heads=4, vft_depth=1, pft_depth=3, mlp_ratio=2.0),
     "small": LifterConfig(dim=64, heads=4, vft_depth=1, pft_depth=2, mlp_ratio=2.0),
     "paper": LifterConfig(dim=256, heads=8, vft_depth=12, pft_depth=12, mlp_ratio=2.0),
 }

@@ -14,7 +14,7 @@ from .errors import ModelFileError
 from .features import POSITION_SCALE_M
 from .network import RumplLifter
 
-__all__ = ["FEATURE_VERSION", "META_FILE", "export_checkpoint", "load_checkpoint_model", "script_model"]
+__all__ = ["FEATURE_VERSION", "META_FILE", "export_checkpoint", "export_model", "load_checkpoint_model", "script_model"]
 
 log = logging.getLogger("rumpl.export")
 
@@ -53,23 +53,31 @@ def export_checkpoint(checkpoint: str | Path, output: str | Path, *, card: dict[
     """
     model, ckpt = load_checkpoint_model(checkpoint)
     meta: dict[str, Any] = {
-        "format": "rumpl_ros.lifter",
-        "feature_version": FEATURE_VERSION,
-        "position_scale_m": POSITION_SCALE_M,
         "model_config": ckpt["model_config"],
         "train_config": ckpt.get("train_config", {}),
         "step": ckpt.get("step"),
         "validation": ckpt.get("history", [])[-1] if ckpt.get("history") else {},
+    }
+    meta.update(card or {})
+    return export_model(model, output, meta)
+
+
+def export_model(model: RumplLifter, output: str | Path, meta: dict[str, Any] | None = None) -> Path:
+    """Script ``model`` and save it with the runtime's metadata (and a model card beside it)."""
+    full: dict[str, Any] = {
+        "format": "rumpl_ros.lifter",
+        "feature_version": FEATURE_VERSION,
+        "position_scale_m": POSITION_SCALE_M,
+        "model_config": model.config.to_dict(),
         "parameters": sum(p.numel() for p in model.parameters()),
     }
-    if card:
-        meta.update(card)
+    full.update(meta or {})
     scripted = script_model(model)
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    torch.jit.save(scripted, str(out), _extra_files={META_FILE: json.dumps(meta, indent=1)})
-    _write_card(out.with_suffix(out.suffix + ".md"), meta)
-    log.info("exported %s (%d parameters)", out, meta["parameters"])
+    torch.jit.save(scripted, str(out), _extra_files={META_FILE: json.dumps(full, indent=1)})
+    _write_card(out.with_suffix(out.suffix + ".md"), full)
+    log.info("exported %s (%d parameters)", out, full["parameters"])
     return out
 
 

@@ -84,6 +84,7 @@ class RumplLifter(nn.Module):
     def __init__(self, cfg: LifterConfig) -> None:
         super().__init__()
         d = cfg.dim
+        self.config = cfg
         self.num_joints = cfg.num_joints
         self.ray_embed = nn.Linear(cfg.ray_features, d // 2)
         self.conf_embed = nn.Linear(1, d // 2)

@@ -1,0 +1,102 @@
+#!/usr/bin/env python3
+"""Lifter throughput: lifts per second for the default and paper configs and for triangulation.
+
+Measures, in one run, at 2 / 4 / 8 views and 1 / 8 persons per call:
+  * ``triangulation``: the robust triangulation baseline alone (undistort + rays + triangulate);
+  * ``<preset>``: the full runtime ``Lifter.lift`` (undistort, rays, triangulation,
+    recentring, TorchScript network) of that preset.
+Ratios are against triangulation measured in the same run (these machines are noisy).
+A "lift" is one person; with 8 persons per call, one call gives 8 lifts.
+
+    python bench/lifter_speed.py [--model resource/models/rumpl_default.ts] [--threads 2] [--seconds 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
+from rumpl_ros.model.config import preset
+from rumpl_ros.model.export import export_model
+from rumpl_ros.model.features import build_inputs
+from rumpl_ros.model.network import RumplLifter
+from rumpl_ros.model.runtime import Lifter, PersonViews, views_to_arrays
+
+
+def _rig(v: int) -> list[Camera]:
+    K = np.array([[1000.0, 0, 960], [0, 1000.0, 540], [0, 0, 1]])
+    cams = []
+    for i in range(v):
+        az = 2 * np.pi * i / v
+        eye = np.array([5 * np.cos(az), 5 * np.sin(az), 2.5])
+        R = look_at_rotation(eye, np.array([0, 0, 1.0]))
+        cams.append(Camera(f"c{i}", K, np.array([-0.1, 0.01, 0, 0, 0]), (1920, 1080), R=R, t=-R @ eye))
+    return cams
+
+
+def _persons(v: int, p: int, rng: np.random.Generator) -> list[PersonViews]:
+    cams = _rig(v)
+    out = []
+    for _ in range(p):
+        joints = rng.normal(0, 0.3, (17, 3)) + np.array([0, 0, 1.0])
+        px = np.stack([project_points_world(c, joints)[0] for c in cams]) + rng.normal(0, 2, (v, 17, 2))
+        out.append(PersonViews(cams, px, rng.uniform(0.5, 1.0, (v, 17))))
+    return out
+
+
+def _rate(fn, lifts_per_call: int, seconds: float) -> float:
+    fn()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        fn()
+        n += 1
+    return n * lifts_per_call / (time.perf_counter() - t0)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default=None, help="TorchScript model to time as 'default' (else a fresh export)")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
+    ap.add_argument("--presets", default="default,paper", help="presets to time")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(0)
+    tmp = Path(tempfile.mkdtemp())
+    lifters = {}
+    for name in args.presets.split(","):
+        path = Path(args.model) if (name == "default" and args.model) else tmp / f"{name}.ts"
+        if not path.exists():
+            export_model(RumplLifter(preset(name)), path)
+        lifters[name] = Lifter(path, threads=args.threads)
+    rows = []
+    for v in (2, 4, 8):
+        for p in (1, 8):
+            persons = _persons(v, p, rng)
+
+            def tri(persons=persons):
+                build_inputs(*views_to_arrays(persons))
+
+            base = _rate(tri, p, args.seconds)
+            row = {"views": v, "persons": p, "triangulation": base}
+            for name, lifter in lifters.items():
+                row[name] = _rate(lambda lifter=lifter, persons=persons: lifter.lift(persons), p, args.seconds)
+            rows.append(row)
+    names = list(lifters)
+    print(f"threads={args.threads}; lifts/s (ratio to triangulation in the same run)")
+    print("| views | persons | triangulation | " + " | ".join(names) + " |")
+    print("|---|---|---|" + "---|" * len(names))
+    for r in rows:
+        cells = " | ".join(f"{r[n]:.0f} ({r[n] / r['triangulation']:.2f}x)" for n in names)
+        print(f"| {r['views']} | {r['persons']} | {r['triangulation']:.0f} | {cells} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
