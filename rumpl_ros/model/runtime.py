@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
@@ -142,7 +143,9 @@ class Lifter:
             torch.set_num_threads(threads)
         self.path = path
         self.meta = meta
-        self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module.eval()))
+        with warnings.catch_warnings():  # freeze/optimize_for_inference are deprecated but still the fastest path
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module.eval()))
 
     def lift_inputs(self, inp: LifterInputs) -> np.ndarray:
         """Network forward on prepared inputs: (B, J, 3) world metres (NaN where unobserved)."""
