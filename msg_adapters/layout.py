@@ -1,0 +1,276 @@
+"""The structured skeleton layout: keypoints as a ``sensor_msgs/PointCloud2`` (one point per joint).
+
+Used for the 3D output (world metres) and for the node's own 2D input format
+(pixels: ``x = u``, ``y = v``, ``z = 0``). See ``docs/messages.md``.
+
+========== ======= ====== ===========================================================
+field      type    offset meaning
+========== ======= ====== ===========================================================
+x          float32 0      world x, metres (3D) / pixel u (2D)
+y          float32 4      world y, metres (3D) / pixel v (2D)
+z          float32 8      world z, metres (3D) / 0 (2D)
+confidence float32 12     joint confidence in [0, 1]
+person     int32   16     track id (>= 0); negative: untracked, each value a distinct person
+joint      int32   20     COCO-17 joint index, 0..16
+========== ======= ====== ===========================================================
+
+``height = 1``, ``width`` = number of points, ``point_step = 24``,
+``row_step = 24 * width``, little-endian, ``is_dense = True``. Only valid joints
+are written, so no value is ever NaN. Writers put each person's points together
+in increasing joint order, and number untracked people -1, -2, ... in order.
+
+Readers (:func:`read_skeleton_points`) take the fields by name and offset, so
+extra fields, padding (larger ``point_step``), big-endian data, ``height > 1``
+and other numeric field types are accepted.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from rumpl_ros.skeleton import NUM_JOINTS
+
+from ._fields import as_bool, as_int, as_sequence, as_str, as_uint8_buffer, get, header_stamp_frame
+from .errors import AdapterError
+from .factory import MessageFactory, new_header
+
+__all__ = [
+    "POINT_DTYPE",
+    "POINT_FIELDS",
+    "POINT_STEP",
+    "SkeletonPoints",
+    "group_by_person",
+    "read_skeleton_points",
+    "skeleton_points_message",
+]
+
+#: ``sensor_msgs/PointField`` datatype codes.
+_INT8, _UINT8, _INT16, _UINT16, _INT32, _UINT32, _FLOAT32, _FLOAT64 = range(1, 9)
+_POINTFIELD_NUMPY = {
+    _INT8: "i1",
+    _UINT8: "u1",
+    _INT16: "i2",
+    _UINT16: "u2",
+    _INT32: "i4",
+    _UINT32: "u4",
+    _FLOAT32: "f4",
+    _FLOAT64: "f8",
+}
+_FLOAT_TYPES = (_FLOAT32, _FLOAT64)
+_INT_TYPES = (_INT8, _UINT8, _INT16, _UINT16, _INT32, _UINT32)
+
+#: ``(name, offset, datatype)`` of each field, in order.
+POINT_FIELDS: tuple[tuple[str, int, int], ...] = (
+    ("x", 0, _FLOAT32),
+    ("y", 4, _FLOAT32),
+    ("z", 8, _FLOAT32),
+    ("confidence", 12, _FLOAT32),
+    ("person", 16, _INT32),
+    ("joint", 20, _INT32),
+)
+POINT_STEP = 24
+#: numpy structured dtype of one point as written.
+POINT_DTYPE = np.dtype(
+    {
+        "names": [name for name, _, _ in POINT_FIELDS],
+        "formats": ["<f4", "<f4", "<f4", "<f4", "<i4", "<i4"],
+        "offsets": [offset for _, offset, _ in POINT_FIELDS],
+        "itemsize": POINT_STEP,
+    }
+)
+
+#: Upper bound on points in one message (10,000 people of 17 joints).
+MAX_POINTS = 10_000 * NUM_JOINTS
+
+
+class SkeletonPoints(NamedTuple):
+    """The points of a structured skeleton cloud, as read.
+
+    Attributes:
+        stamp_ns: ``header.stamp``, integer nanoseconds.
+        frame_id: ``header.frame_id`` (world frame, or camera optical frame for 2D).
+        xyz: (N, 3) float64 coordinates (metres, or pixels with z = 0).
+        confidence: (N,) float64.
+        person: (N,) int64 track ids (negative: untracked).
+        joint: (N,) int64 COCO-17 indices, checked to be in 0..16.
+    """
+
+    stamp_ns: int
+    frame_id: str
+    xyz: np.ndarray
+    confidence: np.ndarray
+    person: np.ndarray
+    joint: np.ndarray
+
+
+def skeleton_points_message(
+    factory: MessageFactory,
+    *,
+    stamp_ns: int,
+    frame_id: str,
+    xyz: np.ndarray,
+    confidence: np.ndarray,
+    person: np.ndarray,
+    joint: np.ndarray,
+) -> Any:
+    """A ``sensor_msgs/PointCloud2`` in the structured skeleton layout.
+
+    Args:
+        factory: message factory (:class:`~msg_adapters.RclpyTypes` or :class:`~msg_adapters.RosbagsTypes`).
+        stamp_ns: header stamp, integer nanoseconds.
+        frame_id: header frame id.
+        xyz: (N, 3) coordinates; must be finite in float32.
+        confidence: (N,) confidence; person: (N,) int32 ids; joint: (N,) indices 0..16.
+
+    Raises:
+        AdapterError: shapes disagree, a value is non-finite or out of range.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    n = xyz.shape[0]
+    conf = np.asarray(confidence, dtype=np.float64).reshape(-1)
+    person = np.asarray(person, dtype=np.int64).reshape(-1)
+    joint = np.asarray(joint, dtype=np.int64).reshape(-1)
+    if not conf.shape[0] == person.shape[0] == joint.shape[0] == n:
+        raise AdapterError(
+            f"skeleton points: xyz {xyz.shape}, confidence {conf.shape}, person {person.shape}, joint {joint.shape} "
+            "must all have N points"
+        )
+    if n > MAX_POINTS:
+        raise AdapterError(f"skeleton points: {n} points, more than the {MAX_POINTS} allowed")
+    points = np.zeros(n, dtype=POINT_DTYPE)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for axis, name in enumerate("xyz"):
+            points[name] = xyz[:, axis]
+        points["confidence"] = conf
+    if not all(np.all(np.isfinite(points[name])) for name in ("x", "y", "z", "confidence")):
+        raise AdapterError("skeleton points: non-finite coordinate or confidence (in float32)")
+    if person.size and (person.min() < -(2**31) or person.max() > 2**31 - 1):
+        raise AdapterError("skeleton points: person id does not fit int32")
+    if joint.size and (joint.min() < 0 or joint.max() >= NUM_JOINTS):
+        raise AdapterError(f"skeleton points: joint index outside 0..{NUM_JOINTS - 1}")
+    points["person"] = person
+    points["joint"] = joint
+    header = new_header(factory, stamp_ns, frame_id)
+    fields = [
+        factory.new("sensor_msgs/msg/PointField", name=name, offset=offset, datatype=datatype, count=1)
+        for name, offset, datatype in POINT_FIELDS
+    ]
+    return factory.new(
+        "sensor_msgs/msg/PointCloud2",
+        header=header,
+        height=1,
+        width=n,
+        fields=fields,
+        is_bigendian=False,
+        point_step=POINT_STEP,
+        row_step=POINT_STEP * n,
+        data=factory.uint8_array(points.tobytes()),
+        is_dense=True,
+    )
+
+
+def _field_layout(msg: Any, path: str) -> dict[str, tuple[int, int]]:
+    fields = as_sequence(get(msg, "fields", path), f"{path}.fields", max_len=1024)
+    layout: dict[str, tuple[int, int]] = {}
+    for i, field in enumerate(fields):
+        where = f"{path}.fields[{i}]"
+        name = as_str(get(field, "name", where), f"{where}.name")
+        offset = as_int(get(field, "offset", where), f"{where}.offset", lo=0, hi=2**32 - 1)
+        datatype = as_int(get(field, "datatype", where), f"{where}.datatype", lo=0, hi=255)
+        count = as_int(get(field, "count", where), f"{where}.count", lo=0, hi=2**32 - 1)
+        if name in layout:
+            raise AdapterError(f"{where}: field {name!r} appears twice")
+        layout[name] = (offset, datatype)
+        if name in {n for n, _, _ in POINT_FIELDS} and count != 1:
+            raise AdapterError(f"{where}: field {name!r} has count {count}, expected 1")
+    for name, _, _ in POINT_FIELDS:
+        if name not in layout:
+            found = ", ".join(layout) or "none"
+            raise AdapterError(
+                f"{path}: not a skeleton cloud: no field {name!r} (fields: {found}); see docs/messages.md"
+            )
+        datatype = layout[name][1]
+        wanted = _INT_TYPES if name in ("person", "joint") else _FLOAT_TYPES
+        if datatype not in wanted:
+            raise AdapterError(f"{path}: field {name!r} has PointField datatype {datatype}, expected one of {wanted}")
+    return layout
+
+
+def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
+    """Read a structured skeleton cloud (any object with ``PointCloud2``'s fields).
+
+    Raises:
+        AdapterError: a field is missing or ill-typed, sizes disagree with the
+            buffer, or a joint index is outside 0..16. Non-finite values are
+            returned as they are (callers treat them as missing).
+    """
+    stamp_ns, frame_id = header_stamp_frame(msg, path)
+    height = as_int(get(msg, "height", path), f"{path}.height", lo=0, hi=2**32 - 1)
+    width = as_int(get(msg, "width", path), f"{path}.width", lo=0, hi=2**32 - 1)
+    point_step = as_int(get(msg, "point_step", path), f"{path}.point_step", lo=0, hi=2**32 - 1)
+    row_step = as_int(get(msg, "row_step", path), f"{path}.row_step", lo=0, hi=2**32 - 1)
+    big_endian = as_bool(get(msg, "is_bigendian", path), f"{path}.is_bigendian")
+    data = as_uint8_buffer(get(msg, "data", path), f"{path}.data")
+    layout = _field_layout(msg, path)
+    n = height * width
+    if n > MAX_POINTS:
+        raise AdapterError(f"{path}: {height} x {width} points, more than the {MAX_POINTS} allowed")
+    for name, (offset, datatype) in layout.items():
+        size = np.dtype(_POINTFIELD_NUMPY.get(datatype, "u1")).itemsize
+        if name in {f for f, _, _ in POINT_FIELDS} and offset + size > point_step:
+            raise AdapterError(f"{path}: field {name!r} (offset {offset}) does not fit point_step {point_step}")
+    if n and row_step < width * point_step:
+        raise AdapterError(f"{path}: row_step {row_step} < width {width} * point_step {point_step}")
+    if data.size != row_step * height:
+        raise AdapterError(f"{path}: data has {data.size} bytes, expected row_step {row_step} * height {height}")
+    if n and row_step != width * point_step:
+        data = data.reshape(height, row_step)[:, : width * point_step].reshape(-1)
+    order = ">" if big_endian else "<"
+    dtype = np.dtype(
+        {
+            "names": [name for name, _, _ in POINT_FIELDS],
+            "formats": [order + _POINTFIELD_NUMPY[layout[name][1]] for name, _, _ in POINT_FIELDS],
+            "offsets": [layout[name][0] for name, _, _ in POINT_FIELDS],
+            "itemsize": max(point_step, 1),
+        }
+    )
+    points = np.frombuffer(np.ascontiguousarray(data).tobytes(), dtype=dtype, count=n) if n else np.zeros(0, dtype)
+    joint = points["joint"].astype(np.int64)
+    bad = (joint < 0) | (joint >= NUM_JOINTS)
+    if np.any(bad):
+        raise AdapterError(
+            f"{path}: joint index {int(joint[bad][0])} at point {int(np.flatnonzero(bad)[0])} is outside "
+            f"0..{NUM_JOINTS - 1} (COCO-17)"
+        )
+    xyz = np.stack([points[a].astype(np.float64) for a in "xyz"], axis=-1).reshape(n, 3)
+    return SkeletonPoints(
+        stamp_ns=stamp_ns,
+        frame_id=frame_id,
+        xyz=xyz,
+        confidence=points["confidence"].astype(np.float64),
+        person=points["person"].astype(np.int64),
+        joint=joint,
+    )
+
+
+def group_by_person(points: SkeletonPoints, path: str = "PointCloud2") -> list[tuple[int, np.ndarray]]:
+    """``[(person, indices), ...]`` in order of first appearance.
+
+    Raises:
+        AdapterError: one person has the same joint twice.
+    """
+    groups: dict[int, list[int]] = {}
+    for i, pid in enumerate(points.person.tolist()):
+        groups.setdefault(pid, []).append(i)
+    out = []
+    for pid, indices in groups.items():
+        idx = np.asarray(indices, dtype=np.intp)
+        joints = points.joint[idx]
+        if np.unique(joints).size != joints.size:
+            counts = np.bincount(joints, minlength=NUM_JOINTS)
+            dup = int(np.flatnonzero(counts > 1)[0])
+            raise AdapterError(f"{path}: person {pid} has joint {dup} more than once")
+        out.append((pid, idx))
+    return out
