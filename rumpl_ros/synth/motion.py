@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import zipfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import NamedTuple
@@ -413,8 +414,8 @@ def _read_cache(path: Path) -> Motion | None:
                 trial=str(npz["trial"]),
                 source=str(npz["source"]),
             )
-    except (OSError, KeyError, ValueError):
-        return None
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile):
+        return None  # unreadable or stale entry: rebuilt and overwritten by the caller
 
 
 def _write_cache(path: Path, motion: Motion) -> None:
