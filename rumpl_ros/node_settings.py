@@ -1,0 +1,217 @@
+"""Parameters of ``lifter_node``: schema, defaults, descriptions and validation (ROS-free).
+
+The node declares every parameter listed here (with its description) and builds
+a validated ``NodeSettings``; unknown or inconsistent parameters stop the node at
+start-up with a message that names them. See ``config/lifter.yaml``.
+
+Global parameters are in ``GLOBAL_PARAMETERS``; each camera named in ``cameras``
+has the parameters in ``CAMERA_PARAMETERS`` under its name (``<camera>.<param>``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+__all__ = [
+    "CAMERA_PARAMETERS",
+    "GLOBAL_PARAMETERS",
+    "CameraSettings",
+    "NodeSettings",
+    "ParameterSpec",
+    "SettingsError",
+    "settings_from_values",
+]
+
+
+class SettingsError(ValueError):
+    """Invalid node parameters (the message names each offending parameter)."""
+
+
+class ParameterSpec(NamedTuple):
+    name: str
+    default: Any
+    description: str
+
+
+GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("cameras", [""], "camera names; each needs <name>.keypoints_topic (and .format, ...)"),
+    ParameterSpec("world_frame", "world", "frame id of the output skeletons (REP-103, z up, metres)"),
+    ParameterSpec("calibration_file", "", "rig calibration (native YAML, Pose2Sim/anipose TOML or OpenCV YAML): "
+                  "intrinsics and extrinsics per camera name; '' when camera_info + TF provide them"),
+    ParameterSpec("extrinsics_source", "calibration", "'calibration' (poses from calibration_file) or 'tf' "
+                  "(lookup world <- camera optical frame through tf2_ros; needs tf2_ros)"),
+    ParameterSpec("sync.slop_s", 0.015, "largest header.stamp difference within one synchronised set, seconds"),
+    ParameterSpec("sync.deadline_s", 0.1, "how long (stamp time) to wait for missing cameras before emitting a "
+                  "partial set, seconds"),
+    ParameterSpec("sync.min_views", 2, "fewest cameras a set (and a person) needs to be lifted"),
+    ParameterSpec("sync.max_queue", 32, "most pending messages kept per camera (bounded memory)"),
+    ParameterSpec("sync.poll_period_s", 0.01, "period of the timer that decides sets whose deadline passed, s"),
+    ParameterSpec("model_path", "", "TorchScript lifter; '' = the shipped default model"),
+    ParameterSpec("torch_threads", 1, "torch intra-op threads for the lifter"),
+    ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored"),
+    ParameterSpec("image_margin_px", 50.0, "keypoints further than this outside the image are dropped, pixels"),
+    ParameterSpec("keypoints_qos", "sensor_data", "QoS of keypoint subscriptions: 'sensor_data' (best effort) "
+                  "or 'reliable'"),
+    ParameterSpec("queue_depth", 10, "history depth of subscriptions and publishers"),
+    ParameterSpec("output.skeletons_topic", "~/skeletons", "structured skeletons (sensor_msgs/PointCloud2)"),
+    ParameterSpec("output.markers_topic", "~/markers", "RViz markers (visualization_msgs/MarkerArray); '' = off"),
+    ParameterSpec("output.yolo_topic", "", "yolo_msgs/DetectionArray with keypoints3d; '' = off (needs yolo_msgs)"),
+    ParameterSpec("output.marker_lifetime_s", 0.25, "lifetime of RViz markers, seconds"),
+    ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)"),
+)
+
+CAMERA_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("keypoints_topic", "", "2D keypoint topic of this camera"),
+    ParameterSpec("format", "yolo", "input adapter: yolo, hri_skeleton2d or keypoints_cloud"),
+    ParameterSpec("camera_info_topic", "", "sensor_msgs/CameraInfo topic; '' = intrinsics from calibration_file"),
+    ParameterSpec("calibration_name", "", "name of this camera in calibration_file ('' = the camera name)"),
+    ParameterSpec("optical_frame", "", "optical frame id for TF lookups ('' = camera_info header.frame_id)"),
+)
+
+_FORMATS = ("yolo", "hri_skeleton2d", "keypoints_cloud")
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    name: str
+    keypoints_topic: str
+    format: str
+    camera_info_topic: str
+    calibration_name: str
+    optical_frame: str
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """Validated parameters (durations converted to integer nanoseconds where the core wants them)."""
+
+    cameras: tuple[CameraSettings, ...]
+    world_frame: str
+    calibration_file: str
+    extrinsics_source: str
+    slop_ns: int
+    deadline_ns: int
+    min_views: int
+    max_queue: int
+    poll_period_s: float
+    model_path: str
+    torch_threads: int
+    min_joint_confidence: float
+    image_margin_px: float
+    keypoints_qos: str
+    queue_depth: int
+    skeletons_topic: str
+    markers_topic: str
+    yolo_topic: str
+    marker_lifetime_s: float
+    diagnostics_period_s: float
+
+
+def _typed(values: Mapping[str, Any], spec: ParameterSpec, problems: list[str], key: str | None = None) -> Any:
+    key = key or spec.name
+    value = values.get(key, spec.default)
+    want = type(spec.default)
+    if want is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if want is list:
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            problems.append(f"{key}: expected a list of strings, got {value!r}")
+            return spec.default
+        return list(value)
+    if not isinstance(value, want) or (want is int and isinstance(value, bool)):
+        problems.append(f"{key}: expected {want.__name__}, got {value!r}")
+        return spec.default
+    return value
+
+
+def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = None) -> NodeSettings:
+    """Validate parameter values (``name -> value``) into ``NodeSettings``.
+
+    Args:
+        values: parameter values by full name (``sync.slop_s``, ``cam0.keypoints_topic``...).
+        given: names the user actually set (from the params file / command line), to
+            detect unknown parameters; ``None`` skips that check.
+
+    Raises:
+        SettingsError: listing every problem found.
+    """
+    problems: list[str] = []
+    g = {s.name: _typed(values, s, problems) for s in GLOBAL_PARAMETERS}
+    names = [n for n in g["cameras"] if n]
+    if not names:
+        problems.append("cameras: no camera names given (e.g. cameras: [cam0, cam1])")
+    if len(set(names)) != len(names):
+        problems.append(f"cameras: repeated names in {names}")
+    for n in names:
+        if "." in n or "/" in n or " " in n:
+            problems.append(f"cameras: name {n!r} must not contain '.', '/' or spaces")
+    cams = []
+    for n in names:
+        c = {s.name: _typed(values, s, problems, f"{n}.{s.name}") for s in CAMERA_PARAMETERS}
+        if not c["keypoints_topic"]:
+            problems.append(f"{n}.keypoints_topic: missing (the 2D keypoint topic of camera {n!r})")
+        if c["format"] not in _FORMATS:
+            problems.append(f"{n}.format: {c['format']!r} is not one of {list(_FORMATS)}")
+        if not c["camera_info_topic"] and not g["calibration_file"]:
+            problems.append(f"{n}: no intrinsics source: set {n}.camera_info_topic or calibration_file")
+        cams.append(CameraSettings(n, c["keypoints_topic"], c["format"], c["camera_info_topic"],
+                                   c["calibration_name"] or n, c["optical_frame"]))
+    if g["extrinsics_source"] not in ("calibration", "tf"):
+        problems.append(f"extrinsics_source: {g['extrinsics_source']!r} is not 'calibration' or 'tf'")
+    if g["extrinsics_source"] == "calibration" and not g["calibration_file"]:
+        problems.append("extrinsics_source is 'calibration' but calibration_file is empty")
+    if g["calibration_file"] and not Path(g["calibration_file"]).expanduser().is_file():
+        problems.append(f"calibration_file: {g['calibration_file']!r} does not exist")
+    if g["model_path"] and not Path(g["model_path"]).expanduser().is_file():
+        problems.append(f"model_path: {g['model_path']!r} does not exist")
+    if g["keypoints_qos"] not in ("sensor_data", "reliable"):
+        problems.append(f"keypoints_qos: {g['keypoints_qos']!r} is not 'sensor_data' or 'reliable'")
+    for key in ("sync.slop_s", "sync.deadline_s", "sync.poll_period_s", "output.marker_lifetime_s"):
+        if g[key] <= 0:
+            problems.append(f"{key}: must be > 0, got {g[key]}")
+    if g["sync.deadline_s"] < g["sync.slop_s"]:
+        problems.append(f"sync.deadline_s ({g['sync.deadline_s']}) must be >= sync.slop_s ({g['sync.slop_s']})")
+    if names and not 1 <= g["sync.min_views"] <= len(names):
+        problems.append(f"sync.min_views: must be in 1..{len(names)} (number of cameras), got {g['sync.min_views']}")
+    for key in ("sync.max_queue", "queue_depth", "torch_threads"):
+        if g[key] < 1:
+            problems.append(f"{key}: must be >= 1, got {g[key]}")
+    if not 0 <= g["min_joint_confidence"] < 1:
+        problems.append(f"min_joint_confidence: must be in [0, 1), got {g['min_joint_confidence']}")
+    if g["diagnostics_period_s"] < 0:
+        problems.append("diagnostics_period_s: must be >= 0")
+    if not g["output.skeletons_topic"]:
+        problems.append("output.skeletons_topic: must not be empty")
+    if given is not None:
+        known = {s.name for s in GLOBAL_PARAMETERS} | {f"{n}.{s.name}" for n in names for s in CAMERA_PARAMETERS}
+        unknown = sorted(k for k in given if k not in known and not k.startswith(("use_sim_time", "qos_overrides")))
+        if unknown:
+            problems.append(f"unknown parameters: {unknown} (typo? per-camera parameters are "
+                            f"{[s.name for s in CAMERA_PARAMETERS]}, for cameras {names})")
+    if problems:
+        raise SettingsError("invalid lifter_node parameters:\n  - " + "\n  - ".join(problems))
+    return NodeSettings(
+        cameras=tuple(cams),
+        world_frame=g["world_frame"],
+        calibration_file=str(Path(g["calibration_file"]).expanduser()) if g["calibration_file"] else "",
+        extrinsics_source=g["extrinsics_source"],
+        slop_ns=round(g["sync.slop_s"] * 1e9),
+        deadline_ns=round(g["sync.deadline_s"] * 1e9),
+        min_views=g["sync.min_views"],
+        max_queue=g["sync.max_queue"],
+        poll_period_s=g["sync.poll_period_s"],
+        model_path=g["model_path"],
+        torch_threads=g["torch_threads"],
+        min_joint_confidence=g["min_joint_confidence"],
+        image_margin_px=g["image_margin_px"],
+        keypoints_qos=g["keypoints_qos"],
+        queue_depth=g["queue_depth"],
+        skeletons_topic=g["output.skeletons_topic"],
+        markers_topic=g["output.markers_topic"],
+        yolo_topic=g["output.yolo_topic"],
+        marker_lifetime_s=g["output.marker_lifetime_s"],
+        diagnostics_period_s=g["diagnostics_period_s"],
+    )

@@ -1,0 +1,247 @@
+"""A lifting session: messages in, skeleton frames out (ROS-free).
+
+This is the one core that both drivers run: the live node feeds it messages from
+subscriptions, bag replay feeds it messages read from a bag, in header-stamp
+order. It owns per-camera calibration state, message conversion (``msg_adapters``),
+the variable-N synchroniser and the per-set lifting pipeline, and keeps counts of
+everything it drops, with the reason.
+
+Camera calibration comes from a rig file (intrinsics + extrinsics), from
+``camera_info`` messages (intrinsics) plus extrinsics from the rig file or from
+transforms (``on_transform``: the pose of the camera optical frame in the world).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter, deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from msg_adapters import AdapterError, get_input_adapter
+from rumpl_ros.geometry import Camera, CameraError
+from rumpl_ros.geometry.calibration import camera_from_camera_info, pose_from_tf
+from rumpl_ros.model.runtime import Lifter
+from rumpl_ros.types import Detections2D, SkeletonFrame
+
+from .lifting import LiftingPipeline, PipelineConfig
+from .sync import ApproxTimeSync, SyncPolicy
+
+__all__ = ["CameraSource", "CameraState", "LiftingSession", "SessionConfig"]
+
+log = logging.getLogger("rumpl.session")
+
+
+@dataclass(frozen=True)
+class CameraSource:
+    """Where one camera's data come from.
+
+    Attributes:
+        name: camera name (key of the rig and of the synchroniser).
+        format: input adapter name (``msg_adapters.INPUT_ADAPTERS``).
+        calibration: a full ``Camera`` from a rig file, or ``None``.
+        use_camera_info: intrinsics come from ``camera_info`` messages (they override the rig file's).
+        optical_frame: expected ``header.frame_id`` of its messages ('' = accept any).
+    """
+
+    name: str
+    format: str = "yolo"
+    calibration: Camera | None = None
+    use_camera_info: bool = False
+    optical_frame: str = ""
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Synchroniser and pipeline settings of a session (durations in nanoseconds)."""
+
+    slop_ns: int = 15_000_000
+    deadline_ns: int = 100_000_000
+    min_views: int = 2
+    max_queue: int = 32
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+
+
+@dataclass
+class CameraState:
+    """Mutable per-camera state: calibration, last camera_info, arrivals."""
+
+    source: CameraSource
+    camera: Camera | None = None
+    pose: tuple[np.ndarray, np.ndarray] | None = None
+    info_signature: tuple | None = None
+    frame_id: str = ""
+    arrivals_ns: deque = field(default_factory=lambda: deque(maxlen=300))
+    last_stamp_ns: int | None = None
+    pending_info: Any = None
+
+
+class LiftingSession:
+    """Messages -> synchronised sets -> skeleton frames.
+
+    Args:
+        sources: the cameras.
+        lifter: the runtime lifter.
+        config: synchroniser and pipeline settings.
+    """
+
+    def __init__(self, sources: list[CameraSource], lifter: Lifter, config: SessionConfig | None = None) -> None:
+        self.config = config or SessionConfig()
+        names = [s.name for s in sources]
+        self.sync: ApproxTimeSync[Detections2D] = ApproxTimeSync(SyncPolicy(
+            cameras=tuple(names), slop_ns=self.config.slop_ns, min_views=self.config.min_views,
+            deadline_ns=self.config.deadline_ns, max_queue=self.config.max_queue))
+        self.pipeline = LiftingPipeline(lifter, {}, self.config.pipeline)
+        self.cameras: dict[str, CameraState] = {}
+        for s in sources:
+            get_input_adapter(s.format)  # fail early on an unknown format
+            state = CameraState(s)
+            if s.calibration is not None:
+                state.pose = (s.calibration.R, s.calibration.t)
+                state.frame_id = s.optical_frame or s.calibration.frame_id
+                if not s.use_camera_info:
+                    state.camera = s.calibration
+                    self.pipeline.set_camera(s.name, s.calibration)
+            self.cameras[s.name] = state
+        self.counters: Counter[str] = Counter()
+        self._warned: set[str] = set()
+
+    # ------------------------------------------------------------------ diagnostics helpers
+    def _warn(self, key: str, message: str) -> None:
+        """Log a warning the first time ``key`` occurs (later ones are counted only)."""
+        self.counters[key] += 1
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning(message)
+
+    def _install(self, state: CameraState, camera: Camera | None) -> None:
+        state.camera = camera
+        self.pipeline.set_camera(state.source.name, camera)
+
+    # ------------------------------------------------------------------ calibration inputs
+    def on_camera_info(self, name: str, msg: Any) -> None:
+        """Validate and cache a camera's intrinsics (only re-validated when the message changes)."""
+        state = self.cameras.get(name)
+        if state is None or not state.source.use_camera_info:
+            return
+        try:
+            signature = (tuple(np.asarray(msg.k, dtype=float)), tuple(np.asarray(msg.d, dtype=float)),
+                         int(msg.width), int(msg.height), str(msg.distortion_model), str(msg.header.frame_id))
+        except (AttributeError, TypeError, ValueError) as exc:
+            self._warn(f"camera_info_malformed/{name}", f"camera {name!r}: malformed camera_info ({exc}); ignored")
+            return
+        if signature == state.info_signature:
+            return
+        state.info_signature = signature
+        if not state.source.optical_frame and signature[5]:
+            state.frame_id = signature[5]
+        if state.pose is None:
+            self._warn(f"no_extrinsics/{name}", f"camera {name!r}: camera_info received but no extrinsics yet "
+                       "(calibration file entry or transform world <- optical frame)")
+            state.pending_info = msg
+            return
+        self._build_from_info(state, msg)
+
+    def _build_from_info(self, state: CameraState, msg: Any) -> None:
+        name = state.source.name
+        R, t = state.pose
+        try:
+            cam = camera_from_camera_info(msg, R, t, name=name)
+        except CameraError as exc:
+            self.counters[f"camera_info_invalid/{name}"] += 1
+            log.warning("camera %r: invalid camera_info, %s; %s", name, exc,
+                        "keeping the previous calibration" if state.camera else "camera unusable until fixed")
+            return
+        if state.camera is None or state.camera != cam:
+            log.info("camera %r: calibration %s (%dx%d, %s)", name, "updated" if state.camera else "received",
+                     cam.image_size[0], cam.image_size[1], cam.distortion_model)
+        self._install(state, cam)
+
+    def set_extrinsics(self, name: str, R: np.ndarray, t: np.ndarray) -> None:
+        """World-to-camera-optical pose of a camera (e.g. from TF)."""
+        state = self.cameras.get(name)
+        if state is None:
+            return
+        state.pose = (np.asarray(R, dtype=float), np.asarray(t, dtype=float))
+        pending, state.pending_info = state.pending_info, None
+        if pending is not None:
+            self._build_from_info(state, pending)
+        elif state.camera is not None:
+            try:
+                self._install(state, state.camera.with_pose(*state.pose))
+            except CameraError as exc:
+                self._warn(f"bad_extrinsics/{name}", f"camera {name!r}: invalid extrinsics: {exc}")
+
+    def on_transform(self, parent_frame: str, child_frame: str, translation: Any, rotation_xyzw: Any) -> None:
+        """A transform (e.g. from ``/tf_static``): used when parent is the world and child a camera frame."""
+        if parent_frame.lstrip("/") != self.config.pipeline.world_frame.lstrip("/"):
+            return
+        for name, state in self.cameras.items():
+            frame = state.source.optical_frame or state.frame_id
+            if frame and frame.lstrip("/") == child_frame.lstrip("/"):
+                try:
+                    R, t = pose_from_tf(translation, rotation_xyzw)
+                except (CameraError, ValueError) as exc:
+                    self._warn(f"bad_transform/{name}", f"camera {name!r}: unusable transform: {exc}")
+                    continue
+                self.set_extrinsics(name, R, t)
+
+    # ------------------------------------------------------------------ keypoints
+    def on_keypoints(self, name: str, msg: Any, receive_ns: int | None = None) -> list[SkeletonFrame]:
+        """Convert one keypoint message, synchronise it, lift what becomes complete."""
+        state = self.cameras.get(name)
+        if state is None:
+            self._warn(f"unknown_camera/{name}", f"keypoints for unknown camera {name!r} ignored")
+            return []
+        adapter = get_input_adapter(state.source.format)
+        image_size = state.camera.image_size if state.camera is not None else None
+        if adapter.needs_image_size and image_size is None:
+            self._warn(f"no_image_size/{name}", f"camera {name!r}: {adapter.name} keypoints need the image size; "
+                       "waiting for its calibration")
+            return []
+        try:
+            det = adapter.convert(msg, camera=name, image_size=image_size)
+        except AdapterError as exc:
+            self._warn(f"bad_keypoints/{name}", f"camera {name!r}: keypoint message rejected: {exc}")
+            return []
+        expected = state.source.optical_frame or state.frame_id
+        if expected and det.frame_id and det.frame_id.lstrip("/") != expected.lstrip("/"):
+            self._warn(f"unknown_frame/{name}/{det.frame_id}", f"camera {name!r}: keypoints in frame "
+                       f"{det.frame_id!r} but the camera's optical frame is {expected!r}; message dropped")
+            return []
+        if receive_ns is not None:
+            state.arrivals_ns.append((receive_ns, det.stamp_ns))
+        state.last_stamp_ns = det.stamp_ns
+        return self._lift_sets(self.sync.push(name, det.stamp_ns, det))
+
+    def poll(self, now_ns: int) -> list[SkeletonFrame]:
+        """Decide sets whose deadline passed at stamp time ``now_ns``."""
+        return self._lift_sets(self.sync.poll(now_ns))
+
+    def flush(self) -> list[SkeletonFrame]:
+        """Decide everything pending (end of a recording)."""
+        return self._lift_sets(self.sync.flush())
+
+    def _lift_sets(self, sets: list) -> list[SkeletonFrame]:
+        frames = []
+        for s in sets:
+            views = {cam: payload for cam, (_stamp, payload) in s.members.items()}
+            frames.append(self.pipeline.process(s.stamp_ns, views))
+        return frames
+
+    def stamp_clock_offset_ns(self) -> int | None:
+        """Smallest (receive - stamp) over recent messages: maps the receive clock onto stamp time."""
+        offsets = [r - s for st in self.cameras.values() for r, s in st.arrivals_ns]
+        return min(offsets) if offsets else None
+
+    def camera_rates(self, now_ns: int) -> Mapping[str, tuple[float, float]]:
+        """Per camera: (message rate over the last 2 s in Hz, age of the last message in s; inf if none)."""
+        out = {}
+        for name, st in self.cameras.items():
+            recent = [r for r, _ in st.arrivals_ns if now_ns - r <= 2_000_000_000]
+            age = (now_ns - st.arrivals_ns[-1][0]) / 1e9 if st.arrivals_ns else float("inf")
+            out[name] = (len(recent) / 2.0, age)
+        return out
