@@ -12,6 +12,9 @@ INSTALL_INPUTS := requirements.txt requirements-dev.txt setup.py setup.cfg packa
 
 .PHONY: demo test install lint clean
 
+# Order matters: a new venv has pip 23 and setuptools 65, which cannot build an
+# editable wheel without the `wheel` package under --no-build-isolation;
+# requirements-dev.txt brings the pinned setuptools 79 (bdist_wheel built in) first.
 $(STAMP): $(INSTALL_INPUTS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
