@@ -1,25 +1,218 @@
-"""The live lifter node (rclpy). Placeholder until issue 5 lands."""
+"""``lifter_node``: live per-camera 2D keypoints -> 3D skeletons in the world frame.
+
+The only module that imports rclpy. It declares the parameters of
+``rumpl_ros.node_settings`` (described, typed), subscribes to each camera's
+keypoints and camera_info, and hands every message to a ``LiftingSession`` (the
+ROS-free core also used by bag replay); it publishes what the session returns.
+
+    ros2 run rumpl_ros lifter_node --ros-args --params-file config/lifter.yaml
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
-__all__ = ["main"]
+import rclpy
+import rclpy.time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from msg_adapters import RclpyTypes, get_input_adapter
+from msg_adapters.diagnostics import reports_to_diagnostic_array
+from msg_adapters.outputs import (
+    skeleton_frame_to_markers,
+    skeleton_frame_to_pointcloud2,
+    skeleton_frame_to_yolo3d,
+)
+from rumpl_ros.geometry.calibration import load_cameras
+from rumpl_ros.model.runtime import Lifter
+from rumpl_ros.node_settings import (
+    CAMERA_PARAMETERS,
+    GLOBAL_PARAMETERS,
+    NodeSettings,
+    settings_from_values,
+)
+from rumpl_ros.pipeline.diagnostics import session_report
+from rumpl_ros.pipeline.lifting import PipelineConfig
+from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
+
+__all__ = ["LifterNode", "main"]
+
+_DESCRIPTION = (
+    "RUMPL lifter node: per-camera 2D keypoints -> 3D skeletons in the world frame. "
+    "Parameters (see config/lifter.yaml) are given as ROS arguments, e.g. "
+    "lifter_node --ros-args --params-file config/lifter.yaml"
+)
+
+
+def _parameter_help() -> str:
+    lines = ["parameters:"]
+    lines += [f"  {p.name} (default {p.default!r}): {p.description}" for p in GLOBAL_PARAMETERS]
+    lines.append("per camera <name> listed in 'cameras':")
+    lines += [f"  <name>.{p.name} (default {p.default!r}): {p.description}" for p in CAMERA_PARAMETERS]
+    return "\n".join(lines)
+
+
+class LifterNode(Node):
+    """Thin rclpy driver over ``LiftingSession``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("lifter_node", **kwargs)
+        self.settings = self._read_settings()
+        s = self.settings
+        self.factory = RclpyTypes()
+        rig = load_cameras(s.calibration_file) if s.calibration_file else {}
+        sources = []
+        for c in s.cameras:
+            calib = rig.get(c.calibration_name)
+            if s.extrinsics_source == "calibration" and calib is None:
+                raise ValueError(f"camera {c.name!r}: no entry {c.calibration_name!r} in {s.calibration_file} "
+                                 f"(it has: {sorted(rig)})")
+            sources.append(CameraSource(c.name, c.format, calib, bool(c.camera_info_topic), c.optical_frame))
+        lifter = Lifter(s.model_path or None, threads=s.torch_threads)
+        self.get_logger().info(f"lifter model: {lifter.path}")
+        pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
+                              min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px)
+        self.session = LiftingSession(sources, lifter, SessionConfig(
+            slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views, max_queue=s.max_queue,
+            pipeline=pipe))
+        self._tf = self._make_tf() if s.extrinsics_source == "tf" else None
+        kp_qos = qos_profile_sensor_data if s.keypoints_qos == "sensor_data" else QoSProfile(
+            depth=s.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
+        info_qos = QoSProfile(depth=s.queue_depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._subs = []
+        for c in s.cameras:
+            adapter = get_input_adapter(c.format)
+            msg_type = self.factory.message_class(adapter.ros_type)
+            self._subs.append(self.create_subscription(
+                msg_type, c.keypoints_topic, lambda m, n=c.name: self._on_keypoints(n, m), kp_qos))
+            if c.camera_info_topic:
+                info_type = self.factory.message_class("sensor_msgs/msg/CameraInfo")
+                self._subs.append(self.create_subscription(
+                    info_type, c.camera_info_topic, lambda m, n=c.name: self.session.on_camera_info(n, m),
+                    info_qos))
+            self.get_logger().info(f"camera {c.name!r}: {c.format} keypoints on {c.keypoints_topic}"
+                                   + (f", camera_info on {c.camera_info_topic}" if c.camera_info_topic else ""))
+        out_qos = QoSProfile(depth=s.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_skeletons = self.create_publisher(
+            self.factory.message_class("sensor_msgs/msg/PointCloud2"), s.skeletons_topic, out_qos)
+        self.pub_markers = self.create_publisher(
+            self.factory.message_class("visualization_msgs/msg/MarkerArray"), s.markers_topic, out_qos
+        ) if s.markers_topic else None
+        self.pub_yolo = None
+        if s.yolo_topic:
+            if not self.factory.has("yolo_msgs/msg/DetectionArray"):
+                raise ValueError("output.yolo_topic is set but yolo_msgs is not importable "
+                                 "(build the yolo_msgs interface package or leave output.yolo_topic empty)")
+            self.pub_yolo = self.create_publisher(
+                self.factory.message_class("yolo_msgs/msg/DetectionArray"), s.yolo_topic, out_qos)
+        self.pub_diag = None
+        if s.diagnostics_period_s > 0:
+            self.pub_diag = self.create_publisher(
+                self.factory.message_class("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
+            self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
+        self.create_timer(s.poll_period_s, self._poll)
+        self.published = 0
+        self.get_logger().info(f"publishing skeletons on {self.pub_skeletons.topic_name} in frame "
+                               f"{s.world_frame!r}; min views {s.min_views}, slop {s.slop_ns / 1e6:.1f} ms")
+
+    # -------------------------------------------------------------- parameters
+    def _declare(self, name: str, default: Any, description: str) -> Any:
+        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+    def _read_settings(self) -> NodeSettings:
+        values = {}
+        for spec in GLOBAL_PARAMETERS:
+            values[spec.name] = self._declare(spec.name, spec.default, spec.description)
+        for cam in [n for n in values["cameras"] if n]:
+            for spec in CAMERA_PARAMETERS:
+                key = f"{cam}.{spec.name}"
+                values[key] = self._declare(key, spec.default, f"camera {cam}: {spec.description}")
+        given = set(getattr(self, "_parameter_overrides", {}) or {})
+        return settings_from_values(values, given=given)
+
+    def _make_tf(self):
+        try:
+            import tf2_ros  # optional: not available from PyPI
+        except ImportError:
+            raise ValueError("extrinsics_source is 'tf' but tf2_ros is not importable; use "
+                             "extrinsics_source: calibration with a calibration_file") from None
+        buffer = tf2_ros.Buffer()
+        self._tf_listener = tf2_ros.TransformListener(buffer, self)
+        return buffer
+
+    # -------------------------------------------------------------- callbacks
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_keypoints(self, name: str, msg: Any) -> None:
+        if self._tf is not None:
+            self._update_tf(name, msg)
+        self._publish(self.session.on_keypoints(name, msg, receive_ns=self._now_ns()))
+
+    def _update_tf(self, name: str, msg: Any) -> None:
+        state = self.session.cameras[name]
+        frame = state.source.optical_frame or state.frame_id or msg.header.frame_id
+        try:
+            tf = self._tf.lookup_transform(self.settings.world_frame, frame, rclpy.time.Time.from_msg(
+                msg.header.stamp))
+        except Exception as exc:  # tf2 raises several exception types
+            self.session._warn(f"tf/{name}", f"camera {name!r}: no transform {self.settings.world_frame} <- "
+                               f"{frame} at the message stamp: {exc}")
+            return
+        tr, q = tf.transform.translation, tf.transform.rotation
+        self.session.on_transform(self.settings.world_frame, frame, (tr.x, tr.y, tr.z), (q.x, q.y, q.z, q.w))
+
+    def _poll(self) -> None:
+        offset = self.session.stamp_clock_offset_ns()
+        if offset is not None:
+            self._publish(self.session.poll(self._now_ns() - offset))
+
+    def _publish(self, frames: list) -> None:
+        s = self.settings
+        for frame in frames:
+            self.pub_skeletons.publish(skeleton_frame_to_pointcloud2(frame, self.factory))
+            if self.pub_markers is not None:
+                self.pub_markers.publish(skeleton_frame_to_markers(
+                    frame, self.factory, lifetime_ns=round(s.marker_lifetime_s * 1e9)))
+            if self.pub_yolo is not None:
+                self.pub_yolo.publish(skeleton_frame_to_yolo3d(frame, self.factory))
+            self.published += 1
+
+    def _publish_diagnostics(self) -> None:
+        now = self._now_ns()
+        reports = session_report(self.session, now, node_name=self.get_name())
+        self.pub_diag.publish(reports_to_diagnostic_array(reports, self.factory, stamp_ns=now))
+
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(
-        prog="lifter_node",
-        description="RUMPL lifter node: per-camera 2D keypoints -> 3D skeletons in the world frame. "
-        "ROS arguments follow --ros-args (e.g. --ros-args --params-file config/lifter.yaml).",
-    )
-    if "--ros-args" in argv:
-        argv = argv[: argv.index("--ros-args")]
-    parser.parse_args(argv)
-    print("lifter_node: not implemented yet", file=sys.stderr)
-    return 1
+    argv = list(sys.argv if argv is None else ["lifter_node", *argv])
+    own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    parser = argparse.ArgumentParser(prog="lifter_node", description=_DESCRIPTION, epilog=_parameter_help(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.parse_args(own)
+    rclpy.init(args=argv)
+    node = None
+    try:
+        try:
+            node = LifterNode()
+        except Exception as exc:  # start-up failure: say what is wrong, no traceback
+            print(f"lifter_node: cannot start: {exc}", file=sys.stderr)
+            return 1
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
 
 
 if __name__ == "__main__":

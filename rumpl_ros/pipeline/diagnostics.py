@@ -1,0 +1,63 @@
+"""Health report of a lifting session (ROS-free); ``msg_adapters.diagnostics`` makes the message."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .session import LiftingSession
+
+__all__ = ["ERROR", "OK", "WARN", "StatusReport", "session_report"]
+
+OK, WARN, ERROR = 0, 1, 2
+
+#: A camera whose last message is older than this (seconds) is reported stale.
+STALE_AFTER_S = 1.0
+
+
+class StatusReport(NamedTuple):
+    """One diagnostic status: level (OK/WARN/ERROR), name, message and key/value details."""
+
+    level: int
+    name: str
+    message: str
+    values: tuple[tuple[str, str], ...]
+
+
+def session_report(session: LiftingSession, now_ns: int, *, node_name: str = "lifter_node") -> list[StatusReport]:
+    """Per camera: rate, age of the last message, calibration; sync: sets emitted/dropped; lifter: latency."""
+    out: list[StatusReport] = []
+    rates = session.camera_rates(now_ns)
+    for name, state in session.cameras.items():
+        rate, age = rates[name]
+        values = [("rate_hz", f"{rate:.1f}"), ("last_message_age_s", f"{age:.3f}" if np.isfinite(age) else "never"),
+                  ("calibrated", str(state.camera is not None))]
+        values += [(k.split("/")[0], str(v)) for k, v in sorted(session.counters.items()) if k.endswith(f"/{name}")]
+        values += [(k.split("/")[0], str(v)) for k, v in sorted(session.pipeline.counters.items())
+                   if k.endswith(f"/{name}")]
+        if state.camera is None:
+            level, msg = ERROR, "no valid calibration (camera_info / extrinsics missing or invalid)"
+        elif not np.isfinite(age):
+            level, msg = WARN, "no keypoint message received yet"
+        elif age > STALE_AFTER_S:
+            level, msg = WARN, f"stale: last keypoints {age:.1f} s ago"
+        else:
+            level, msg = OK, f"{rate:.1f} Hz"
+        out.append(StatusReport(level, f"{node_name}: camera {name}", msg, tuple(values)))
+    st = session.sync.stats
+    sync_values = (("sets_full", str(st.sets_full)), ("sets_partial", str(st.sets_partial)),
+                   ("messages_dropped", str(st.dropped)), ("dropped_stale", str(st.dropped_stale)),
+                   ("dropped_duplicate", str(st.dropped_duplicate)), ("dropped_overflow", str(st.dropped_overflow)),
+                   ("dropped_unmatched", str(st.dropped_unmatched)))
+    out.append(StatusReport(OK, f"{node_name}: synchroniser", f"{st.sets_emitted} sets emitted, "
+                            f"{st.dropped} messages dropped", sync_values))
+    lat = session.pipeline.latency
+    c = session.pipeline.counters
+    lift_values = (("lift_latency_p50_ms", f"{lat.percentile_ms(50):.2f}"),
+                   ("lift_latency_p99_ms", f"{lat.percentile_ms(99):.2f}"),
+                   ("sets_processed", str(c["sets_processed"])), ("sets_with_skeletons", str(c["sets_with_skeletons"])),
+                   ("persons_below_min_views", str(c["persons_below_min_views"])))
+    out.append(StatusReport(OK, f"{node_name}: lifter", f"p50 {lat.percentile_ms(50):.2f} ms, "
+                            f"p99 {lat.percentile_ms(99):.2f} ms", lift_values))
+    return out
