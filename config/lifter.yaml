@@ -1,0 +1,42 @@
+# Parameters of lifter_node (ros2 run rumpl_ros lifter_node --ros-args --params-file config/lifter.yaml).
+# Every parameter, its type and its description: `lifter_node --help`, or rumpl_ros/node_settings.py.
+# Unknown or inconsistent parameters stop the node at start-up with a message naming them.
+lifter_node:
+  ros__parameters:
+    # Camera names; each has its own block below.
+    cameras: [cam_front, cam_left, cam_ceiling_fisheye]
+    world_frame: world                  # frame of the output skeletons (REP-103, z up, metres)
+    # Rig calibration with intrinsics and extrinsics per camera name (native YAML,
+    # Pose2Sim/anipose TOML or OpenCV YAML; see docs/geometry.md). '' if camera_info + TF give them.
+    calibration_file: config/cameras.example.yaml
+    extrinsics_source: calibration      # 'calibration' or 'tf' (needs tf2_ros)
+    sync:
+      slop_s: 0.015                     # max header.stamp spread inside one set (keep < half the frame period)
+      deadline_s: 0.1                   # wait this long (stamp time) for missing cameras, then emit a partial set
+      min_views: 2                      # fewest cameras that must see a person
+      max_queue: 32                     # pending messages kept per camera
+      poll_period_s: 0.01
+    model_path: ""                      # '' = shipped model (resource/models/rumpl_default.ts)
+    torch_threads: 1
+    min_joint_confidence: 0.05
+    image_margin_px: 50.0
+    keypoints_qos: sensor_data          # 'sensor_data' (best effort) or 'reliable'
+    queue_depth: 10
+    output:
+      skeletons_topic: ~/skeletons      # sensor_msgs/PointCloud2: x, y, z, confidence, person, joint
+      markers_topic: ~/markers          # visualization_msgs/MarkerArray for RViz ('' = off)
+      yolo_topic: ""                    # yolo_msgs/DetectionArray with keypoints3d ('' = off)
+      marker_lifetime_s: 0.25
+    diagnostics_period_s: 1.0
+    cam_front:
+      keypoints_topic: /cam_front/yolo/detections
+      format: yolo                      # yolo | hri_skeleton2d | keypoints_cloud
+      camera_info_topic: ""             # '' = intrinsics from calibration_file
+      calibration_name: cam_front       # entry in calibration_file
+    cam_left:
+      keypoints_topic: /cam_left/yolo/detections
+      format: yolo
+      camera_info_topic: /cam_left/camera_info
+    cam_ceiling_fisheye:
+      keypoints_topic: /cam_ceiling/keypoints
+      format: keypoints_cloud
