@@ -135,9 +135,14 @@ class LiftingSession:
             return
         if signature == state.info_signature:
             return
+        frame = signature[5].lstrip("/")
+        if state.frame_id and frame and frame != state.frame_id.lstrip("/"):
+            self._warn(f"camera_info_frame/{name}/{frame}", f"camera {name!r}: camera_info in frame {frame!r} but "
+                       f"the camera's optical frame is {state.frame_id!r}; camera_info ignored")
+            return
         state.info_signature = signature
-        if not state.source.optical_frame and signature[5]:
-            state.frame_id = signature[5]
+        if not state.frame_id and frame:
+            state.frame_id = frame
         if state.pose is None:
             self._warn(f"no_extrinsics/{name}", f"camera {name!r}: camera_info received but no extrinsics yet "
                        "(calibration file entry or transform world <- optical frame)")
@@ -155,9 +160,8 @@ class LiftingSession:
             log.warning("camera %r: invalid camera_info, %s; %s", name, exc,
                         "keeping the previous calibration" if state.camera else "camera unusable until fixed")
             return
-        if state.camera is None or state.camera != cam:
-            log.info("camera %r: calibration %s (%dx%d, %s)", name, "updated" if state.camera else "received",
-                     cam.image_size[0], cam.image_size[1], cam.distortion_model)
+        log.info("camera %r: calibration %s (%dx%d, %s)", name, "updated" if state.camera else "received",
+                 cam.image_size[0], cam.image_size[1], cam.distortion_model)
         self._install(state, cam)
 
     def set_extrinsics(self, name: str, R: np.ndarray, t: np.ndarray) -> None:
