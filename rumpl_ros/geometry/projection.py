@@ -13,6 +13,7 @@ import numpy as np
 from .camera import Camera
 
 __all__ = [
+    "UNDISTORT_TOL_PX",
     "distort_normalized",
     "normalized_to_pixels",
     "pixels_to_normalized",
@@ -20,6 +21,14 @@ __all__ = [
     "points_world_to_camera",
     "project_points_world",
 ]
+
+
+def _undistort_iter(src: np.ndarray, K: np.ndarray, D: np.ndarray, criteria: tuple) -> np.ndarray:
+    """OpenCV iterative undistortion to normalised coordinates (OpenCV 4: ``undistortPointsIter``; 5: ``criteria``)."""
+    legacy = getattr(cv2, "undistortPointsIter", None)
+    if legacy is not None:
+        return legacy(src, K, D, None, None, criteria)
+    return cv2.undistortPoints(src, K, D, criteria=criteria)
 
 
 def _check_last(name: str, arr: np.ndarray, n: int) -> np.ndarray:
@@ -90,11 +99,59 @@ def project_points_world(camera: Camera, points_world: np.ndarray) -> tuple[np.n
     return pixels, depth
 
 
+#: Undistortion is accepted when re-distorting reproduces the pixel within this many pixels.
+UNDISTORT_TOL_PX = 1e-3
+
+
+def _refine_undistorted(camera: Camera, xy: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Check ``distort(xy) == target`` and fix failures by damped Newton steps; NaN where no solution.
+
+    ``xy`` (M, 2): OpenCV's undistorted estimate; ``target`` (M, 2): distorted normalised coordinates.
+    """
+    tol = UNDISTORT_TOL_PX / float(max(camera.K[0, 0], camera.K[1, 1]))
+    with np.errstate(invalid="ignore", over="ignore"):
+        res = distort_normalized(camera, xy) - target
+        bad = ~(np.max(np.abs(res), axis=-1) < tol)
+    if not bad.any():
+        return xy
+    z = xy[bad]
+    t = target[bad]
+    z = np.where(np.isfinite(z), z, t)
+    eye = np.eye(2)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for _ in range(30):
+            f0 = distort_normalized(camera, z) - t
+            h = 1e-7 * np.maximum(1.0, np.abs(z))  # (M, 2) central-difference steps
+            cols = [
+                (
+                    distort_normalized(camera, z + h[:, k : k + 1] * eye[k])
+                    - distort_normalized(camera, z - h[:, k : k + 1] * eye[k])
+                )
+                / (2 * h[:, k : k + 1])
+                for k in range(2)
+            ]
+            a, c = cols[0][:, 0], cols[0][:, 1]
+            b, d = cols[1][:, 0], cols[1][:, 1]
+            det = a * d - b * c
+            step = np.stack([d * f0[:, 0] - b * f0[:, 1], a * f0[:, 1] - c * f0[:, 0]], axis=-1) / det[:, None]
+            norm = np.linalg.norm(step, axis=-1, keepdims=True)
+            limit = 0.25 * (1.0 + np.linalg.norm(z, axis=-1, keepdims=True))
+            z = z - step * np.minimum(1.0, limit / np.where(norm > 0, norm, 1.0))
+        ok = np.max(np.abs(distort_normalized(camera, z) - t), axis=-1) < tol
+    out = xy.copy()
+    out[bad] = np.where(ok[:, None], z, np.nan)
+    return out
+
+
 def pixels_to_normalized(camera: Camera, pixels: np.ndarray) -> np.ndarray:
     """Undistort (..., 2) raw pixels to (..., 2) normalised optical coordinates.
 
     Uses OpenCV's iterative undistortion for the camera's model
-    (``cv2.fisheye.undistortPoints`` for ``equidistant``). NaN pixels stay NaN.
+    (``cv2.fisheye.undistortPoints`` for ``equidistant``), then checks that
+    re-distorting gives the pixel back (within ``UNDISTORT_TOL_PX``) and polishes
+    points where it does not with Newton steps. Pixels the model cannot produce
+    (beyond the fold of a strong barrel distortion, or 90 degrees or more off
+    axis for ``equidistant``) come back NaN, as do NaN pixels.
     """
     px = _check_last("pixels", pixels, 2)
     lead = px.shape[:-1]
@@ -102,19 +159,21 @@ def pixels_to_normalized(camera: Camera, pixels: np.ndarray) -> np.ndarray:
     out = np.full_like(flat, np.nan)
     ok = np.all(np.isfinite(flat), axis=1)
     if ok.any():
-        src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
-        if camera.distortion_model == "equidistant":
-            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-            und = cv2.fisheye.undistortPoints(src, camera.K, camera.D, criteria=criteria)
-        elif not np.any(camera.D):
-            K = camera.K
-            y = (flat[ok, 1] - K[1, 2]) / K[1, 1]
-            x = (flat[ok, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-            und = np.stack([x, y], axis=-1)
+        K = camera.K
+        y = (flat[ok, 1] - K[1, 2]) / K[1, 1]
+        x = (flat[ok, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        target = np.stack([x, y], axis=-1)  # distorted normalised coordinates
+        if camera.distortion_model != "equidistant" and not np.any(camera.D):
+            out[ok] = target
         else:
+            src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
             criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-            und = cv2.undistortPointsIter(src, camera.K, camera.D, None, None, criteria)
-        out[ok] = np.asarray(und, dtype=np.float64).reshape(-1, 2)
+            if camera.distortion_model == "equidistant":
+                und = cv2.fisheye.undistortPoints(src, camera.K, camera.D, criteria=criteria)
+            else:
+                und = _undistort_iter(src, camera.K, camera.D, criteria)
+            und = np.asarray(und, dtype=np.float64).reshape(-1, 2)
+            out[ok] = _refine_undistorted(camera, und, target)
     return out.reshape(*lead, 2)
 
 

@@ -1,15 +1,48 @@
-"""Multi-view triangulation: confidence-weighted DLT (batched).
+"""Multi-view triangulation: confidence-weighted DLT and the robust baseline (batched).
 
 Inputs are undistorted normalised points (see ``projection.pixels_to_normalized``)
 and per-view ``[R | t]`` matrices, so intrinsics and distortion are already
 removed and every view's rows are on the same angular scale.
+
+``triangulate_robust`` is the project's triangulation baseline: views under a
+confidence threshold are ignored, outlier views are rejected by an exhaustive
+consensus over view pairs (MSAC cost on the reprojection error), and the point
+is refitted on the inlier views by confidence-weighted linear least squares.
+``triangulate_pixels`` wraps it for raw pixels and ``Camera`` objects. Defaults
+and how they were chosen: ``docs/geometry.md``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from functools import lru_cache
+from itertools import combinations
+from typing import NamedTuple
+
 import numpy as np
 
-__all__ = ["triangulate_dlt"]
+from .camera import Camera
+from .projection import pixels_to_normalized, project_points_world
+
+__all__ = [
+    "DEFAULT_CONF_THRESHOLD",
+    "DEFAULT_REPROJ_THRESHOLD_M",
+    "DEFAULT_WEIGHT_POWER",
+    "PixelTriangulation",
+    "RobustTriangulation",
+    "triangulate_dlt",
+    "triangulate_pixels",
+    "triangulate_robust",
+    "triangulate_robust_normalized",
+]
+
+#: Views whose keypoint confidence is below this are ignored (chosen on real OpenPose data, docs/geometry.md).
+DEFAULT_CONF_THRESHOLD = 0.2
+#: Default inlier gate: a view is an inlier when its reprojection offset, scaled to the point's depth,
+#: is below this many metres (about 50 px for a 1675 px focal length at 3.3 m; docs/geometry.md).
+DEFAULT_REPROJ_THRESHOLD_M = 0.1
+#: Exponent of the keypoint confidence in the view weights (docs/geometry.md).
+DEFAULT_WEIGHT_POWER = 1.0
 
 
 def triangulate_dlt(
@@ -74,3 +107,382 @@ def triangulate_dlt(
     valid &= np.all(np.isfinite(out), axis=1) & in_front
     out[~valid] = np.nan
     return out, valid
+
+
+class RobustTriangulation(NamedTuple):
+    """Result of :func:`triangulate_robust` for N points and V views.
+
+    Attributes:
+        points_world: (N, 3) metres; NaN where not valid.
+        valid: (N,) bool: at least ``min_views`` inlier views and a finite point
+            in front of them.
+        reprojection_error_px: (N,) mean reprojection error over the inlier views,
+            pixels (focal-scaled normalised error: exact for undistorted points); NaN
+            where not valid.
+        inliers: (N, V) bool, the views used for the final fit.
+        num_views: (N,) int, number of inlier views (0 where not valid).
+        view_error_px: (N, V) reprojection error of the final point in every usable
+            view (inlier or not), pixels; NaN for unusable views or invalid points.
+    """
+
+    points_world: np.ndarray
+    valid: np.ndarray
+    reprojection_error_px: np.ndarray
+    inliers: np.ndarray
+    num_views: np.ndarray
+    view_error_px: np.ndarray
+
+
+def _pixel_jacobians(pixel_scale: object, n: int, v: int) -> np.ndarray:
+    """(N, V, 2, 2) maps from normalised-plane offsets to pixel offsets (a broadcast view)."""
+    if isinstance(pixel_scale, Sequence) and pixel_scale and all(isinstance(c, Camera) for c in pixel_scale):
+        if len(pixel_scale) != v:
+            raise ValueError(f"pixel_scale: {len(pixel_scale)} cameras for {v} views")
+        K2 = np.stack([np.asarray(c.K[:2, :2], dtype=np.float64) for c in pixel_scale])
+        return np.broadcast_to(K2, (n, v, 2, 2))
+    f = np.asarray(pixel_scale, dtype=np.float64)
+    if f.ndim == 0:
+        f = np.full(v, float(f))
+    if f.shape not in ((v,), (n, v)):
+        raise ValueError(f"pixel_scale: expected cameras, a scalar, ({v},) or ({n}, {v}) focal lengths, got {f.shape}")
+    if not np.all(np.isfinite(f) & (f > 0)):
+        raise ValueError("pixel_scale: focal lengths must be finite and positive")
+    return np.broadcast_to(f[..., None, None] * np.eye(2), (n, v, 2, 2))
+
+
+# Flat indices of G[0,0], G[0,1], G[0,2], G[1,1], G[1,2], G[2,2], G[0,3], G[1,3], G[2,3].
+_GRAM_TERMS = np.array([0, 1, 2, 5, 6, 10, 3, 7, 11])
+
+
+def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares point from summed row Gram matrices ``G (..., 4, 4)`` (``X_h = [X, 1]``).
+
+    Minimises ``X_h^T G X_h``: solves ``G[:3, :3] X = -G[:3, 3]`` by Cramer's rule.
+    Returns ``X (..., 3)`` (NaN where degenerate) and the mask of well-conditioned systems.
+    """
+    flat = G.reshape(*G.shape[:-2], 16)[..., _GRAM_TERMS]
+    a, b, c, d, e, f, r0, r1, r2 = np.moveaxis(flat, -1, 0)  # r = G[:3, 3]; X = -M^-1 r
+    # Cofactors of the symmetric matrix [[a, b, c], [b, d, e], [c, e, f]].
+    A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
+    A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * A00 + b * A01 + c * A02
+    tr = a + d + f
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.isfinite(det) & (det > 1e-12 * tr * tr * tr)  # (nearly) parallel rays or too few views
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), np.nan)
+    X = np.stack(
+        [
+            (A00 * r0 + A01 * r1 + A02 * r2) * -inv,
+            (A01 * r0 + A11 * r1 + A12 * r2) * -inv,
+            (A02 * r0 + A12 * r1 + A22 * r2) * -inv,
+        ],
+        axis=-1,
+    )
+    return X, ok
+
+
+@lru_cache(maxsize=16)
+def _hypotheses(v: int) -> tuple[np.ndarray, np.ndarray]:
+    """View pairs (Hp, 2) and the selection matrix (Hp + 1, V) of pair and all-view hypotheses."""
+    pairs = np.array(list(combinations(range(v), 2)), dtype=np.intp).reshape(-1, 2)
+    S = np.zeros((len(pairs) + 1, v))
+    S[np.arange(len(pairs)), pairs[:, 0]] = 1.0
+    S[np.arange(len(pairs)), pairs[:, 1]] = 1.0
+    S[len(pairs)] = 1.0
+    pairs.setflags(write=False)
+    S.setflags(write=False)
+    return pairs, S
+
+
+def _reproject(P: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Points ``X (N, H, 3)`` into views ``P (V, 3, 4) or (N, V, 3, 4)`` -> camera coords (N, H, V, 3)."""
+    if P.ndim == 3:
+        return np.einsum("vij,nhj->nhvi", P[..., :3], X) + P[:, :, 3]
+    return np.einsum("nvij,nhj->nhvi", P[..., :3], X) + P[:, None, :, :, 3]
+
+
+def _errors_px(cam: np.ndarray, x: np.ndarray, J: np.ndarray, usable: np.ndarray, metric: bool = False) -> np.ndarray:
+    """Reprojection errors (N, H, V): pixels, or with ``metric`` the normalised offset times
+    the depth (metres, the offset at the point's distance); inf behind a camera, NaN for unusable views."""
+    depth = cam[..., 2]
+    front = depth > 1e-9
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = cam[..., :2] / np.where(front, depth, 1.0)[..., None] - x[:, None]  # (N, H, V, 2) normalised
+    if metric:
+        err = np.sqrt(np.sum(d * d, axis=-1)) * depth
+    else:
+        du = J[:, None, :, 0, 0] * d[..., 0] + J[:, None, :, 0, 1] * d[..., 1]
+        dv = J[:, None, :, 1, 0] * d[..., 0] + J[:, None, :, 1, 1] * d[..., 1]
+        err = np.sqrt(du * du + dv * dv)
+    err = np.where(front & np.isfinite(err), err, np.inf)
+    return np.where(usable[:, None, :], err, np.nan)
+
+
+def triangulate_robust(
+    points_norm: np.ndarray,
+    projections: np.ndarray,
+    weights: np.ndarray,
+    pixel_scale: Sequence[Camera] | np.ndarray | float,
+    *,
+    conf_threshold: float = DEFAULT_CONF_THRESHOLD,
+    reproj_threshold_px: float | np.ndarray | None = None,
+    reproj_threshold_m: float | np.ndarray | None = None,
+    min_views: int = 2,
+    weight_power: float = DEFAULT_WEIGHT_POWER,
+    error_model: str = "relative",
+) -> RobustTriangulation:
+    """Robust confidence-weighted triangulation with outlier-view rejection, batched over points.
+
+    Steps, vectorised over the N points (loops only over the V(V-1)/2 view pairs):
+
+    1. A view is *usable* when its point is finite and its weight is at least
+       ``conf_threshold`` (and > 0).
+    2. Hypotheses: the two-view linear triangulation of every usable view pair,
+       plus the weighted linear triangulation from all usable views.
+    3. Each hypothesis is scored over the usable views with the MSAC cost
+       ``sum_v min(e_v, T_v)^2`` (a point behind a camera costs ``T_v^2``). By
+       default ``e_v`` is the reprojection offset on the normalised image plane
+       times the point's depth, in metres (the 2D error seen at the point's
+       distance: independent of resolution and distance, like detector errors
+       relative to the person's size), and ``T_v = reproj_threshold_m``; with
+       ``reproj_threshold_px`` it is the pixel reprojection error instead.
+       The cheapest hypothesis wins; its views with ``e_v < T_v`` are the inliers
+       (its own views when fewer than ``min_views`` pass).
+    4. Refit on the inliers by weighted linear least squares (view weight
+       ``w_v ** weight_power``), re-select the inliers among all usable views
+       with the refitted point, and refit once more.
+
+    ``error_model`` sets the refit's residual. ``"relative"`` (default): 2D
+    errors scale with the person's size in the image (detector keypoints), so
+    every view's residual is its angular error times the point's depth (the
+    algebraic DLT residual on unit rows, roughly the ray's distance from the
+    point in metres). ``"pixel"``: constant pixel noise; the residual is the
+    pixel reprojection error (rows reweighted by ``f_v / depth_v``, two iterations).
+
+    With two usable views the result is the two-view fit (nothing to reject);
+    with one or none it is invalid.
+
+    Args:
+        points_norm: (N, V, 2) undistorted normalised coordinates (NaN = missing).
+        projections: (V, 3, 4) or (N, V, 3, 4) world-to-normalised ``[R | t]``.
+        weights: (N, V) keypoint confidences in [0, 1] (0 or NaN = missing).
+        pixel_scale: how normalised offsets become pixels: a sequence of V
+            ``Camera`` (uses ``K[:2, :2]``, exact for undistorted points), or focal
+            lengths in pixels, scalar, (V,) or (N, V).
+        conf_threshold: minimum confidence of a usable view.
+        reproj_threshold_px: pixel inlier threshold, a scalar or an array
+            broadcastable to (N, V); when given, gates on pixel errors.
+        reproj_threshold_m: depth-scaled inlier threshold, metres, a scalar or an
+            array broadcastable to (N, V); default ``DEFAULT_REPROJ_THRESHOLD_M``.
+        min_views: points with fewer inlier views are invalid (at least 2).
+        weight_power: exponent of the confidence in the fit weights (0: unweighted).
+        error_model: ``"relative"`` or ``"pixel"`` (see above).
+
+    Returns:
+        :class:`RobustTriangulation`.
+    """
+    x = np.asarray(points_norm, dtype=np.float64)
+    if x.ndim != 3 or x.shape[-1] != 2:
+        raise ValueError(f"points_norm: expected (N, V, 2), got {x.shape}")
+    n, v = x.shape[:2]
+    P = np.asarray(projections, dtype=np.float64)
+    if P.shape != (v, 3, 4) and P.shape != (n, v, 3, 4):
+        raise ValueError(f"projections: expected ({v}, 3, 4) or ({n}, {v}, 3, 4), got {P.shape}")
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (n, v):
+        raise ValueError(f"weights: expected ({n}, {v}), got {w.shape}")
+    if min_views < 2:
+        raise ValueError(f"min_views must be at least 2, got {min_views}")
+    if error_model not in ("relative", "pixel"):
+        raise ValueError(f"error_model: expected 'relative' or 'pixel', got {error_model!r}")
+    if reproj_threshold_px is not None and reproj_threshold_m is not None:
+        raise ValueError("give reproj_threshold_px or reproj_threshold_m, not both")
+    metric = reproj_threshold_px is None
+    gate_name = "reproj_threshold_m" if metric else "reproj_threshold_px"
+    gate = (
+        reproj_threshold_px
+        if not metric
+        else DEFAULT_REPROJ_THRESHOLD_M
+        if reproj_threshold_m is None
+        else reproj_threshold_m
+    )
+    try:
+        thr = np.broadcast_to(np.asarray(gate, dtype=np.float64), (n, v))
+    except ValueError:
+        shape = np.shape(gate)
+        raise ValueError(f"{gate_name}: expected a scalar or shape broadcastable to ({n}, {v}), got {shape}") from None
+    if not np.all(thr > 0):
+        raise ValueError(f"{gate_name} must be positive")
+    J = _pixel_jacobians(pixel_scale, n, v)
+    idx = np.arange(n)
+
+    usable = np.all(np.isfinite(x), axis=-1) & np.isfinite(w) & (w > 0) & (w >= conf_threshold)
+    xs = np.where(usable[..., None], x, 0.0)
+    # Per-view DLT rows (N, V, 2, 4), residual = depth * normalised reprojection offset, and their
+    # Gram matrices (N, V, 4, 4): a fit weights view v by a scalar c_v and minimises X_h^T (sum c_v G_v) X_h.
+    P2 = P[..., 2, :]
+    rows = np.stack([xs[..., 0:1] * P2 - P[..., 0, :], xs[..., 1:2] * P2 - P[..., 1, :]], axis=-2)
+    G = np.einsum("nvri,nvrj->nvij", rows, rows)
+    wp = np.where(usable, w, 0.0) ** weight_power if weight_power else usable.astype(np.float64)
+    wp = np.where(usable, wp, 0.0)
+    # Unit-row (angular error x depth) weights: |x r3 - r1|^2 = 1 + x^2 for an orthonormal R.
+    unit = np.where(usable, 1.0 / (1.0 + np.sum(xs * xs, axis=-1)), 0.0)  # (N, V)
+    c_rel = wp * wp * unit
+
+    # Hypotheses: every view pair (unweighted), then all usable views (weighted); S: (H, V) selection.
+    pairs, S = _hypotheses(v)
+    n_pairs = len(pairs)
+    c_hyp = S[None] * unit[:, None, :]  # (N, H, V)
+    c_hyp[:, n_pairs] = c_rel
+    X_h, ok_h = _solve_gram(np.einsum("nhv,nvij->nhij", c_hyp, G))  # (N, H, 3)
+    ok_h[:, :n_pairs] &= usable[:, pairs[:, 0]] & usable[:, pairs[:, 1]]
+    ok_h[:, n_pairs] &= usable.sum(axis=1) >= 3
+    X_h = np.where(ok_h[..., None], X_h, 0.0)
+    err = _errors_px(_reproject(P, X_h), x, J, usable, metric)  # (N, H, V)
+    trunc = np.minimum(np.where(np.isnan(err), np.inf, err), thr[:, None, :])
+    cost = np.where(usable[:, None], trunc * trunc, 0.0).sum(axis=-1)
+    cost = np.where(ok_h, cost, np.inf)
+    best = np.argmin(cost, axis=1)
+    has_hyp = np.isfinite(cost[idx, best])
+    inliers = usable & (err[idx, best] < thr)  # NaN compares False
+    # Too few inliers: keep the winning hypothesis' own views (a pair, or all usable views).
+    own = (S[best] > 0) & usable
+    few = inliers.sum(axis=1) < min_views
+    inliers = np.where(few[:, None], own, inliers) & has_hyp[:, None]
+    X = X_h[idx, best]
+
+    if error_model == "relative":
+        X = _solve_gram(np.einsum("nv,nvij->nij", np.where(inliers, c_rel, 0.0), G))[0]
+    else:
+        X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X)
+    # Re-select inliers with the refitted point, then refit once more.
+    err1 = _errors_px(_reproject(P, np.where(np.isfinite(X), X, 0.0)[:, None]), x, J, usable, metric)[:, 0]
+    again = usable & (err1 < thr)
+    again = np.where((again.sum(axis=1) >= min_views)[:, None], again, inliers) & has_hyp[:, None]
+    if not np.array_equal(again, inliers):
+        inliers = again
+        if error_model == "relative":
+            X = _solve_gram(np.einsum("nv,nvij->nij", np.where(inliers, c_rel, 0.0), G))[0]
+        else:
+            X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X)
+
+    finite = np.all(np.isfinite(X), axis=1)
+    cam = _reproject(P, np.where(finite[:, None], X, 0.0)[:, None])  # (N, 1, V, 3)
+    in_front = np.all(~inliers | (cam[:, 0, :, 2] > 0), axis=1)
+    num = inliers.sum(axis=1)
+    valid = has_hyp & (num >= min_views) & finite & in_front
+    view_err = _errors_px(cam, x, J, usable)[:, 0]
+    view_err = np.where(valid[:, None], view_err, np.nan)
+    mean_err = np.where(inliers & valid[:, None], view_err, 0.0).sum(axis=1) / np.maximum(num, 1)
+    return RobustTriangulation(
+        points_world=np.where(valid[:, None], X, np.nan),
+        valid=valid,
+        reprojection_error_px=np.where(valid, mean_err, np.nan),
+        inliers=inliers & valid[:, None],
+        num_views=np.where(valid, num, 0),
+        view_error_px=view_err,
+    )
+
+
+def _pixel_scale_sq(J: np.ndarray) -> np.ndarray:
+    """(N, V) squared pixel scale ``|det K[:2, :2]|``."""
+    return np.abs(J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0])
+
+
+def _refit_pixel(G: np.ndarray, cw: np.ndarray, P: np.ndarray, inliers: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Pixel-residual refit of ``X (N, 3)``: view rows scale by ``w_v f_v / depth_v`` (Gram by its square)."""
+    for _ in range(2):
+        depth = _reproject(P, np.where(np.isfinite(X), X, 0.0)[:, None])[:, 0, :, 2]  # (N, V)
+        good = inliers & (depth > 1e-9)
+        c = np.where(good, cw / np.where(good, depth * depth, 1.0), 0.0)
+        X = _solve_gram(np.einsum("nv,nvij->nij", c, G))[0]
+    return X
+
+
+#: Name used by ``rumpl_ros.model.features`` (same function).
+triangulate_robust_normalized = triangulate_robust
+
+
+class PixelTriangulation(NamedTuple):
+    """Result of :func:`triangulate_pixels` for P persons, V views and J joints.
+
+    Attributes:
+        points_world: (P, J, 3) metres; NaN where not valid.
+        valid: (P, J) bool.
+        reprojection_error_px: (P, J) mean raw-pixel reprojection error over the
+            inlier views (projected through each camera's distortion model, unless
+            ``exact_errors=False``).
+        inliers: (P, J, V) bool, views used.
+        num_views: (P, J) int, number of inlier views.
+        view_error_px: (P, J, V) raw-pixel reprojection error in every usable view (NaN elsewhere).
+    """
+
+    points_world: np.ndarray
+    valid: np.ndarray
+    reprojection_error_px: np.ndarray
+    inliers: np.ndarray
+    num_views: np.ndarray
+    view_error_px: np.ndarray
+
+
+def triangulate_pixels(
+    cameras: Sequence[Camera],
+    pixels: np.ndarray,
+    confidence: np.ndarray,
+    *,
+    exact_errors: bool = True,
+    **robust_options: float | str | np.ndarray,
+) -> PixelTriangulation:
+    """Undistort raw keypoints and triangulate each person's joints with :func:`triangulate_robust`.
+
+    Args:
+        cameras: the V cameras, in the view order of ``pixels``.
+        pixels: (P, V, J, 2) raw pixel coordinates (NaN = missing).
+        confidence: (P, V, J) keypoint confidences (0 = missing).
+        exact_errors: report errors by projecting through each camera's
+            distortion model (else the focal-scaled undistorted errors, faster).
+        **robust_options: keyword options of :func:`triangulate_robust`
+            (``conf_threshold``, ``reproj_threshold_m`` or ``reproj_threshold_px``,
+            ``min_views``, ``weight_power``, ``error_model``); a per-view threshold
+            array must have shape (P * J, V) (persons major, then joints).
+
+    Returns:
+        :class:`PixelTriangulation`.
+    """
+    px = np.asarray(pixels, dtype=np.float64)
+    if px.ndim != 4 or px.shape[-1] != 2:
+        raise ValueError(f"pixels: expected (P, V, J, 2), got {px.shape}")
+    p, v, j, _ = px.shape
+    if len(cameras) != v:
+        raise ValueError(f"pixels has {v} views but {len(cameras)} cameras were given")
+    conf = np.asarray(confidence, dtype=np.float64)
+    if conf.shape != (p, v, j):
+        raise ValueError(f"confidence: expected ({p}, {v}, {j}), got {conf.shape}")
+    norm = np.stack([pixels_to_normalized(cam, px[:, i]) for i, cam in enumerate(cameras)], axis=1)
+    proj = np.stack([cam.projection_matrix for cam in cameras])
+    flat_norm = norm.transpose(0, 2, 1, 3).reshape(p * j, v, 2)
+    flat_conf = conf.transpose(0, 2, 1).reshape(p * j, v)
+    res = triangulate_robust(flat_norm, proj, flat_conf, list(cameras), **robust_options)
+    pts = res.points_world.reshape(p, j, 3)
+    inl = res.inliers.reshape(p, j, v)
+    num = res.num_views.reshape(p, j)
+    valid = res.valid.reshape(p, j)
+    view_err = res.view_error_px.reshape(p, j, v)
+    if exact_errors:
+        usable = np.isfinite(view_err)
+        view_err = np.full((p, j, v), np.nan)
+        for i, cam in enumerate(cameras):
+            proj_px, _ = project_points_world(cam, pts)
+            view_err[..., i] = np.where(usable[..., i], np.linalg.norm(proj_px - px[:, i], axis=-1), np.nan)
+        mean_err = np.where(inl, view_err, 0.0).sum(axis=-1) / np.maximum(num, 1)
+        err = np.where(valid, mean_err, np.nan)
+    else:
+        err = res.reprojection_error_px.reshape(p, j)
+    return PixelTriangulation(
+        points_world=pts,
+        valid=valid,
+        reprojection_error_px=err,
+        inliers=inl,
+        num_views=num,
+        view_error_px=view_err,
+    )
