@@ -285,7 +285,7 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = True, progres
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
-        running.append(float(loss))
+        running.append(float(loss.detach()))
         step += 1
         bar.update(1)
         bar.set_postfix(loss_mm=f"{np.mean(running[-50:]) * 1:.1f}")
