@@ -29,6 +29,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rumpl_ros.geometry.triangulation import triangulate_robust
+
 __all__ = ["POSITION_SCALE_M", "LifterInputs", "build_inputs", "default_triangulator"]
 
 #: Positions (metres) are divided by this before entering the network.
@@ -67,14 +69,9 @@ class LifterInputs(NamedTuple):
 def default_triangulator(
     points_norm: np.ndarray, projections: np.ndarray, weights: np.ndarray, focal_px: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The project's robust triangulation baseline (geometry core), flattened over points."""
-    from rumpl_ros.geometry import triangulation  # deferred: avoid import cycles
-
-    robust = getattr(triangulation, "triangulate_robust_normalized", None)
-    if robust is not None:
-        res = robust(points_norm, projections, weights, focal_px)
-        return res.points_world, res.valid
-    return triangulation.triangulate_dlt(points_norm, projections, weights)
+    """The project's robust triangulation baseline (geometry core) with its default settings."""
+    res = triangulate_robust(points_norm, projections, weights, focal_px)
+    return res.points_world, res.valid
 
 
 def _single_view_centre(dirs: np.ndarray, origins: np.ndarray, mask: np.ndarray) -> np.ndarray:
