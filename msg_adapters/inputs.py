@@ -284,7 +284,8 @@ def hri_skeleton2d_to_detections2d(
         where = f"{path}.skeleton[{k}]"
         raw[k] = [as_float(get(point, axis, where), f"{where}.{axis}") for axis in ("x", "y", "c")]
     coco = raw[COCO18_TO_COCO17]
-    pixels = np.stack([coco[:, 0] * width, coco[:, 1] * height], axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):  # inf / NaN pixels become missing keypoints
+        pixels = np.stack([coco[:, 0] * width, coco[:, 1] * height], axis=-1)
     return _finish(
         stamp_ns,
         frame_id,

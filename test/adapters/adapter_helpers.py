@@ -38,8 +38,9 @@ def hri_skeleton(points: list[tuple[float, float, float]], **kw: Any) -> Msg:
 def cloud(rows: list[tuple[float, float, float, float, int, int]], frame_id: str = "cam0_optical") -> Msg:
     """A skeleton-layout PointCloud2 stand-in from ``(x, y, z, confidence, person, joint)`` rows."""
     points = np.zeros(len(rows), dtype=POINT_DTYPE)
-    for i, row in enumerate(rows):
-        points[i] = row
+    with np.errstate(over="ignore"):  # fuzzed rows may overflow float32: that is the point
+        for i, row in enumerate(rows):
+            points[i] = row
     return Msg(
         header=header(frame_id=frame_id),
         height=1,
