@@ -99,6 +99,9 @@ def project_points_world(camera: Camera, points_world: np.ndarray) -> tuple[np.n
     return pixels, depth
 
 
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+
 #: Undistortion is accepted when re-distorting reproduces the pixel within this many pixels.
 UNDISTORT_TOL_PX = 1e-3
 
@@ -166,12 +169,13 @@ def pixels_to_normalized(camera: Camera, pixels: np.ndarray) -> np.ndarray:
         if camera.distortion_model != "equidistant" and not np.any(camera.D):
             out[ok] = target
         else:
-            src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
+            # OpenCV ignores the skew K[0, 1]: hand it distorted normalised points and an identity K.
+            src = np.ascontiguousarray(target.reshape(-1, 1, 2))
             criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
             if camera.distortion_model == "equidistant":
-                und = cv2.fisheye.undistortPoints(src, camera.K, camera.D, criteria=criteria)
+                und = cv2.fisheye.undistortPoints(src, _EYE3, camera.D, criteria=criteria)
             else:
-                und = _undistort_iter(src, camera.K, camera.D, criteria)
+                und = _undistort_iter(src, _EYE3, camera.D, criteria)
             und = np.asarray(und, dtype=np.float64).reshape(-1, 2)
             out[ok] = _refine_undistorted(camera, und, target)
     return out.reshape(*lead, 2)
