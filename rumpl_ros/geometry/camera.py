@@ -5,8 +5,9 @@ the *world frame* is REP-103 (z up), metres. A world point ``X`` maps to the opt
 frame as ``x_cam = R @ X + t`` (``R``, ``t``: world-to-camera), so the camera centre
 in the world is ``C = -R.T @ t``.
 
-Pixels are in the raw (distorted) image, origin at the top-left pixel corner
-convention of OpenCV/ROS (``u`` right, ``v`` down).
+Pixels are in the raw (distorted) image, OpenCV/ROS convention: ``u`` right,
+``v`` down, integer coordinates at pixel centres, ``(0, 0)`` the centre of the
+top-left pixel. See ``docs/geometry.md``.
 """
 
 from __future__ import annotations

@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 #: Views whose keypoint confidence is below this are ignored (chosen on real OpenPose data, docs/geometry.md).
-DEFAULT_CONF_THRESHOLD = 0.2
+DEFAULT_CONF_THRESHOLD = 0.3
 #: Default inlier gate: a view is an inlier when its reprojection offset, scaled to the point's depth,
 #: is below this many metres (about 50 px for a 1675 px focal length at 3.3 m; docs/geometry.md).
 DEFAULT_REPROJ_THRESHOLD_M = 0.1

@@ -18,7 +18,7 @@ from rumpl_ros.datasets import (
     trc_to_coco17,
 )
 from rumpl_ros.geometry import load_calibration_toml, pixels_to_normalized, project_points_world
-from rumpl_ros.geometry.triangulation import triangulate_dlt, triangulate_pixels
+from rumpl_ros.geometry.triangulation import DEFAULT_CONF_THRESHOLD, triangulate_dlt, triangulate_pixels
 
 TRIAL = Path("S00_P00_SingleParticipant") / "S00_P00_T01_BalancingTrial"
 
@@ -149,7 +149,7 @@ def test_real_data_robust_at_least_as_good_as_plain_dlt(demo: dict) -> None:
     # Plain DLT over the views that pass the same confidence threshold.
     norm = np.stack([pixels_to_normalized(c, px[:, i]) for i, c in enumerate(cams)], axis=1)
     flat = norm.transpose(0, 2, 1, 3).reshape(-1, v, 2)
-    used = conf.transpose(0, 2, 1).reshape(-1, v) >= 0.2
+    used = conf.transpose(0, 2, 1).reshape(-1, v) >= DEFAULT_CONF_THRESHOLD
     plain, _ = triangulate_dlt(flat, np.stack([c.projection_matrix for c in cams]), used.astype(float))
     plain = plain.reshape(f, j, 3)
     err = np.stack(
