@@ -10,8 +10,9 @@ from .factory import MessageFactory, new_header
 __all__ = ["reports_to_diagnostic_array"]
 
 
-def reports_to_diagnostic_array(reports: Sequence[Any], factory: MessageFactory, *, stamp_ns: int,
-                                hardware_id: str = "rumpl_ros") -> Any:
+def reports_to_diagnostic_array(
+    reports: Sequence[Any], factory: MessageFactory, *, stamp_ns: int, hardware_id: str = "rumpl_ros"
+) -> Any:
     """``rumpl_ros.pipeline.diagnostics.StatusReport`` list -> ``DiagnosticArray`` (levels OK=0, WARN=1, ERROR=2)."""
     statuses = [
         factory.new(
@@ -24,5 +25,4 @@ def reports_to_diagnostic_array(reports: Sequence[Any], factory: MessageFactory,
         )
         for r in reports
     ]
-    return factory.new("diagnostic_msgs/msg/DiagnosticArray", header=new_header(factory, stamp_ns, ""),
-                       status=statuses)
+    return factory.new("diagnostic_msgs/msg/DiagnosticArray", header=new_header(factory, stamp_ns, ""), status=statuses)
