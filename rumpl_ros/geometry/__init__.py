@@ -21,15 +21,29 @@ from .projection import (
     points_world_to_camera,
     project_points_world,
 )
-from .triangulation import triangulate_dlt
+from .triangulation import (
+    DEFAULT_CONF_THRESHOLD,
+    DEFAULT_REPROJ_THRESHOLD_M,
+    DEFAULT_WEIGHT_POWER,
+    PixelTriangulation,
+    RobustTriangulation,
+    triangulate_dlt,
+    triangulate_pixels,
+    triangulate_robust,
+)
 
 __all__ = [
+    "DEFAULT_CONF_THRESHOLD",
+    "DEFAULT_REPROJ_THRESHOLD_M",
+    "DEFAULT_WEIGHT_POWER",
     "DISTORTION_LENGTHS",
     "CalibrationError",
     "Camera",
     "CameraError",
     "DistortionModel",
     "GeometryError",
+    "PixelTriangulation",
+    "RobustTriangulation",
     "camera_from_camera_info",
     "distort_normalized",
     "load_calibration_toml",
@@ -47,4 +61,6 @@ __all__ = [
     "rotation_to_quaternion_xyzw",
     "save_cameras_yaml",
     "triangulate_dlt",
+    "triangulate_pixels",
+    "triangulate_robust",
 ]
