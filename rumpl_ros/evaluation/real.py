@@ -1,0 +1,93 @@
+"""Evaluation on the real Pose2Sim demo recording (4 cameras, OpenPose BODY_25B).
+
+There is no independent ground truth there, so the reference is the robust
+triangulation from all four cameras; each 2-camera subset's lift and its
+2-camera triangulation are scored against it (on joints the reference has).
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rumpl_ros import datasets
+from rumpl_ros.geometry import project_points_world
+from rumpl_ros.geometry.calibration import load_calibration_toml
+from rumpl_ros.geometry.triangulation import triangulate_pixels
+from rumpl_ros.model.runtime import Lifter, PersonViews
+from rumpl_ros.skeleton import BODY25B_TO_COCO17, KPSTAR_INDICES
+
+from .metrics import mpjpe_mm
+
+__all__ = ["TRIAL", "evaluate_pose2sim", "format_real_table", "load_pose2sim_trial"]
+
+#: The single-participant trial used for real-data evaluation.
+TRIAL = Path("S00_P00_SingleParticipant") / "S00_P00_T01_BalancingTrial"
+
+
+def load_pose2sim_trial(root: Path | None = None) -> tuple[list, np.ndarray, np.ndarray]:
+    """Cameras, COCO-17 pixels (F, V, 17, 2) and confidences (F, V, 17) of the main subject.
+
+    The subject is picked per camera and frame as the person nearest to the TRC
+    reprojection (``datasets.pose2sim_select_person``).
+    """
+    demo = root or datasets.pose2sim_demo_dir()
+    if demo is None:
+        raise datasets.DatasetError("Pose2Sim demo data not found (set RUMPL_SHARED_DATA)")
+    cams = load_calibration_toml(demo / "S00_Calibration" / "Calib_qualisys.toml")
+    trial = demo / TRIAL
+    dets = datasets.load_pose2sim_openpose(trial / "pose")
+    trc = datasets.load_trc(next((trial / "pose-3d").glob("*_0-100.trc")))
+    ref3d = datasets.trc_to_coco17(trc)
+    ref3d = ref3d[0] if isinstance(ref3d, tuple) else ref3d
+    names = sorted(dets)
+    cam_list = list(cams.values())
+    if len(cam_list) != len(names):
+        raise datasets.DatasetError(f"{len(cam_list)} cameras in the calibration but {len(names)} pose folders")
+    frames = min(len(dets[n]) for n in names)
+    px, cf = [], []
+    for cam, n in zip(cam_list, names, strict=True):
+        reference = project_points_world(cam, np.nan_to_num(ref3d[:frames]))[0]
+        chosen = datasets.pose2sim_select_person(dets[n][:frames], reference[:, :17])
+        kp = chosen[:, np.asarray(BODY25B_TO_COCO17)]
+        px.append(kp[..., :2])
+        cf.append(np.nan_to_num(kp[..., 2]))
+    return cam_list, np.stack(px, axis=1), np.stack(cf, axis=1)
+
+
+def evaluate_pose2sim(lifter: Lifter, root: Path | None = None) -> dict[str, Any]:
+    """Mean over camera pairs of the 2-camera lift / triangulation error against the 4-camera reference (mm)."""
+    cams, px, cf = load_pose2sim_trial(root)
+    f, v = px.shape[:2]
+    ref = triangulate_pixels(cams, px, cf)
+    ref_pts = np.where(ref.valid[..., None], ref.points_world, np.nan)
+    pairs = {}
+    for a, b in combinations(range(v), 2):
+        sub = [cams[a], cams[b]]
+        tri = triangulate_pixels(sub, px[:, [a, b]], cf[:, [a, b]])
+        tri_pts = np.where(tri.valid[..., None], tri.points_world, np.nan)
+        res = lifter.lift([PersonViews(sub, px[i, [a, b]], cf[i, [a, b]]) for i in range(f)])
+        both = tri.valid & ref.valid & res.valid
+        pairs[f"{cams[a].name}+{cams[b].name}"] = {
+            "lifter_mpjpe_mm": mpjpe_mm(res.joints_world_m, ref_pts, both),
+            "lifter_kpstar_mm": mpjpe_mm(res.joints_world_m, ref_pts, both, KPSTAR_INDICES),
+            "triangulation_mpjpe_mm": mpjpe_mm(tri_pts, ref_pts, both),
+            "triangulation_kpstar_mm": mpjpe_mm(tri_pts, ref_pts, both, KPSTAR_INDICES),
+            "lifter_all_valid_mpjpe_mm": mpjpe_mm(res.joints_world_m, ref_pts, ref.valid & res.valid),
+            "triangulation_coverage": float(tri.valid[ref.valid].mean() * 100),
+        }
+    keys = next(iter(pairs.values())).keys()
+    mean = {k: float(np.mean([p[k] for p in pairs.values()])) for k in keys}
+    return {"frames": int(f), "pairs": pairs, "mean": mean}
+
+
+def format_real_table(result: dict[str, Any]) -> str:
+    rows = ["| cameras | lifter MPJPE | triangulation MPJPE | lifter KP* | triangulation KP* |",
+            "|---|---|---|---|---|"]
+    for name, p in [*result["pairs"].items(), ("mean", result["mean"])]:
+        rows.append(f"| {name} | {p['lifter_mpjpe_mm']:.1f} | {p['triangulation_mpjpe_mm']:.1f} | "
+                    f"{p['lifter_kpstar_mm']:.1f} | {p['triangulation_kpstar_mm']:.1f} |")
+    return "\n".join(rows)
