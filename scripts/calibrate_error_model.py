@@ -1,0 +1,483 @@
+#!/usr/bin/env python3
+"""Calibrate the synthetic 2D error model (``rumpl_ros.synth.noise``) on real OpenPose detections.
+
+Data: the Pose2Sim demo (``shared/data/pose2sim_demo``), single-participant
+balancing trial, 4 calibrated cameras, 100 frames of OpenPose BODY_25B
+detections (the first 17 keypoints are COCO-17).
+
+Procedure (the numbers go to ``docs/synthetic-data.md``):
+
+1. Pick the subject in every image (the detection nearest to the reprojected
+   TRC reference), undistort the keypoints.
+2. Reference 3D: confidence-weighted DLT of the 4 views with rejection of the
+   worst view while its residual exceeds 5% of the person height (>= 3 views).
+3. *Measurement*: residuals of every detection against the reprojection of the
+   confidence-weighted 4-view DLT of the detections (no rejection), divided by
+   the person height in that image; confidence statistics alongside.
+4. The same measurement on the error model: the model corrupts the exact
+   projections of the reference 3D into the same 4 cameras (many repeats), and
+   the corrupted keypoints go through the identical measurement. Because the
+   triangulation absorbs part of every error, the model is fitted so that the
+   *measured* statistics agree, not the raw model spread.
+
+Usage::
+
+    .venv/bin/python scripts/calibrate_error_model.py [--fit] [--repeats 20]
+
+Without ``--fit`` it evaluates the defaults of ``ErrorModelConfig``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.optimize import minimize
+from scipy.stats import spearmanr
+
+from rumpl_ros.geometry import Camera, load_calibration_toml, triangulate_dlt
+from rumpl_ros.skeleton import COCO17_FLIP
+from rumpl_ros.synth.noise import (
+    ErrorModelConfig,
+    corrupt_keypoints,
+    face_visibility_cos,
+    person_height_m,
+    person_height_px,
+    self_occlusion,
+)
+from rumpl_ros.synth.scene import Rig, project_batch
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIAL = "S00_P00_SingleParticipant/S00_P00_T01_BalancingTrial"
+TRC_MARKERS = (
+    *("RHip", "RKnee", "RAnkle", "RBigToe", "RSmallToe", "RHeel"),
+    *("LHip", "LKnee", "LAnkle", "LBigToe", "LSmallToe", "LHeel"),
+    *("Neck", "Head", "Nose", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist"),
+)
+#: COCO-17 joint -> TRC marker name (no eyes or ears in the TRC).
+COCO_TO_TRC = {
+    0: "Nose",
+    5: "LShoulder",
+    6: "RShoulder",
+    7: "LElbow",
+    8: "RElbow",
+    9: "LWrist",
+    10: "RWrist",
+    11: "LHip",
+    12: "RHip",
+    13: "LKnee",
+    14: "RKnee",
+    15: "LAnkle",
+    16: "RAnkle",
+}
+BODY = np.arange(5, 17)
+GROUPS = {
+    "shoulders": [5, 6],
+    "elbows": [7, 8],
+    "wrists": [9, 10],
+    "hips": [11, 12],
+    "knees": [13, 14],
+    "ankles": [15, 16],
+}
+FACE = np.arange(5)
+
+
+def demo_dir() -> Path:
+    for base in (ROOT / "shared" / "data", ROOT.parent / "shared" / "data", Path("/work/shared/data")):
+        if (base / "pose2sim_demo").is_dir():
+            return base / "pose2sim_demo" / "S00_Demo_Session"
+    raise SystemExit("pose2sim demo data not found (shared/data/pose2sim_demo)")
+
+
+def load_trc_world(path: Path) -> np.ndarray:
+    """(F, 17, 3) COCO joints from the TRC (NaN for eyes/ears), world z-up metres."""
+    data = np.loadtxt(path, skiprows=5)
+    xyz = data[:, 2:].reshape(len(data), len(TRC_MARKERS), 3)
+    world = np.stack([xyz[..., 2], xyz[..., 0], xyz[..., 1]], axis=-1)  # X_w = Z_trc, Y_w = X_trc, Z_w = Y_trc
+    out = np.full((len(data), 17, 3), np.nan)
+    for j, name in COCO_TO_TRC.items():
+        out[:, j] = world[:, TRC_MARKERS.index(name)]
+    return out
+
+
+def project(cam: Camera, pts: np.ndarray) -> np.ndarray:
+    """Pinhole + distortion projection with OpenCV (NaN in, NaN out)."""
+    flat = pts.reshape(-1, 3)
+    out = np.full((len(flat), 2), np.nan)
+    ok = np.all(np.isfinite(flat), axis=1)
+    if ok.any():
+        rvec = cv2.Rodrigues(np.ascontiguousarray(cam.R))[0]
+        px = cv2.projectPoints(np.ascontiguousarray(flat[ok]), rvec, cam.t, cam.K, cam.D)[0]
+        out[ok] = px.reshape(-1, 2)
+    return out.reshape(*pts.shape[:-1], 2)
+
+
+def undistort(cam: Camera, px: np.ndarray) -> np.ndarray:
+    """Raw pixels -> undistorted normalised coordinates (NaN stays NaN)."""
+    flat = px.reshape(-1, 2)
+    out = np.full_like(flat, np.nan)
+    ok = np.all(np.isfinite(flat), axis=1)
+    if ok.any():
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+        src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
+        out[ok] = cv2.undistortPoints(src, cam.K, cam.D, criteria=crit).reshape(-1, 2)
+    return out.reshape(px.shape)
+
+
+def load_real(session: Path) -> tuple[list[Camera], np.ndarray, np.ndarray]:
+    """Cameras, detections (F, V, 17, 2) raw pixels (NaN missing) and confidences (F, V, 17)."""
+    cams = list(load_calibration_toml(session / "S00_Calibration" / "Calib_qualisys.toml").values())
+    trial = session / TRIAL
+    ref = load_trc_world(trial / "pose-3d" / "S00_P00_T01_BalancingTrial_0-100.trc")
+    n_frames = ref.shape[0]
+    det = np.full((n_frames, len(cams), 17, 2), np.nan)
+    conf = np.zeros((n_frames, len(cams), 17))
+    for v, cam in enumerate(cams):
+        for f in range(n_frames):
+            path = trial / "pose" / f"cam{v + 1:02d}_json" / f"cam{v + 1:02d}.{f:04d}.json"
+            people = json.loads(path.read_text())["people"]
+            expected = project(cam, ref[f])
+            best, best_err = None, np.inf
+            for person in people:
+                kp = np.asarray(person["pose_keypoints_2d"], dtype=np.float64).reshape(-1, 3)
+                if len(kp) < 17:
+                    continue
+                kp = kp[:17]
+                ok = (kp[:, 2] > 0) & np.all(np.isfinite(expected), axis=1)
+                if not ok.any():
+                    continue
+                err = float(np.median(np.linalg.norm(kp[ok, :2] - expected[ok], axis=1)))
+                if err < best_err:
+                    best, best_err = kp, err
+            if best is not None and best_err < 100.0:
+                ok = best[:, 2] > 0
+                det[f, v, ok] = best[ok, :2]
+                conf[f, v] = np.where(ok, best[:, 2], 0.0)
+    return cams, det, conf
+
+
+def dlt(xn: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(F, V, J, 2) normalised points, (V, 3, 4), (F, V, J) weights -> (F, J, 3)."""
+    f, v, j, _ = xn.shape
+    pts = np.transpose(xn, (0, 2, 1, 3)).reshape(f * j, v, 2)
+    ww = np.transpose(w, (0, 2, 1)).reshape(f * j, v)
+    X, _ = triangulate_dlt(pts, P, ww)
+    return X.reshape(f, j, 3)
+
+
+def reproject_norm(X: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(F, J, 3) -> (F, V, J, 2) normalised projections."""
+    cam = np.einsum("vik,fjk->fvji", P[:, :, :3], X) + P[None, :, None, :, 3]
+    return cam[..., :2] / cam[..., 2:3]
+
+
+def robust_reference(xn: np.ndarray, conf: np.ndarray, P: np.ndarray, fpx: np.ndarray) -> np.ndarray:
+    """Weighted DLT, rejecting the worst view while it is off by > 5% of the person height."""
+    w = conf.copy()
+    for _ in range(3):
+        X = dlt(xn, P, w)
+        h = person_height_px_static(X, P, fpx)
+        r = np.linalg.norm(xn - reproject_norm(X, P), axis=-1) * fpx[None, :, None] / h[..., None]
+        r = np.where((w > 0) & np.isfinite(r), r, -1.0)
+        worst = np.argmax(r, axis=1)  # (F, J)
+        worst_r = np.take_along_axis(r, worst[:, None], axis=1)[:, 0]
+        n_views = (w > 0).sum(axis=1)
+        reject = (worst_r > 0.05) & (n_views >= 3)
+        fi, ji = np.nonzero(reject)
+        if not len(fi):
+            break
+        w[fi, worst[fi, ji], ji] = 0.0
+    return dlt(xn, P, w)
+
+
+def person_height_px_static(X: np.ndarray, P: np.ndarray, fpx: np.ndarray) -> np.ndarray:
+    """(F, V) person height in pixels for a fixed rig (f * H / z of the body centre)."""
+    height = np.nanmedian(person_height_m(X))
+    centre = np.nanmean(X, axis=1)
+    z = centre @ P[:, 2, :3].T + P[:, 2, 3]
+    return fpx[None, :] * height / z
+
+
+def measure(xn: np.ndarray, conf: np.ndarray, P: np.ndarray, fpx: np.ndarray, h: np.ndarray) -> dict[str, np.ndarray]:
+    """Residuals (fraction of person height) against the confidence-weighted all-view DLT."""
+    X = dlt(xn, P, conf)
+    r = np.linalg.norm(xn - reproject_norm(X, P), axis=-1) * fpx[None, :, None] / h[..., None]
+    r_swap = np.linalg.norm(xn - reproject_norm(X, P)[:, :, COCO17_FLIP], axis=-1) * fpx[None, :, None] / h[..., None]
+    observed = (conf > 0) & np.isfinite(r)
+    res = (xn - reproject_norm(X, P)) * fpx[None, :, None, None] / h[..., None, None]
+    return {"r": np.where(observed, r, np.nan), "r_swap": r_swap, "conf": conf, "observed": observed, "res": res}
+
+
+def summarise(m: dict[str, np.ndarray], occluded: np.ndarray, hidden: np.ndarray) -> dict[str, float]:
+    """The statistics compared between real and model."""
+    r, conf, obs = m["r"], m["conf"], m["observed"]
+    out: dict[str, float] = {}
+    body = np.zeros(17, bool)
+    body[BODY] = True
+    groups = {
+        "all": obs,
+        "body": obs & body,
+        "face_vis": obs & ~body & (hidden <= 0),
+        "face_hid": obs & ~body & (hidden > 0),
+    }
+    for name, sel in groups.items():
+        rr = r[sel]
+        if rr.size == 0:
+            continue
+        out[f"{name}.median"] = float(np.median(rr))
+        out[f"{name}.p90"] = float(np.quantile(rr, 0.9))
+        if name in ("all", "body"):
+            out[f"{name}.p25"] = float(np.quantile(rr, 0.25))
+            out[f"{name}.p75"] = float(np.quantile(rr, 0.75))
+            out[f"{name}.p99"] = float(np.quantile(rr, 0.99))
+            out[f"{name}.gt5"] = float(np.mean(rr > 0.05))
+            out[f"{name}.gt10"] = float(np.mean(rr > 0.10))
+            for q in (0.01, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99):
+                out[f"{name}.conf_q{round(q * 100):02d}"] = float(np.quantile(conf[sel], q))
+            out[f"{name}.spearman"] = float(spearmanr(conf[sel], rr).statistic)
+            low = sel & (conf < 0.3)
+            out[f"{name}.conf_lt03"] = float(low.sum() / max(sel.sum(), 1))
+            out[f"{name}.median_r_conf_lt03"] = float(np.median(r[low])) if low.any() else float("nan")
+            out[f"{name}.median_r_conf_ge03"] = float(np.median(r[sel & (conf >= 0.3)]))
+        out[f"{name}.conf_median"] = float(np.median(conf[sel]))
+    face = ~body
+    out["face_vis.det_rate"] = float(obs[:, :, face][hidden[:, :, face] <= 0].mean())
+    out["face_hid.det_rate"] = float(obs[:, :, face][hidden[:, :, face] > 0].mean())
+    out["body.det_rate"] = float(obs[:, :, body].mean())
+    occ_b = occluded[:, :, body]
+    rb = r[:, :, body]
+    out["body.occ_ratio"] = float(np.nanmedian(rb[occ_b]) / np.nanmedian(rb[~occ_b]))
+    out["body.occ_conf_median"] = float(np.median(conf[:, :, body][occ_b & obs[:, :, body]]))
+    per_view = np.nanmedian(np.where(obs[:, :, body], rb, np.nan), axis=2)
+    out["body.view_log_std"] = float(np.nanstd(np.log(per_view)))
+    res = m["res"][:, :, BODY]
+    common = np.nanmean(res, axis=2, keepdims=True)
+    out["body.common_frac"] = float(np.nanmean(np.sum(common**2, -1)) / np.nanmean(np.sum(res**2, -1)))
+    for group, idx in GROUPS.items():
+        out[f"median.{group}"] = float(np.nanmedian(np.where(obs[:, :, idx], r[:, :, idx], np.nan)))
+    swap = obs & (m["r_swap"] < 0.5 * r) & (r > 0.05)
+    out["body.swap_like"] = float(swap[:, :, body].sum() / max(obs[:, :, body].sum(), 1))
+    return out
+
+
+class Setup:
+    """The real rig and reference pose, ready to simulate the measurement on."""
+
+    def __init__(self, session: Path) -> None:
+        self.cams, det, self.conf = load_real(session)
+        self.V = len(self.cams)
+        self.P = np.stack([c.projection_matrix for c in self.cams])
+        self.fpx = np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in self.cams])
+        self.xn = np.stack([undistort(c, det[:, v]) for v, c in enumerate(self.cams)], axis=1)
+        self.X = robust_reference(self.xn, self.conf, self.P, self.fpx)
+        # Frames where every joint has a reference (face joints need 2 views).
+        self.frames = np.flatnonzero(np.all(np.isfinite(self.X), axis=(1, 2)))
+        self.h = person_height_px_static(self.X, self.P, self.fpx)
+        n = self.X.shape[0]
+        self.rig = Rig(
+            K=np.broadcast_to(np.stack([c.K for c in self.cams]), (n, self.V, 3, 3)).copy(),
+            R=np.broadcast_to(np.stack([c.R for c in self.cams]), (n, self.V, 3, 3)).copy(),
+            t=np.broadcast_to(np.stack([c.t for c in self.cams]), (n, self.V, 3)).copy(),
+            image_wh=np.broadcast_to(np.array([c.image_size for c in self.cams], float), (n, self.V, 2)).copy(),
+            view_mask=np.ones((n, self.V), bool),
+        )
+        Xs = np.nan_to_num(self.X)
+        px, depth = project_batch(self.rig, Xs)
+        self.occluded = self_occlusion(self.rig, Xs, px, depth)
+        self.hidden = np.zeros_like(self.conf)
+        thr = np.asarray(ErrorModelConfig().face_hidden_cos)
+        self.hidden[..., :5] = np.clip((thr - face_visibility_cos(self.rig, Xs)) / (thr + 1.0), 0.0, 1.0)
+        self.real = measure(self.xn, self.conf, self.P, self.fpx, self.h)
+        self.real_h_model = person_height_px(self.rig, Xs, person_height_m(Xs))
+
+    def real_stats(self) -> dict[str, float]:
+        sel = self.frames
+        m = {k: v[sel] for k, v in self.real.items()}
+        return summarise(m, self.occluded[sel], self.hidden[sel])
+
+    def simulate(self, cfg: ErrorModelConfig, repeats: int, seed: int = 0) -> dict[str, float]:
+        rng = np.random.default_rng(seed)
+        sel = np.tile(self.frames, repeats)
+        rig = Rig(*(a[sel] for a in self.rig))
+        X = self.X[sel]
+        px, depth = project_batch(rig, X)
+        noisy, conf = corrupt_keypoints(rng, px, depth, rig.image_wh, rig.view_mask, X, rig, cfg)
+        K = rig.K
+        xn = np.stack(
+            [
+                (noisy[..., 0] - K[:, :, None, 0, 2]) / K[:, :, None, 0, 0],
+                (noisy[..., 1] - K[:, :, None, 1, 2]) / K[:, :, None, 1, 1],
+            ],
+            axis=-1,
+        )
+        m = measure(xn, conf, self.P, self.fpx, self.h[sel])
+        return summarise(m, self.occluded[sel], self.hidden[sel])
+
+
+#: Fit stages: (parameters, statistics matched with their weights). Parameters are
+#: (name, lower, upper); ``conf_face`` / ``conf_body`` set ``conf_logit_mean`` of the
+#: face / body joints.
+ERROR_STAGE = (
+    (
+        ("spread_scale", 0.002, 0.2),
+        ("view_shift", 0.0, 0.1),
+        ("sigma_exponent", 0.0, 1.5),
+        ("view_log_std", 0.0, 1.5),
+        ("joint_log_std", 0.0, 1.5),
+        ("outlier_prob", 0.0, 0.05),
+        ("occluded_scale", 1.0, 4.0),
+        ("face_hidden_scale", 0.0, 20.0),
+        ("face_hidden_drop_prob", 0.0, 1.0),
+    ),
+    {
+        "body.p25": 1.0,
+        "body.median": 3.0,
+        "body.p75": 1.0,
+        "body.p90": 2.0,
+        "body.p99": 1.0,
+        "body.gt5": 1.0,
+        "body.gt10": 1.0,
+        "body.view_log_std": 1.0,
+        "body.occ_ratio": 0.5,
+        "body.common_frac": 2.0,
+        "face_vis.median": 1.0,
+        "face_hid.median": 1.0,
+        "face_hid.det_rate": 1.0,
+        "median.shoulders": 1.0,
+        "median.elbows": 1.0,
+        "median.wrists": 1.0,
+        "median.hips": 1.0,
+        "median.knees": 1.0,
+        "median.ankles": 1.0,
+    },
+)
+CONF_STAGE = (
+    (
+        ("conf_face", -1.0, 3.0),
+        ("conf_body", -1.0, 3.0),
+        ("conf_difficulty_slope", -1.0, 3.0),
+        ("conf_logit_std", 0.01, 1.5),
+        ("conf_logit_tail", 0.0, 2.0),
+        ("conf_occluded_logit", -2.0, 1.0),
+        ("face_hidden_logit", -6.0, 0.0),
+    ),
+    {
+        "body.conf_q05": 1.0,
+        "body.conf_q10": 1.0,
+        "body.conf_q25": 1.0,
+        "body.conf_q50": 2.0,
+        "body.conf_q75": 1.0,
+        "body.conf_q90": 1.0,
+        "body.conf_q99": 0.5,
+        "body.conf_lt03": 1.0,
+        "face_vis.conf_median": 1.0,
+        "face_hid.conf_median": 1.0,
+        "body.occ_conf_median": 0.5,
+        "body.spearman": 1.0,
+    },
+)
+
+
+def logit(p: float) -> float:
+    p = min(max(p, 1e-4), 1 - 1e-4)
+    return float(np.log(p / (1 - p)))
+
+
+def transform(name: str, value: float) -> float:
+    """Statistic -> comparison scale (log for spreads, logit for probabilities and confidences)."""
+    if "conf" in name or name.endswith(("det_rate", "gt5", "gt10")):
+        return logit(value)
+    if name.endswith(("view_log_std", "spearman", "common_frac")):
+        return value
+    return float(np.log(max(value, 1e-6)))
+
+
+def with_params(base: ErrorModelConfig, params: tuple, x: np.ndarray) -> ErrorModelConfig:
+    kw: dict[str, object] = {}
+    mean = list(base.conf_logit_mean)
+    for (name, lo, hi), val in zip(params, x, strict=True):
+        val = float(np.clip(val, lo, hi))
+        if name == "conf_face":
+            mean[:5] = [val] * 5
+        elif name == "conf_body":
+            mean[5:] = [val] * 12
+        else:
+            kw[name] = val
+    return dataclasses.replace(base, conf_logit_mean=tuple(mean), **kw)
+
+
+def params_of(cfg: ErrorModelConfig, params: tuple) -> np.ndarray:
+    special = {"conf_face": cfg.conf_logit_mean[0], "conf_body": cfg.conf_logit_mean[5]}
+    return np.asarray([special.get(name, getattr(cfg, name, None)) for name, _lo, _hi in params], dtype=np.float64)
+
+
+def loss(real: dict[str, float], sim: dict[str, float], targets: dict[str, float]) -> float:
+    return sum(w * (transform(k, sim[k]) - transform(k, real[k])) ** 2 for k, w in targets.items())
+
+
+def fit(setup: Setup, base: ErrorModelConfig, repeats: int, iters: int, rounds: int = 2) -> ErrorModelConfig:
+    """Nelder-Mead in stages (error spread, then confidence), with common random numbers."""
+    real = setup.real_stats()
+    cfg = base
+    for rnd in range(rounds):
+        for params, targets in (ERROR_STAGE, CONF_STAGE):
+
+            def objective(
+                x: np.ndarray, params: tuple = params, targets: dict = targets, cfg: ErrorModelConfig = cfg
+            ) -> float:
+                return loss(real, setup.simulate(with_params(cfg, params, x), repeats, seed=1), targets)
+
+            x0 = params_of(cfg, params)
+            res = minimize(
+                objective,
+                x0,
+                method="Nelder-Mead",
+                options={"maxfev": iters, "xatol": 1e-4, "fatol": 1e-5, "adaptive": True},
+            )
+            print(
+                f"round {rnd} stage {params[0][0]}..: loss {objective(x0):.4f} -> {res.fun:.4f} "
+                f"({res.nfev} evaluations)",
+                file=sys.stderr,
+            )
+            cfg = with_params(cfg, params, res.x)
+    return cfg
+
+
+def report(real: dict[str, float], sim: dict[str, float]) -> str:
+    lines = ["| statistic | real | model |", "|---|---|---|"]
+    for name in sorted(set(real) | set(sim)):
+        a, b = real.get(name, float("nan")), sim.get(name, float("nan"))
+        lines.append(f"| {name} | {a:.4f} | {b:.4f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--fit", action="store_true", help="fit the parameters (Nelder-Mead), print the result")
+    parser.add_argument("--repeats", type=int, default=20, help="simulated repeats of the 100-frame trial")
+    parser.add_argument("--iters", type=int, default=300, help="objective evaluations per fit stage and round")
+    args = parser.parse_args(argv)
+    setup = Setup(demo_dir())
+    cfg = ErrorModelConfig()
+    if args.fit:
+        cfg = fit(setup, cfg, max(2, args.repeats // 4), args.iters)
+        for params, _targets in (ERROR_STAGE, CONF_STAGE):
+            values = params_of(cfg, params)
+            print("fitted:", ", ".join(f"{name}={v:.4g}" for (name, _lo, _hi), v in zip(params, values, strict=True)))
+    real = setup.real_stats()
+    sim = setup.simulate(cfg, args.repeats, seed=123)
+    print(
+        f"frames used: {len(setup.frames)}; person height (model) {np.nanmedian(setup.real_h_model):.0f} px, "
+        f"H = {np.nanmedian(person_height_m(setup.X)):.3f} m"
+    )
+    print(report(real, sim))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
