@@ -11,13 +11,23 @@ Environment (set once, in ``pytest_configure``, before any test can call
   rmw does not warn about both being set.
 * ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``: the only rmw the PyPI wheels ship.
 
+``interface_prefix`` (session) builds the ``yolo_msgs`` / ``hri_msgs`` rclpy
+interface packages once per machine (cached under
+:func:`msg_adapters.interface_build.default_cache_dir`; the first build takes
+1-1.5 min) and skips, with the reason, where the build cannot run; it fails where
+the build runs and breaks. The packages are used from a subprocess started with
+``msg_adapters.interface_build.interface_environment(prefix, Path(sys.prefix))``.
+
 Deeper ``conftest.py`` files add their own fixtures; keep this one generic.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+import warnings
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -68,3 +78,24 @@ def rclpy_context(ros_domain_id: int) -> Iterator[Any]:
     finally:
         if context.ok():
             rclpy.shutdown(context=context)
+
+
+def built_interface_prefix() -> Path:
+    """Install prefix of the built interface packages; ``pytest.skip`` / ``pytest.fail`` with the reason."""
+    from msg_adapters.errors import InterfaceBuildError, InterfaceBuildUnavailableError
+    from msg_adapters.interface_build import build_interface_packages, default_cache_dir
+
+    try:
+        return build_interface_packages(default_cache_dir(), Path(sys.prefix))
+    except InterfaceBuildUnavailableError as exc:
+        reason = f"yolo_msgs / hri_msgs cannot be built here: {exc}"
+        warnings.warn(reason, stacklevel=2)  # in the default summary too, not only under ``pytest -rs``
+        pytest.skip(reason)
+    except InterfaceBuildError as exc:
+        pytest.fail(f"yolo_msgs / hri_msgs build failed: {exc}")
+
+
+@pytest.fixture(scope="session")
+def interface_prefix() -> Path:
+    """Install prefix holding rclpy ``yolo_msgs`` and ``hri_msgs`` (built once, cached)."""
+    return built_interface_prefix()

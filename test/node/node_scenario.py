@@ -1,6 +1,8 @@
-"""Scenario of the live-node tests: a distorted camera rig and a known 3D motion (world metres)."""
+"""Scenario of the live-node tests: a distorted camera rig, a known 3D motion (world metres), camera_info."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -43,3 +45,15 @@ def rig(n: int = 3) -> list[Camera]:
     return cams
 
 
+def camera_info_msg(factory: Any, cam: Camera, stamp_ns: int) -> Any:
+    """``sensor_msgs/CameraInfo`` of ``cam`` (raw image: K, D, identity R, P = [K | 0]) from a message factory."""
+    msg = factory.new("sensor_msgs/msg/CameraInfo")
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 10**9)
+    msg.header.frame_id = cam.frame_id
+    msg.width, msg.height = (int(v) for v in cam.image_size)
+    msg.distortion_model = cam.distortion_model
+    msg.d = [float(v) for v in cam.D]
+    msg.k = [float(v) for v in cam.K.reshape(-1)]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [float(v) for v in np.hstack([cam.K, np.zeros((3, 1))]).reshape(-1)]
+    return msg
