@@ -56,6 +56,8 @@ class TrainConfig:
         augment: enable pose augmentation.
         data_root: CMU mocap folder (None: the shared data folder).
         cache_dir: motion cache folder.
+        data_workers: background processes that generate batches and their inputs
+            while the network trains (0: generate in the training process).
     """
 
     model: Any = "default"
@@ -76,6 +78,7 @@ class TrainConfig:
     augment: bool = True
     data_root: str | None = None
     cache_dir: str | None = ".cache/motion"
+    data_workers: int = 1
     extra: dict[str, Any] = field(default_factory=dict)
 
     def lifter_config(self) -> LifterConfig:
@@ -246,69 +249,120 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = True, progres
     Files: ``last.pt`` (resume point), ``best.pt`` (best validation KP* MPJPE at
     2 views), ``history.json``, ``learning_curve.png``, ``train_config.yaml``.
     """
-    from tqdm import tqdm
+    return Trainer(cfg, out_dir, resume=resume).run(progress=progress)
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    model_cfg = cfg.lifter_config()
-    model = RumplLifter(model_cfg)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    step, history, best = 0, [], float("inf")
-    rng = np.random.default_rng(cfg.seed)
-    last = out / "last.pt"
-    if resume and last.exists():
-        ckpt = torch.load(last, map_location="cpu", weights_only=False)
-        model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        step, history, best = ckpt["step"], ckpt["history"], ckpt["best"]
-        rng.bit_generator.state = ckpt["rng"]
-        log.info("resumed from %s at step %d", last, step)
-    (out / "train_config.yaml").write_text(yaml.safe_dump(_plain(dataclasses.asdict(cfg)), sort_keys=False))
 
-    train_gen, val_gen, n_train, n_val = _make_data(cfg)
-    log.info("pose pools: %d train, %d validation frames", n_train, n_val)
-    val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), cfg.val_samples, num_views=v)
-                for v in cfg.val_views}
-    model.train()
-    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="train", unit="step")
-    running, t0 = [], time.perf_counter()
-    while step < cfg.steps:
-        for group in opt.param_groups:
-            group["lr"] = _lr_at(step, cfg)
-        batch = train_gen.sample(rng, cfg.batch_size, num_views=_sample_views(rng, cfg))
-        inp = batch_to_inputs(batch)
-        pred = model(*to_tensors(inp))
-        loss = _loss(pred, inp, batch.joints_world)
-        opt.zero_grad(set_to_none=True)
+class Trainer:
+    """State of one training run: model, optimiser, step, history; checkpoints and resume."""
+
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, resume: bool = True) -> None:
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        self.model_cfg = cfg.lifter_config()
+        self.model = RumplLifter(self.model_cfg)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.step, self.history, self.best = 0, [], float("inf")
+        self.rng = np.random.default_rng(cfg.seed)
+        last = self.out / "last.pt"
+        if resume and last.exists():
+            ckpt = torch.load(last, map_location="cpu", weights_only=False)
+            self.model.load_state_dict(ckpt["model"])
+            self.opt.load_state_dict(ckpt["optimizer"])
+            self.step, self.history, self.best = ckpt["step"], ckpt["history"], ckpt["best"]
+            self.rng.bit_generator.state = ckpt["rng"]
+            log.info("resumed from %s at step %d", last, self.step)
+        (self.out / "train_config.yaml").write_text(yaml.safe_dump(_plain(dataclasses.asdict(cfg)), sort_keys=False))
+
+    def run(self, *, progress: bool = True) -> Path:
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        train_gen, val_gen, n_train, n_val = _make_data(cfg)
+        log.info("pose pools: %d train, %d validation frames", n_train, n_val)
+        val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), cfg.val_samples, num_views=v)
+                    for v in cfg.val_views}
+        self.model.train()
+        batches = _batch_stream(train_gen, cfg, self.rng, self.step)
+        running: list[float] = []
+        t0 = time.perf_counter()
+        with tqdm(total=cfg.steps, initial=self.step, disable=not progress, desc="train", unit="step") as bar:
+            try:
+                while self.step < cfg.steps:
+                    running.append(self._train_step(*next(batches)))
+                    bar.update(1)
+                    bar.set_postfix(loss_mm=f"{np.mean(running[-50:]):.1f}")
+                    if self.step % cfg.eval_every == 0 or self.step == cfg.steps:
+                        self._validate(val_sets, float(np.mean(running)), time.perf_counter() - t0)
+                        running = []
+            finally:
+                batches.close()
+        return self.out / "best.pt"
+
+    def _train_step(self, joints_world: np.ndarray, inp: LifterInputs) -> float:
+        """One optimiser step; returns the loss in millimetres."""
+        for group in self.opt.param_groups:
+            group["lr"] = _lr_at(self.step, self.cfg)
+        loss = _loss(self.model(*to_tensors(inp)), inp, joints_world)
+        self.opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        opt.step()
-        running.append(float(loss.detach()))
-        step += 1
-        bar.update(1)
-        bar.set_postfix(loss_mm=f"{np.mean(running[-50:]) * 1:.1f}")
-        if step % cfg.eval_every == 0 or step == cfg.steps:
-            metrics = evaluate_sets(model, val_sets)
-            rec = {"step": step, "train_loss_mm": float(np.mean(running)), "elapsed_s": time.perf_counter() - t0,
-                   "lr": _lr_at(step, cfg), **metrics}
-            history.append(rec)
-            running = []
-            score = metrics.get("v2_lifter_kpstar", float("inf"))
-            state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step, "history": history,
-                     "best": min(best, score), "rng": rng.bit_generator.state, "model_config": model_cfg.to_dict(),
-                     "train_config": _plain(dataclasses.asdict(cfg))}
-            if score < best:
-                best = score
-                torch.save(state, out / "best.pt")
-            torch.save(state, last)
-            (out / "history.json").write_text(json.dumps(history, indent=1))
-            _plot_curve(history, out / "learning_curve.png")
-            summary = " ".join(f"{k}={metrics[k]:.1f}" for k in sorted(metrics) if "kpstar" in k)
-            log.info("step %d: %s", step, summary)
-    bar.close()
-    return out / "best.pt"
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+        self.opt.step()
+        self.step += 1
+        return float(loss.detach()) * 1000.0
+
+    def _validate(self, val_sets: dict[int, Any], train_loss_mm: float, elapsed_s: float) -> None:
+        metrics = evaluate_sets(self.model, val_sets)
+        self.history.append({"step": self.step, "train_loss_mm": train_loss_mm, "elapsed_s": elapsed_s,
+                             "lr": _lr_at(self.step, self.cfg), **metrics})
+        score = metrics.get("v2_lifter_kpstar", float("inf"))
+        state = {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(), "step": self.step,
+                 "history": self.history, "best": min(self.best, score), "rng": self.rng.bit_generator.state,
+                 "model_config": self.model_cfg.to_dict(), "train_config": _plain(dataclasses.asdict(self.cfg))}
+        if score < self.best:
+            self.best = score
+            torch.save(state, self.out / "best.pt")
+        torch.save(state, self.out / "last.pt")
+        (self.out / "history.json").write_text(json.dumps(self.history, indent=1))
+        _plot_curve(self.history, self.out / "learning_curve.png")
+        summary = " ".join(f"{k}={metrics[k]:.1f}" for k in sorted(metrics) if "kpstar" in k)
+        log.info("step %d: %s", self.step, summary)
+
+
+def _produce(queue: Any, train_gen: Any, cfg: TrainConfig, seed: int) -> None:
+    """Worker process: endless (joints_world, LifterInputs) pairs."""
+    rng = np.random.default_rng(seed)
+    while True:
+        batch = train_gen.sample(rng, cfg.batch_size, num_views=_sample_views(rng, cfg))
+        queue.put((batch.joints_world, batch_to_inputs(batch)))
+
+
+def _batch_stream(train_gen: Any, cfg: TrainConfig, rng: np.random.Generator, step: int):
+    """Training batches, from background worker processes when ``cfg.data_workers`` > 0.
+
+    Workers are seeded from the seed and the start step, so a resumed run draws
+    fresh batches (not a replay of the first ones).
+    """
+    if cfg.data_workers <= 0:
+        while True:
+            batch = train_gen.sample(rng, cfg.batch_size, num_views=_sample_views(rng, cfg))
+            yield batch.joints_world, batch_to_inputs(batch)
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue(maxsize=4)
+    workers = [ctx.Process(target=_produce, args=(queue, train_gen, cfg, cfg.seed * 1_000_003 + step * 10 + i),
+                           daemon=True) for i in range(cfg.data_workers)]
+    for w in workers:
+        w.start()
+    try:
+        while True:
+            yield queue.get()
+    finally:
+        for w in workers:
+            w.terminate()
 
 
 def _plain(obj: Any) -> Any:
