@@ -1,0 +1,72 @@
+"""Which lifter model the bag tools use, and an honest stand-in while no trained model ships.
+
+:func:`resolve_model` returns the model given, else the shipped default
+(``resource/models/rumpl_default.ts``). Without one, and only when asked, it
+exports a *zero-correction* model: the real network with its correction head
+set to zero, whose output is exactly its starting estimate, the robust
+triangulation. Numbers from it are triangulation numbers and are labelled so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+from .errors import BagError
+
+__all__ = ["ModelChoice", "resolve_model", "zero_correction_model"]
+
+
+class ModelChoice(NamedTuple):
+    """The model to load: its path, whether it is a trained lifter, and a note for reports."""
+
+    path: Path
+    trained: bool
+    note: str
+
+
+def zero_correction_model(path: str | Path) -> Path:
+    """Export the default network with a zero correction head to ``path`` (reused when it exists)."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    import torch
+
+    from rumpl_ros.model.config import preset
+    from rumpl_ros.model.export import export_model
+    from rumpl_ros.model.network import RumplLifter
+
+    model = RumplLifter(preset("default"))
+    with torch.no_grad():
+        model.head_weight.zero_()
+        model.head_bias.zero_()
+    return export_model(model, path, meta={"note": "zero-correction stand-in: output == robust triangulation"})
+
+
+def resolve_model(model: str | Path | None, *, fallback_dir: str | Path | None = None) -> ModelChoice:
+    """The model to use.
+
+    Args:
+        model: a TorchScript file, or None for the shipped default.
+        fallback_dir: where to export a zero-correction model when there is no
+            default; None raises instead.
+
+    Raises:
+        BagError: ``model`` does not exist, or no default model and no fallback.
+    """
+    from rumpl_ros import resources
+
+    if model is not None:
+        path = Path(model)
+        if not path.is_file():
+            raise BagError(f"lifter model not found: {path}")
+        return ModelChoice(path, True, "")
+    try:
+        return ModelChoice(resources.default_model_path(), True, "")
+    except resources.ResourceNotFoundError:
+        if fallback_dir is None:
+            raise BagError("no trained lifter model is shipped yet (resource/models/rumpl_default.ts); pass "
+                           "--model FILE, or --no-model for triangulation-only numbers") from None
+    path = zero_correction_model(Path(fallback_dir) / "zero_correction.ts")
+    return ModelChoice(path, False, "no trained model shipped yet: using a zero-correction export of the network, "
+                       "whose output is the robust triangulation (lifter numbers = triangulation numbers)")

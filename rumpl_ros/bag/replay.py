@@ -1,0 +1,469 @@
+"""Offline bag replay: the second thin driver over ``LiftingSession`` (the live node is the first).
+
+A bag goes through exactly the core the node runs, so a bag replayed here gives
+the skeletons the node gives when the bag is played into it:
+
+1. Cameras are found from the bag's topics (:func:`discover_cameras`): a camera
+   ``<cam>`` has ``/<cam>/.../camera_info`` (``sensor_msgs/CameraInfo``) and a
+   keypoint topic under ``/<cam>/`` whose type picks the input format
+   (``yolo_msgs/DetectionArray`` -> ``yolo``, ``hri_msgs/Skeleton2D`` ->
+   ``hri_skeleton2d``, ``sensor_msgs/PointCloud2`` -> ``keypoints_cloud``).
+2. Extrinsics come from ``/tf_static`` (chains such as world -> camera_link ->
+   optical frame are composed here) and are fed first through
+   ``LiftingSession.on_transform``; or from a calibration file, as the node does.
+3. All other messages are read, sorted by ``header.stamp`` (camera_info before
+   keypoints of the same stamp) and fed to ``on_camera_info`` / ``on_keypoints``;
+   ``flush`` decides what is left at the end.
+
+The robust triangulation of every synchronised set, the lifter's starting
+estimate, is kept beside the lifted skeletons (:class:`TriangulationTap`), so
+evaluation compares both on exactly the same sets. Unknown topics are ignored.
+
+Times are integer nanoseconds; reading the whole bag first costs memory
+proportional to its keypoint messages (small: about 1 kB per camera frame).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from msg_adapters import INPUT_ADAPTERS, AdapterError, pointcloud2_to_skeleton_frame
+from rumpl_ros.geometry import Camera, quaternion_xyzw_to_rotation, rotation_to_quaternion_xyzw
+from rumpl_ros.geometry.errors import GeometryError
+from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
+from rumpl_ros.types import SkeletonFrame
+
+from .errors import BagError
+from .messages import CAMERA_INFO_TYPE
+from .reader import BagMessage, BagReader, BagTopic, header_stamp_ns
+from .synthetic import GROUND_TRUTH_TOPIC
+
+__all__ = [
+    "MARKERS_TOPIC",
+    "SKELETONS_TOPIC",
+    "BagCamera",
+    "ReplayResult",
+    "TriangulationTap",
+    "bag_cameras",
+    "discover_cameras",
+    "replay_bag",
+    "write_replay_bag",
+]
+
+log = logging.getLogger("rumpl.replay")
+
+#: Output topics, as the node publishes them with its default names (``~/skeletons``, ``~/markers``).
+SKELETONS_TOPIC = "/lifter_node/skeletons"
+MARKERS_TOPIC = "/lifter_node/markers"
+
+_FORMAT_OF_TYPE = {adapter.ros_type: name for name, adapter in INPUT_ADAPTERS.items()}
+_FIRST = re.compile(r"^/?([^/]+)/(.+)$")
+
+
+class BagCamera(NamedTuple):
+    """A camera found in a bag.
+
+    Attributes:
+        name: camera name (first namespace of its topics).
+        format: input adapter name.
+        keypoints_topics: its keypoint topic(s) (several only for per-body ``hri_skeleton2d``).
+        camera_info_topic: its ``CameraInfo`` topic ('' when the bag has none).
+    """
+
+    name: str
+    format: str
+    keypoints_topics: tuple[str, ...]
+    camera_info_topic: str
+
+
+def _namespace(topic: str) -> str | None:
+    match = _FIRST.match(topic)
+    return match.group(1) if match else None
+
+
+def discover_cameras(topics: Mapping[str, BagTopic], *, calibrated: Iterable[str] = (),
+                     ignore: Iterable[str] = (GROUND_TRUTH_TOPIC,), where: str = "bag") -> list[BagCamera]:
+    """Cameras of a bag from its topic names and types (see the module docstring).
+
+    Args:
+        topics: the bag's topics (:attr:`BagReader.topics`).
+        calibrated: camera names a calibration file provides; such a camera needs no camera_info topic.
+        ignore: topics never taken as keypoints.
+        where: the bag, for error messages.
+
+    Returns:
+        Cameras sorted by name.
+
+    Raises:
+        BagError: a camera has keypoint topics of two formats, or two camera_info topics.
+    """
+    skip = set(ignore)
+    info: dict[str, str] = {}
+    keypoints: dict[str, dict[str, list[str]]] = {}
+    for name, topic in topics.items():
+        cam = _namespace(name)
+        if cam is None or name in skip:
+            continue
+        if topic.msgtype == CAMERA_INFO_TYPE and name.endswith("camera_info"):
+            if cam in info:
+                raise BagError(f"{where}: camera {cam!r} has two camera_info topics, {info[cam]} and {name}")
+            info[cam] = name
+        elif topic.msgtype in _FORMAT_OF_TYPE:
+            keypoints.setdefault(cam, {}).setdefault(_FORMAT_OF_TYPE[topic.msgtype], []).append(name)
+    known = set(info) | set(calibrated)
+    cameras = []
+    for cam in sorted(known & set(keypoints)):
+        formats = keypoints[cam]
+        if len(formats) > 1:
+            listing = "; ".join(f"{fmt}: {', '.join(sorted(t))}" for fmt, t in sorted(formats.items()))
+            raise BagError(f"{where}: camera {cam!r} has keypoints in several formats ({listing})")
+        (fmt, names), = formats.items()
+        if len(names) > 1 and not INPUT_ADAPTERS[fmt].per_body:
+            raise BagError(f"{where}: camera {cam!r} has several {fmt} keypoint topics: {', '.join(sorted(names))}")
+        cameras.append(BagCamera(cam, fmt, tuple(sorted(names)), info.get(cam, "")))
+    return cameras
+
+
+class TriangulationTap:
+    """A ``Lifter`` stand-in that lifts with the real one and keeps each set's robust triangulation.
+
+    The session's pipeline calls ``lift`` at most once per synchronised set,
+    before it counts the set in ``pipeline.counters['sets_processed']``; the tap
+    files each ``LiftResult`` under that count, which is the index of the frame
+    the session returns for the set.
+
+    Args:
+        lifter: the runtime ``Lifter``.
+    """
+
+    def __init__(self, lifter: Any) -> None:
+        self.lifter = lifter
+        self.path = getattr(lifter, "path", None)
+        self.meta = getattr(lifter, "meta", {})
+        self.counters: Mapping[str, int] | None = None
+        self.results: dict[int, Any] = {}
+
+    def lift(self, persons: Sequence[Any]) -> Any:
+        result = self.lifter.lift(persons)
+        if self.counters is not None:
+            self.results[int(self.counters.get("sets_processed", 0))] = result
+        return result
+
+    def triangulation_of(self, index: int, frame: SkeletonFrame) -> tuple[np.ndarray, ...]:
+        """Per skeleton of ``frame`` (the ``index``-th frame), its (17, 3) triangulation (NaN where none).
+
+        Raises:
+            BagError: the recorded result does not belong to this frame (an internal inconsistency).
+        """
+        result = self.results.pop(index, None)
+        if result is None:
+            if frame.skeletons:
+                raise BagError(f"internal: no lift result recorded for set {index} that has skeletons")
+            return ()
+        kept = [k for k in range(result.joints_world_m.shape[0])
+                if np.any(result.valid[k] & np.all(np.isfinite(result.joints_world_m[k]), axis=-1))]
+        if len(kept) != len(frame.skeletons) or not all(
+                np.allclose(result.joints_world_m[k][s.valid], s.joints_world_m[s.valid])
+                for k, s in zip(kept, frame.skeletons, strict=True)):
+            raise BagError(f"internal: lift result {index} does not match its skeleton frame")
+        return tuple(np.asarray(result.triangulated_world_m[k], dtype=np.float64) for k in kept)
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced.
+
+    Attributes:
+        bag: the replayed bag.
+        cameras: the cameras used.
+        frames: one ``SkeletonFrame`` per synchronised set, in stamp order.
+        triangulated: per frame, per skeleton the (17, 3) robust triangulation of the same set.
+        log_times_ns: per frame, the log time of the message that completed its set.
+        ground_truth: ground-truth frames read from the bag (empty when it has none).
+        keypoint_span_ns: (first, last) keypoint stamp, or None.
+        calibrated: camera name -> the calibration the session ended with (None when it never had one).
+        counters: session, pipeline and synchroniser counters.
+        model: path of the lifter model.
+    """
+
+    bag: Path
+    cameras: list[BagCamera]
+    frames: list[SkeletonFrame] = field(default_factory=list)
+    triangulated: list[tuple[np.ndarray, ...]] = field(default_factory=list)
+    log_times_ns: list[int] = field(default_factory=list)
+    ground_truth: list[SkeletonFrame] = field(default_factory=list)
+    keypoint_span_ns: tuple[int, int] | None = None
+    calibrated: dict[str, Camera | None] = field(default_factory=dict)
+    counters: dict[str, int] = field(default_factory=dict)
+    model: str = ""
+
+
+# --------------------------------------------------------------------------- static TF
+
+
+def _matrix(translation: Sequence[float], rotation_xyzw: Sequence[float]) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = quaternion_xyzw_to_rotation(rotation_xyzw)
+    T[:3, 3] = np.asarray(translation, dtype=np.float64)
+    return T
+
+
+def static_transforms(messages: Iterable[Any]) -> dict[str, tuple[str, np.ndarray]]:
+    """child frame -> (parent frame, 4x4 pose of the child in the parent) from ``TFMessage`` objects.
+
+    Later transforms of a child replace earlier ones (as tf2 does for ``/tf_static``).
+    """
+    edges: dict[str, tuple[str, np.ndarray]] = {}
+    for msg in messages:
+        for tf in getattr(msg, "transforms", ()):
+            tr, q = tf.transform.translation, tf.transform.rotation
+            try:
+                T = _matrix((tr.x, tr.y, tr.z), (q.x, q.y, q.z, q.w))
+            except GeometryError as exc:
+                log.warning("ignoring transform %s -> %s: %s", tf.header.frame_id, tf.child_frame_id, exc)
+                continue
+            edges[str(tf.child_frame_id).lstrip("/")] = (str(tf.header.frame_id).lstrip("/"), T)
+    return edges
+
+
+def pose_in_frame(edges: Mapping[str, tuple[str, np.ndarray]], root: str, frame: str) -> np.ndarray | None:
+    """4x4 pose of ``frame`` in ``root`` by composing the chain of static transforms, or None when unconnected."""
+    T = np.eye(4)
+    current, seen = frame.lstrip("/"), set()
+    root = root.lstrip("/")
+    while current != root:
+        if current in seen or current not in edges:
+            return None
+        seen.add(current)
+        parent, T_parent_child = edges[current]
+        T = T_parent_child @ T
+        current = parent
+    return T
+
+
+# --------------------------------------------------------------------------- replay
+
+
+class _Item(NamedTuple):
+    stamp_ns: int
+    priority: int
+    log_time_ns: int
+    camera: str
+    msg: Any
+
+
+def _read_all(reader: BagReader, topics: Iterable[str], progress: Callable[[Iterable], Iterable] | None
+              ) -> list[tuple[BagMessage, Any]]:
+    wanted = set(topics)
+    count = sum(t.count for name, t in reader.topics.items() if name in wanted)
+    stream: Iterable[BagMessage] = reader.messages(wanted)
+    if progress is not None:
+        stream = progress(stream, total=count, desc="reading", unit="msg")
+    return [(m, reader.deserialize(m)) for m in stream]
+
+
+def bag_cameras(path: str | Path, *, world_frame: str = "world", cameras: Sequence[str] | None = None,
+                typestore: Any = None) -> dict[str, Camera]:
+    """Calibrated cameras of a bag from its first camera_info per camera and ``/tf_static``.
+
+    Used to write a calibration file for the live node from a bag
+    (``rumpl_ros.geometry.save_cameras_yaml``). Cameras without both are left out.
+    """
+    from rumpl_ros.geometry import camera_from_camera_info
+
+    out: dict[str, Camera] = {}
+    with BagReader(path, typestore) as reader:
+        found = discover_cameras(reader.topics, where=str(path))
+        if cameras is not None:
+            found = [c for c in found if c.name in set(cameras)]
+        info_topics = {c.camera_info_topic: c.name for c in found if c.camera_info_topic}
+        infos: dict[str, Any] = {}
+        tfs = []
+        for message in reader.messages([*info_topics, "/tf_static"]):
+            if message.topic == "/tf_static":
+                tfs.append(reader.deserialize(message))
+            elif info_topics[message.topic] not in infos:
+                infos[info_topics[message.topic]] = reader.deserialize(message)
+        edges = static_transforms(tfs)
+        for name, info in sorted(infos.items()):
+            T = pose_in_frame(edges, world_frame, str(info.header.frame_id))
+            if T is None:
+                continue
+            R = T[:3, :3].T
+            out[name] = camera_from_camera_info(info, R, -R @ T[:3, 3], name=name)
+    return out
+
+
+def replay_bag(
+    path: str | Path,
+    lifter: Any,
+    *,
+    cameras: Sequence[str] | None = None,
+    config: SessionConfig | None = None,
+    calibration: Mapping[str, Camera] | None = None,
+    ground_truth_topic: str = GROUND_TRUTH_TOPIC,
+    typestore: Any = None,
+    progress: bool = False,
+) -> ReplayResult:
+    """Replay a bag through a ``LiftingSession`` (see the module docstring).
+
+    Args:
+        path: bag folder or ``.mcap`` file.
+        lifter: runtime ``Lifter``.
+        cameras: use only these cameras (default: every camera found).
+        config: session settings (default ``SessionConfig()``, the node's defaults).
+        calibration: intrinsics and extrinsics per camera name (e.g. ``load_cameras(file)``);
+            extrinsics then come from it and ``/tf_static`` is not used, as in the node
+            with ``extrinsics_source: calibration``; camera_info, when present, still
+            provides the intrinsics.
+        ground_truth_topic: topic of ground-truth skeletons (skipped when absent).
+        typestore: typestore for bags without embedded definitions.
+        progress: show tqdm progress bars (on stderr).
+
+    Raises:
+        BagError: unreadable bag, no usable camera, or an unknown camera in ``cameras``.
+    """
+    path = Path(path)
+    config = config or SessionConfig()
+    world = config.pipeline.world_frame
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm
+    with BagReader(path, typestore) as reader:
+        topics = reader.topics
+        found = discover_cameras(topics, calibrated=calibration or (), ignore=(ground_truth_topic,), where=str(path))
+        if not found:
+            listing = ", ".join(f"{n} ({t.msgtype})" for n, t in topics.items()) or "none"
+            raise BagError(f"{path}: no camera found: expected /<cam>/camera_info (sensor_msgs/CameraInfo) and "
+                           f"keypoints under /<cam>/ (yolo_msgs/DetectionArray, hri_msgs/Skeleton2D or "
+                           f"sensor_msgs/PointCloud2); topics: {listing}")
+        if cameras is not None:
+            names = {c.name for c in found}
+            unknown = [c for c in cameras if c not in names]
+            if unknown:
+                raise BagError(f"{path}: camera(s) {', '.join(unknown)} not in the bag (it has: "
+                               f"{', '.join(sorted(names))})")
+            found = [c for c in found if c.name in set(cameras)]
+        by_topic: dict[str, tuple[str, int]] = {}
+        for cam in found:
+            if cam.camera_info_topic:
+                by_topic[cam.camera_info_topic] = (cam.name, 0)
+            for t in cam.keypoints_topics:
+                by_topic[t] = (cam.name, 1)
+        extra = [t for t in ("/tf_static", ground_truth_topic) if t in topics]
+        messages = _read_all(reader, [*by_topic, *extra], bar)
+
+    tf_msgs = [msg for m, msg in messages if m.topic == "/tf_static"]
+    truth: list[SkeletonFrame] = []
+    items: list[_Item] = []
+    frames_seen: tuple[dict[str, str], dict[str, str]] = ({}, {})  # camera_info / keypoint header frames
+    for m, msg in messages:
+        if m.topic in by_topic:
+            cam, priority = by_topic[m.topic]
+            stamp = header_stamp_ns(msg)
+            if stamp is None:
+                raise BagError(f"{path}: topic {m.topic!r}: {m.msgtype} has no header.stamp")
+            frame = str(getattr(msg.header, "frame_id", "") or "")
+            if frame:
+                frames_seen[priority].setdefault(cam, frame)
+            items.append(_Item(stamp, priority, m.log_time_ns, cam, msg))
+        elif m.topic == ground_truth_topic:
+            try:
+                truth.append(pointcloud2_to_skeleton_frame(msg))
+            except AdapterError as exc:
+                raise BagError(f"{path}: topic {ground_truth_topic!r}: not a structured skeleton cloud "
+                               f"(see docs/bags.md): {exc}") from None
+    truth.sort(key=lambda f: f.stamp_ns)
+    items.sort(key=lambda it: (it.stamp_ns, it.priority, it.log_time_ns))
+
+    sources = []
+    for cam in found:
+        calib = (calibration or {}).get(cam.name)
+        frame = (frames_seen[0].get(cam.name) or frames_seen[1].get(cam.name)
+                 or (calib.frame_id if calib is not None else ""))
+        sources.append(CameraSource(cam.name, cam.format, calib, bool(cam.camera_info_topic), frame))
+    tap = TriangulationTap(lifter)
+    session = LiftingSession(sources, tap, config)
+    tap.counters = session.pipeline.counters
+    if calibration is None:
+        edges = static_transforms(tf_msgs)
+        for src in sources:
+            T = pose_in_frame(edges, world, src.optical_frame) if src.optical_frame else None
+            if T is None:
+                log.warning("camera %r: no transform %s -> %s in /tf_static", src.name, world,
+                            src.optical_frame or "<unknown optical frame>")
+                continue
+            session.on_transform(world, src.optical_frame, T[:3, 3], rotation_to_quaternion_xyzw(T[:3, :3]))
+
+    result = ReplayResult(path, found, ground_truth=truth, model=str(getattr(lifter, "path", "") or ""))
+    kp = [it.stamp_ns for it in items if it.priority == 1]
+    result.keypoint_span_ns = (min(kp), max(kp)) if kp else None
+
+    def collect(frames: list[SkeletonFrame], log_time_ns: int) -> None:
+        for frame in frames:
+            index = len(result.frames)
+            result.triangulated.append(tap.triangulation_of(index, frame))
+            result.frames.append(frame)
+            result.log_times_ns.append(log_time_ns)
+
+    stream: Iterable[_Item] = items
+    if bar is not None:
+        stream = bar(items, desc="replaying", unit="msg")
+    last_log = 0
+    for it in stream:
+        last_log = max(last_log, it.log_time_ns)
+        if it.priority == 0:
+            session.on_camera_info(it.camera, it.msg)
+        else:
+            collect(session.on_keypoints(it.camera, it.msg, receive_ns=it.log_time_ns), it.log_time_ns)
+    collect(session.flush(), last_log)
+
+    result.calibrated = {name: state.camera for name, state in session.cameras.items()}
+    st = session.sync.stats
+    counters = {**session.counters, **session.pipeline.counters}
+    counters.update(sets_full=st.sets_full, sets_partial=st.sets_partial, messages_dropped=st.dropped)
+    result.counters = {k: int(v) for k, v in sorted(counters.items())}
+    if not any(cam is not None for cam in result.calibrated.values()):
+        raise BagError(f"{path}: no camera could be calibrated (camera_info + /tf_static from {world!r} to each "
+                       "optical frame, or a calibration file, are needed); see docs/bags.md")
+    return result
+
+
+def write_replay_bag(result: ReplayResult, out: str | Path, *, typestore: Any = None, overwrite: bool = True,
+                     marker_lifetime_ns: int = 250_000_000, copy_topics: Sequence[str] = ("/tf_static",)) -> Path:
+    """Write the replay's skeletons with the node's topics (``/lifter_node/skeletons``, ``/lifter_node/markers``).
+
+    ``copy_topics`` of the source bag (default ``/tf_static``) and its ground
+    truth are copied unchanged, so the output can be viewed on its own.
+    """
+    from msg_adapters import RosbagsTypes, make_typestore, skeleton_frame_to_markers, skeleton_frame_to_pointcloud2
+
+    from .writer import LATCHED, RELIABLE, BagWriter
+
+    out = Path(out)
+    typestore = typestore if typestore is not None else make_typestore()
+    factory = RosbagsTypes(typestore)
+    with BagReader(result.bag, typestore) as reader, BagWriter(out, typestore, overwrite=overwrite) as bag:
+        topics = reader.topics
+        copies = [t for t in (*copy_topics, GROUND_TRUTH_TOPIC) if t in topics]
+        for name in copies:
+            t = topics[name]
+            bag.add_topic(name, t.msgtype, qos=LATCHED if name == "/tf_static" else RELIABLE,
+                          msgdef=t.msgdef or None, rihs01=t.digest or None)
+        bag.add_topic(SKELETONS_TOPIC, "sensor_msgs/msg/PointCloud2")
+        bag.add_topic(MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray")
+        for message in reader.messages(copies):
+            bag.write_raw(message.topic, message.log_time_ns, message.raw)
+        for frame, log_ns in zip(result.frames, result.log_times_ns, strict=True):
+            bag.write(SKELETONS_TOPIC, log_ns, skeleton_frame_to_pointcloud2(frame, factory))
+            bag.write(MARKERS_TOPIC, log_ns, skeleton_frame_to_markers(frame, factory, lifetime_ns=marker_lifetime_ns))
+    return out

@@ -1,0 +1,360 @@
+"""Synthetic multi-camera recordings as bags: mocap motion, a seeded static rig, a 2D detector error model.
+
+:func:`synthesize_scene` builds the data (ROS-free numpy); :func:`write_scene_bag`
+writes it as a rosbag2 MCAP bag with the topics of ``docs/bags.md``:
+
+* ``/tf_static``: world -> ``<cam>_optical_frame`` for every camera (one latched message);
+* ``/<cam>/camera_info``: ``sensor_msgs/CameraInfo`` with every frame;
+* the 2D keypoints of each camera in one of the input formats (``keypoints_cloud``
+  on ``/<cam>/keypoints``, ``yolo`` on ``/<cam>/yolo/detections``,
+  ``hri_skeleton2d`` on ``/<cam>/humans/bodies/body0/skeleton2d``);
+* ``/ground_truth/skeletons``: the true 3D joints in the structured skeleton cloud.
+
+The motion is a contiguous clip of a CMU trial (by default of the held-out test
+subjects) at the requested rate, centred in the room with a seeded heading. The
+rig is sampled once (``rumpl_ros.synth.scene.sample_rig``, mild seeded lens
+distortion added) and stays fixed. Each camera's stamps carry a constant offset
+and a per-frame jitter of a few milliseconds, and the pose each camera sees is
+the motion at *its* stamp, so the views of a set are really a few ms apart. The
+2D errors come from ``rumpl_ros.synth.noise.corrupt_keypoints``. Log times are
+stamp + a random detector latency, so log order is not stamp order.
+
+Times are integer nanoseconds, lengths metres, pixels raw (distorted) image coordinates.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from rumpl_ros.geometry import Camera, project_points_world
+from rumpl_ros.skeleton import NUM_JOINTS
+from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
+
+from .errors import BagError
+from .messages import CAMERA_INFO_TYPE, TF_MESSAGE_TYPE, camera_info_message, tf_message
+from .writer import LATCHED, RELIABLE, BagWriter
+
+__all__ = [
+    "FORMAT_TOPICS",
+    "GROUND_TRUTH_TOPIC",
+    "Dropout",
+    "SyntheticBagConfig",
+    "SyntheticScene",
+    "keypoints_topic",
+    "parse_dropout",
+    "synthesize_scene",
+    "write_scene_bag",
+]
+
+#: Topic of the ground-truth skeletons (structured skeleton ``PointCloud2``, world frame).
+GROUND_TRUTH_TOPIC = "/ground_truth/skeletons"
+#: Keypoint topic per input format; ``{cam}`` is the camera name.
+FORMAT_TOPICS: dict[str, str] = {
+    "keypoints_cloud": "/{cam}/keypoints",
+    "yolo": "/{cam}/yolo/detections",
+    "hri_skeleton2d": "/{cam}/humans/bodies/body0/skeleton2d",
+}
+_FORMAT_TYPES = {
+    "keypoints_cloud": "sensor_msgs/msg/PointCloud2",
+    "yolo": "yolo_msgs/msg/DetectionArray",
+    "hri_skeleton2d": "hri_msgs/msg/Skeleton2D",
+}
+
+
+def keypoints_topic(camera: str, fmt: str) -> str:
+    """The keypoint topic ``make-bag`` uses for ``camera`` in format ``fmt``."""
+    if fmt not in FORMAT_TOPICS:
+        raise ValueError(f"unknown keypoint format {fmt!r}; expected one of {sorted(FORMAT_TOPICS)}")
+    return FORMAT_TOPICS[fmt].format(cam=camera)
+
+
+class Dropout(NamedTuple):
+    """Camera ``camera`` publishes no keypoints from frame ``first`` to ``last`` (inclusive)."""
+
+    camera: str
+    first: int
+    last: int
+
+
+def parse_dropout(text: str) -> Dropout:
+    """``'cam2:100-150'`` -> ``Dropout('cam2', 100, 150)``.
+
+    Raises:
+        ValueError: not ``CAMERA:FIRST-LAST`` with ``FIRST <= LAST``.
+    """
+    match = re.fullmatch(r"\s*([^:\s]+)\s*:\s*(\d+)\s*-\s*(\d+)\s*", text)
+    if match is None:
+        raise ValueError(f"dropout {text!r}: expected CAMERA:FIRST-LAST, e.g. cam2:100-150 (frames, inclusive)")
+    first, last = int(match.group(2)), int(match.group(3))
+    if first > last:
+        raise ValueError(f"dropout {text!r}: first frame {first} is after last frame {last}")
+    return Dropout(match.group(1), first, last)
+
+
+@dataclass(frozen=True)
+class SyntheticBagConfig:
+    """What :func:`synthesize_scene` generates.
+
+    Attributes:
+        frames: number of frames.
+        fps: frame rate (the mocap is subsampled to it; at most the source's 120 fps).
+        cameras: number of cameras (``cam0`` ... ``cam{N-1}``).
+        seed: seed of the clip choice, heading, rig, stamps and 2D errors.
+        subjects: CMU subject ids the clip is drawn from.
+        trial: a specific trial (``'02_05'``); '' draws one.
+        dropouts: cameras that stop publishing keypoints for a while.
+        stamp_jitter_ms: each camera's stamps are off the frame time by up to this
+            (a constant per-camera offset plus a per-frame jitter).
+        latency_ms: (low, high) detector latency added to the stamp for the log time.
+        start_time_ns: stamp of frame 0.
+        camera_distance_m: (low, high) distance of the cameras from the clip's centre.
+        distortion: give the cameras mild seeded plumb_bob lens distortion.
+        world_frame: frame id of the world (``/tf_static`` parent, ground truth).
+    """
+
+    frames: int = 300
+    fps: float = 30.0
+    cameras: int = 4
+    seed: int = 0
+    subjects: tuple[str, ...] = ("02", "49")
+    trial: str = ""
+    dropouts: tuple[Dropout, ...] = ()
+    stamp_jitter_ms: float = 3.0
+    latency_ms: tuple[float, float] = (10.0, 30.0)
+    start_time_ns: int = 1_700_000_000 * 1_000_000_000
+    camera_distance_m: tuple[float, float] = (3.0, 6.0)
+    distortion: bool = True
+    world_frame: str = "world"
+    max_travel_m: float = field(default=1.2, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise ValueError(f"frames must be >= 1, got {self.frames}")
+        if not 0 < self.fps <= 120:
+            raise ValueError(f"fps must be in (0, 120] (the mocap is recorded at 120 fps), got {self.fps}")
+        if not 1 <= self.cameras <= 16:
+            raise ValueError(f"cameras must be in 1..16, got {self.cameras}")
+        if self.stamp_jitter_ms < 0 or self.stamp_jitter_ms * 2e-3 >= 1.0 / self.fps:
+            raise ValueError(f"stamp_jitter_ms must be >= 0 and well under half a frame period, "
+                             f"got {self.stamp_jitter_ms}")
+        names = {f"cam{i}" for i in range(self.cameras)}
+        for d in self.dropouts:
+            if d.camera not in names:
+                raise ValueError(f"dropout camera {d.camera!r} is not one of {sorted(names)}")
+
+
+class SyntheticScene(NamedTuple):
+    """A synthetic recording, F frames and V cameras.
+
+    Attributes:
+        cameras: the V cameras (``cam0``...; frame ids ``cam0_optical_frame``...).
+        joints_world_m: (F, 17, 3) ground truth at ``frame_stamps_ns``, world metres.
+        frame_stamps_ns: (F,) nominal frame times.
+        camera_stamps_ns: (F, V) each camera's ``header.stamp``.
+        receive_ns: (F, V) log time of each keypoint message.
+        pixels: (F, V, 17, 2) detected keypoints, raw pixels; NaN where missing.
+        confidence: (F, V, 17) detector confidence; 0 where missing.
+        published: (F, V) whether the camera published keypoints (False in drop-outs).
+        clip: ``'SS_TT@start'`` of the mocap clip.
+        world_frame: world frame id.
+    """
+
+    cameras: tuple[Camera, ...]
+    joints_world_m: np.ndarray
+    frame_stamps_ns: np.ndarray
+    camera_stamps_ns: np.ndarray
+    receive_ns: np.ndarray
+    pixels: np.ndarray
+    confidence: np.ndarray
+    published: np.ndarray
+    clip: str
+    world_frame: str
+
+
+def _choose_clip(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random.Generator) -> tuple[Any, int]:
+    """A (motion, start) whose clip of ``cfg.frames`` stays within ``max_travel_m`` of its centre, if any."""
+    pool = [m for m in motions if not cfg.trial or m.name == cfg.trial]
+    if not pool:
+        raise BagError(f"trial {cfg.trial!r} not found among subjects {', '.join(cfg.subjects)} "
+                       f"(have: {', '.join(m.name for m in motions)})")
+    long_enough = [m for m in pool if len(m.joints_world_m) >= cfg.frames]
+    if not long_enough:
+        best = max(pool, key=lambda m: len(m.joints_world_m))
+        raise BagError(f"no trial has {cfg.frames} frames at {cfg.fps:g} fps; the longest, {best.name}, has "
+                       f"{len(best.joints_world_m)} (use fewer --frames or a higher --fps)")
+    candidates: list[tuple[float, Any, int]] = []
+    for m in long_enough:
+        pelvis = 0.5 * (m.joints_world_m[:, 11, :2] + m.joints_world_m[:, 12, :2]).astype(np.float64)
+        for start in range(0, len(pelvis) - cfg.frames + 1, max(1, cfg.frames // 10)):
+            seg = pelvis[start:start + cfg.frames]
+            travel = float(np.linalg.norm(seg - seg.mean(axis=0), axis=1).max())
+            candidates.append((travel, m, start))
+    calm = [c for c in candidates if c[0] <= cfg.max_travel_m]
+    if calm:
+        _, motion, start = calm[int(rng.integers(len(calm)))]
+    else:
+        _, motion, start = min(candidates, key=lambda c: c[0])
+    return motion, start
+
+
+def _sample_cameras(cfg: SyntheticBagConfig, rng: np.random.Generator, centre: np.ndarray) -> tuple[Camera, ...]:
+    from rumpl_ros.synth.scene import SceneConfig, sample_rig
+
+    scene = SceneConfig(camera_distance_m=cfg.camera_distance_m)
+    rig = sample_rig(rng, scene, np.array([cfg.cameras]), centre[None])
+    cams = []
+    for v in range(cfg.cameras):
+        if cfg.distortion:
+            D = np.array([rng.uniform(-0.08, 0.0), rng.uniform(0.0, 0.01), rng.normal(0, 5e-4), rng.normal(0, 5e-4),
+                          0.0])
+        else:
+            D = np.zeros(5)
+        w, h = (round(float(x)) for x in rig.image_wh[0, v])
+        cams.append(Camera(f"cam{v}", rig.K[0, v], D, (w, h), R=rig.R[0, v], t=rig.t[0, v],
+                           frame_id=f"cam{v}_optical_frame"))
+    return tuple(cams)
+
+
+def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = None) -> SyntheticScene:
+    """Generate a synthetic recording (see the module docstring).
+
+    Args:
+        cfg: what to generate.
+        motions: ``rumpl_ros.synth.motion.Motion`` trials at ``cfg.fps``; default
+            ``load_cmu_corpus(subjects=cfg.subjects, target_fps=cfg.fps)``.
+
+    Raises:
+        BagError: no clip of the requested length exists.
+    """
+    from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
+    from rumpl_ros.synth.scene import Rig
+
+    if motions is None:
+        from rumpl_ros.synth.motion import load_cmu_corpus
+
+        motions = load_cmu_corpus(subjects=cfg.subjects, target_fps=cfg.fps)
+    rng = np.random.default_rng(cfg.seed)
+    motion, start = _choose_clip(motions, cfg, rng)
+    fps = float(motion.fps)
+    f_n, v_n = cfg.frames, cfg.cameras
+    clip = motion.joints_world_m[start:start + f_n].astype(np.float64)
+    # Centre the clip in the room and give it a seeded heading.
+    pelvis = 0.5 * (clip[:, 11, :2] + clip[:, 12, :2])
+    clip[..., :2] -= pelvis.mean(axis=0)
+    yaw = rng.uniform(-np.pi, np.pi)
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = clip[..., 0].copy(), clip[..., 1].copy()
+    clip[..., 0], clip[..., 1] = c * x - s * y, s * x + c * y
+    cams = _sample_cameras(cfg, rng, clip.reshape(-1, 3).mean(axis=0))
+
+    period_ns = 1e9 / fps
+    frame_ns = cfg.start_time_ns + np.rint(np.arange(f_n) * period_ns).astype(np.int64)
+    jit = cfg.stamp_jitter_ms * 1e6
+    offset = rng.uniform(-0.6 * jit, 0.6 * jit, size=v_n)
+    delta_ns = np.rint(offset[None, :] + rng.uniform(-0.4 * jit, 0.4 * jit, size=(f_n, v_n))).astype(np.int64)
+    cam_ns = frame_ns[:, None] + delta_ns
+    latency = rng.uniform(*cfg.latency_ms, size=(f_n, v_n)) * 1e6
+    receive_ns = cam_ns + np.rint(latency).astype(np.int64)
+
+    # Each camera sees the pose at its own stamp (first-order in the stamp offset).
+    velocity = np.gradient(clip, axis=0) * fps if f_n > 1 else np.zeros_like(clip)
+    seen = clip[:, None] + (delta_ns / 1e9)[..., None, None] * velocity[:, None]  # (F, V, 17, 3)
+    px_true = np.empty((f_n, v_n, NUM_JOINTS, 2))
+    depth = np.empty((f_n, v_n, NUM_JOINTS))
+    for v, cam in enumerate(cams):
+        px_true[:, v], depth[:, v] = project_points_world(cam, seen[:, v])
+    rig = Rig(
+        K=np.broadcast_to(np.stack([cam.K for cam in cams]), (f_n, v_n, 3, 3)).copy(),
+        R=np.broadcast_to(np.stack([cam.R for cam in cams]), (f_n, v_n, 3, 3)).copy(),
+        t=np.broadcast_to(np.stack([cam.t for cam in cams]), (f_n, v_n, 3)).copy(),
+        image_wh=np.broadcast_to(np.array([cam.image_size for cam in cams], dtype=np.float64), (f_n, v_n, 2)).copy(),
+        view_mask=np.ones((f_n, v_n), dtype=bool),
+    )
+    pixels, confidence = corrupt_keypoints(rng, px_true, depth, rig.image_wh, rig.view_mask, clip, rig,
+                                           ErrorModelConfig())
+    published = np.ones((f_n, v_n), dtype=bool)
+    for d in cfg.dropouts:
+        published[d.first:d.last + 1, int(d.camera.removeprefix("cam"))] = False
+    return SyntheticScene(
+        cameras=cams,
+        joints_world_m=clip,
+        frame_stamps_ns=frame_ns,
+        camera_stamps_ns=cam_ns,
+        receive_ns=receive_ns,
+        pixels=pixels,
+        confidence=confidence,
+        published=published,
+        clip=f"{motion.name}@{start}",
+        world_frame=cfg.world_frame,
+    )
+
+
+def _keypoint_message(factory: Any, fmt: str, det: Detections2D, camera: Camera) -> Any | None:
+    from msg_adapters import detections2d_to_keypoints_cloud, detections2d_to_skeleton2d, detections2d_to_yolo
+
+    if fmt == "keypoints_cloud":
+        return detections2d_to_keypoints_cloud(det, factory)
+    if fmt == "yolo":
+        return detections2d_to_yolo(det, factory)
+    if det.num_persons == 0:
+        return None  # ROS4HRI publishes nothing for a body that is not seen
+    return detections2d_to_skeleton2d(det, factory, image_size=camera.image_size)
+
+
+def write_scene_bag(scene: SyntheticScene, path: str | Path, fmt: str = "keypoints_cloud", *,
+                    typestore: Any = None, overwrite: bool = False) -> dict[str, int]:
+    """Write ``scene`` as a rosbag2 MCAP bag (topics in the module docstring), messages in log-time order.
+
+    Args:
+        scene: from :func:`synthesize_scene`.
+        path: ``*.mcap`` (bare file) or a bag folder.
+        fmt: keypoint format, a key of :data:`FORMAT_TOPICS`.
+        typestore: rosbags typestore (default ``msg_adapters.make_typestore()``).
+        overwrite: replace an existing bag.
+
+    Returns:
+        Messages written per topic.
+    """
+    from msg_adapters import RosbagsTypes, make_typestore, skeleton_frame_to_pointcloud2
+
+    if fmt not in FORMAT_TOPICS:
+        raise BagError(f"unknown keypoint format {fmt!r}; expected one of {sorted(FORMAT_TOPICS)}")
+    typestore = typestore if typestore is not None else make_typestore()
+    factory = RosbagsTypes(typestore)
+    f_n = scene.published.shape[0]
+    queue: list[tuple[int, int, str, Any]] = []  # (log time, order, topic, message)
+    t0 = int(scene.frame_stamps_ns[0])
+    queue.append((t0 - 1_000_000, 0, "/tf_static", tf_message(factory, scene.cameras, t0, scene.world_frame)))
+    for f in range(f_n):
+        for v, cam in enumerate(scene.cameras):
+            stamp = int(scene.camera_stamps_ns[f, v])
+            queue.append((stamp + 1_000_000, 1, f"/{cam.name}/camera_info", camera_info_message(factory, cam, stamp)))
+            if not scene.published[f, v]:
+                continue
+            px, conf = scene.pixels[f, v], scene.confidence[f, v]
+            det = Detections2D(stamp, cam.frame_id, px[None], conf[None]) if np.any(conf > 0) else \
+                Detections2D.empty(stamp, cam.frame_id)
+            msg = _keypoint_message(factory, fmt, det, cam)
+            if msg is not None:
+                queue.append((int(scene.receive_ns[f, v]), 2, keypoints_topic(cam.name, fmt), msg))
+        stamp = int(scene.frame_stamps_ns[f])
+        truth = Skeleton3D(scene.joints_world_m[f], np.ones(NUM_JOINTS), np.ones(NUM_JOINTS, dtype=bool), 0)
+        gt = skeleton_frame_to_pointcloud2(SkeletonFrame(stamp, scene.world_frame, (truth,)), factory)
+        queue.append((stamp + 500_000, 3, GROUND_TRUTH_TOPIC, gt))
+    queue.sort(key=lambda item: (item[0], item[1]))
+    with BagWriter(path, typestore, overwrite=overwrite) as bag:
+        bag.add_topic("/tf_static", TF_MESSAGE_TYPE, qos=LATCHED)
+        for cam in scene.cameras:
+            bag.add_topic(f"/{cam.name}/camera_info", CAMERA_INFO_TYPE, qos=RELIABLE)
+            bag.add_topic(keypoints_topic(cam.name, fmt), _FORMAT_TYPES[fmt], qos=RELIABLE)
+        bag.add_topic(GROUND_TRUTH_TOPIC, "sensor_msgs/msg/PointCloud2", qos=RELIABLE)
+        for log_ns, _order, topic, msg in queue:
+            bag.write(topic, log_ns, msg)
+        counts = dict(bag.counts)
+    return counts

@@ -1,0 +1,218 @@
+"""Writing rosbag2 MCAP bags with rosbags (no ROS installation needed).
+
+:class:`BagWriter` is a context manager over ``rosbags.rosbag2.Writer`` with
+storage ``mcap``, rosbag2 metadata version 8 (readable by Humble and later),
+schema encoding ``ros2msg`` and CDR messages. A path ending in ``.mcap`` gives
+a single bare MCAP file (written in a temporary bag folder next to it, then
+moved into place, so a failed run never leaves a half-written file); any other
+path gives a rosbag2 bag folder (``metadata.yaml`` + ``<name>.mcap``).
+
+Example::
+
+    from msg_adapters import RosbagsTypes, make_typestore
+    typestore = make_typestore()
+    with BagWriter('out.mcap', typestore) as bag:
+        bag.add_topic('/chatter', 'std_msgs/msg/String')
+        bag.write('/chatter', 1_000_000_000, RosbagsTypes(typestore).new('std_msgs/msg/String', data='hi'))
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+from .errors import BagError
+
+__all__ = ["LATCHED", "RELIABLE", "SENSOR_DATA", "BagWriter", "qos_profile"]
+
+#: Offered QoS names understood by :func:`qos_profile`.
+RELIABLE, LATCHED, SENSOR_DATA = "reliable", "latched", "sensor_data"
+
+
+def qos_profile(kind: str, depth: int = 10) -> Any:
+    """A rosbags ``Qos`` record: ``'reliable'`` (volatile), ``'latched'`` (reliable, transient local,
+    depth 1, as ``/tf_static`` publishers offer) or ``'sensor_data'`` (best effort, volatile)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(0, 0)
+    if kind == LATCHED:
+        reliability, durability, depth = QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, 1
+    elif kind == RELIABLE:
+        reliability, durability = QosReliability.RELIABLE, QosDurability.VOLATILE
+    elif kind == SENSOR_DATA:
+        reliability, durability = QosReliability.BEST_EFFORT, QosDurability.VOLATILE
+    else:
+        raise ValueError(f"unknown QoS kind {kind!r}; expected {RELIABLE!r}, {LATCHED!r} or {SENSOR_DATA!r}")
+    return Qos(QosHistory.KEEP_LAST, depth, reliability, durability, zero, zero, QosLiveliness.AUTOMATIC, zero,
+               False)
+
+
+class BagWriter:
+    """Write a rosbag2 MCAP bag (context manager).
+
+    Args:
+        path: ``*.mcap`` for one bare MCAP file, anything else for a bag folder.
+        typestore: rosbags typestore that knows every type written with :meth:`write`
+            (e.g. :func:`msg_adapters.make_typestore`); passed in, never global.
+        overwrite: replace an existing file or folder at ``path``.
+        compress: zstd-compress the MCAP chunks (rosbag2's own readers and the
+            ``mcap`` library read them).
+
+    Raises:
+        BagError: ``path`` exists (without ``overwrite``), a topic is added twice
+            or with an unknown type, or the storage cannot be written.
+    """
+
+    def __init__(self, path: str | Path, typestore: Any, *, overwrite: bool = False, compress: bool = True) -> None:
+        self.path = Path(path)
+        self.typestore = typestore
+        self.overwrite = overwrite
+        self.compress = compress
+        self.bare = self.path.suffix.lower() == ".mcap"
+        self._writer: Any = None
+        self._folder: Path | None = None
+        self._connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ context
+    def __enter__(self) -> BagWriter:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> Literal[False]:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    def open(self) -> None:
+        """Create the bag (called by ``with``)."""
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
+
+        if self.path.exists() and not self.overwrite:
+            raise BagError(f"{self.path}: exists already (pass overwrite=True / --force to replace it)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot create the parent folder: {exc.strerror or exc}") from None
+        if self.bare:
+            self._folder = self.path.parent / f".{self.path.stem}.{os.getpid()}.tmpbag"
+            if self._folder.exists():
+                shutil.rmtree(self._folder)
+        else:
+            if self.path.exists():
+                self._remove(self.path)
+            self._folder = self.path
+        try:
+            writer = Writer(self._folder, version=8, storage_plugin=StoragePlugin.MCAP)
+            if self.compress:
+                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            writer.open()
+        except (WriterError, OSError) as exc:
+            raise BagError(f"{self.path}: cannot create bag: {exc}") from None
+        self._writer = writer
+
+    @staticmethod
+    def _remove(path: Path) -> None:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+
+    def close(self) -> None:
+        """Finish the bag: write the MCAP summary and ``metadata.yaml``; move a bare file into place."""
+        if self._writer is None:
+            return
+        from rosbags.rosbag2 import WriterError
+
+        writer, self._writer = self._writer, None
+        try:
+            writer.close()
+        except (WriterError, OSError) as exc:
+            raise BagError(f"{self.path}: cannot finish bag: {exc}") from None
+        if self.bare and self._folder is not None:
+            produced = self._folder / f"{self._folder.name}.mcap"
+            try:
+                if self.path.exists():
+                    self._remove(self.path)
+                os.replace(produced, self.path)
+            except OSError as exc:
+                raise BagError(f"{self.path}: cannot move the finished MCAP file into place: {exc}") from None
+            finally:
+                shutil.rmtree(self._folder, ignore_errors=True)
+
+    def abort(self) -> None:
+        """Drop a partly written bag (called by ``with`` on an exception)."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            with contextlib.suppress(Exception):  # the bag is being discarded anyway
+                writer.close()
+        if self._folder is not None:
+            shutil.rmtree(self._folder, ignore_errors=True)
+
+    # ------------------------------------------------------------------ topics and messages
+    def add_topic(self, topic: str, msgtype: str, *, qos: str = RELIABLE, msgdef: str | None = None,
+                  rihs01: str | None = None) -> None:
+        """Declare a topic before writing to it.
+
+        Args:
+            topic: topic name, e.g. ``/cam0/keypoints``.
+            msgtype: ROS type name, e.g. ``sensor_msgs/msg/PointCloud2``.
+            qos: offered QoS (:func:`qos_profile` kind), stored in the bag for players.
+            msgdef, rihs01: the ``ros2msg`` definition and type hash, for types the
+                typestore lacks (e.g. copied from another bag); default from the typestore.
+        """
+        from rosbags.rosbag2 import WriterError
+
+        if self._writer is None:
+            raise BagError(f"{self.path}: bag is not open")
+        if topic in self._connections:
+            raise BagError(f"{self.path}: topic {topic!r} added twice")
+        if msgdef is None and msgtype not in self.typestore.types:
+            raise BagError(f"{self.path}: topic {topic!r}: message type {msgtype!r} is not in the typestore")
+        try:
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=self.typestore, msgdef=msgdef, rihs01=rihs01,
+                offered_qos_profiles=[qos_profile(qos)])
+        except (WriterError, KeyError, ValueError) as exc:
+            raise BagError(f"{self.path}: topic {topic!r} ({msgtype}): {exc}") from None
+        self.counts[topic] = 0
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._connections
+
+    def write(self, topic: str, log_time_ns: int, msg: Any) -> None:
+        """Serialize ``msg`` (a dataclass of the typestore) to CDR and write it at ``log_time_ns``."""
+        conn = self._connection(topic)
+        try:
+            raw = self.typestore.serialize_cdr(msg, conn.msgtype)
+        except Exception as exc:  # rosbags raises SerdeError and plain TypeErrors for wrong field types
+            raise BagError(f"{self.path}: topic {topic!r}: cannot serialize {conn.msgtype}: {exc}") from None
+        self._write(conn, topic, log_time_ns, raw)
+
+    def write_raw(self, topic: str, log_time_ns: int, raw: bytes | memoryview) -> None:
+        """Write an already serialized CDR message (e.g. from ``rclpy`` raw subscriptions)."""
+        self._write(self._connection(topic), topic, log_time_ns, raw)
+
+    def _connection(self, topic: str) -> Any:
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f"{self.path}: topic {topic!r} was not added (BagWriter.add_topic)")
+        return conn
+
+    def _write(self, conn: Any, topic: str, log_time_ns: int, raw: bytes | memoryview) -> None:
+        from rosbags.rosbag2 import WriterError
+
+        if self._writer is None:
+            raise BagError(f"{self.path}: bag is not open")
+        try:
+            self._writer.write(conn, int(log_time_ns), bytes(raw))
+        except (WriterError, OSError) as exc:
+            raise BagError(f"{self.path}: topic {topic!r}: cannot write: {exc}") from None
+        self.counts[topic] += 1

@@ -1,0 +1,158 @@
+"""``rumpl eval``: replay a bag offline through the node's core and score it against its ground truth.
+
+Cameras come from the bag (/<cam>/camera_info + a keypoint topic under /<cam>/),
+extrinsics from /tf_static (or --calibration), messages are fed in header-stamp
+order to the same LiftingSession the live lifter_node runs. Output (in --out,
+default runs/eval/<bag name>/): lifted.mcap with the node's topics
+(/lifter_node/skeletons, /lifter_node/markers), report.json, report.md and
+plots. With ground truth on /ground_truth/skeletons (docs/bags.md), the report
+has MPJPE, PA-MPJPE and PCK (all joints, KP*, per joint) of the lifter and of
+robust triangulation on the same synchronised sets.
+
+    rumpl eval scene.mcap --cameras cam0,cam2 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "evaluate_bag", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="replay a bag offline and score the lifter against its ground truth",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="bag folder (metadata.yaml) or .mcap file")
+    p.add_argument("--model", default=None, help="TorchScript lifter (default: the shipped model)")
+    p.add_argument("--no-model", action="store_true",
+                   help="no trained model: use a zero-correction export (output = robust triangulation)")
+    p.add_argument("--cameras", default=None, help="comma-separated subset of the bag's cameras")
+    p.add_argument("--calibration", default=None,
+                   help="rig file (native YAML / Pose2Sim TOML / OpenCV): extrinsics from it instead of /tf_static")
+    p.add_argument("--out", default=None, help="output folder (default runs/eval/<bag name>)")
+    p.add_argument("--json", action="store_true", help="print the JSON summary instead of the tables")
+    p.add_argument("--slop-ms", type=float, default=15.0, help="sync slop, also the ground-truth match window (ms)")
+    p.add_argument("--deadline-ms", type=float, default=100.0, help="sync deadline for partial sets (ms)")
+    p.add_argument("--min-views", type=int, default=2, help="fewest cameras per set / person (default 2)")
+    p.add_argument("--world-frame", default="world", help="world frame id (default world)")
+    p.add_argument("--ground-truth-topic", default="/ground_truth/skeletons", help="ground-truth skeleton topic")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: list[str] | None = None,
+                 calibration: str | None = None, slop_ms: float = 15.0, deadline_ms: float = 100.0,
+                 min_views: int = 2, world_frame: str = "world", ground_truth_topic: str = "/ground_truth/skeletons",
+                 plots: bool = True, progress: bool = False, model_note: str = "") -> dict[str, Any]:
+    """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary."""
+    from rumpl_ros.bag.replay import replay_bag, write_replay_bag
+    from rumpl_ros.evaluation.replay_report import (
+        dump_json,
+        format_report,
+        json_safe,
+        match_ground_truth,
+        plot_report,
+        score,
+    )
+    from rumpl_ros.geometry import load_cameras
+    from rumpl_ros.pipeline.lifting import PipelineConfig
+    from rumpl_ros.pipeline.session import SessionConfig
+
+    slop_ns, deadline_ns = round(slop_ms * 1e6), round(deadline_ms * 1e6)
+    config = SessionConfig(slop_ns=slop_ns, deadline_ns=deadline_ns, min_views=min_views,
+                           pipeline=PipelineConfig(world_frame=world_frame, min_views=min_views))
+    rig = load_cameras(calibration) if calibration else None
+    result = replay_bag(bag, lifter, cameras=cameras, config=config, calibration=rig,
+                        ground_truth_topic=ground_truth_topic, progress=progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    lifted = write_replay_bag(result, out / "lifted.mcap")
+    summary: dict[str, Any] = {
+        "bag": str(bag),
+        "model": result.model,
+        "model_note": model_note,
+        "cameras": [{"name": c.name, "format": c.format, "keypoints": list(c.keypoints_topics),
+                     "camera_info": c.camera_info_topic, "calibrated": result.calibrated.get(c.name) is not None}
+                    for c in result.cameras],
+        "sets": len(result.frames),
+        "frames": sum(1 for f in result.frames if f.skeletons),
+        "ground_truth": bool(result.ground_truth),
+        "lifter": None,
+        "triangulation": None,
+        "counters": result.counters,
+        "outputs": {"lifted_bag": str(lifted)},
+    }
+    if result.ground_truth:
+        rows = match_ground_truth(result.frames, result.ground_truth, slop_ns=slop_ns,
+                                  triangulated=result.triangulated, span_ns=result.keypoint_span_ns)
+        scores = score(rows)
+        summary.update(ground_truth_rows=scores["rows"], matched_rows=scores["matched"],
+                       lifter=scores["lifter"], triangulation=scores["triangulation"])
+        report = out / "report.md"
+        head = f"# {Path(bag).name}\n\nmodel: {result.model}" + (f" ({model_note})" if model_note else "")
+        report.write_text(f"{head}\n\n{format_report(json_safe(scores))}\n", encoding="utf-8")
+        summary["outputs"]["report"] = str(report)
+        if plots and scores["rows"]:
+            for png in plot_report(rows, scores, out, title=Path(bag).name):
+                summary["outputs"][png.stem] = str(png)
+    summary["outputs"]["summary"] = str(out / "report.json")
+    dump_json(summary, out / "report.json")
+    return json_safe(summary)
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    from rumpl_ros.evaluation.replay_report import format_report
+
+    cams = ", ".join(f"{c['name']} ({c['format']}{'' if c['calibrated'] else ', NOT calibrated'})"
+                     for c in summary["cameras"])
+    print(f"bag: {summary['bag']}\nmodel: {summary['model']}")
+    if summary["model_note"]:
+        print(f"  note: {summary['model_note']}")
+    print(f"cameras: {cams}\nsets: {summary['sets']}, frames with a skeleton: {summary['frames']}")
+    if summary["lifter"] is None:
+        print("no ground truth in the bag (/ground_truth/skeletons, see docs/bags.md): no metrics")
+    else:
+        print(f"ground-truth skeletons evaluated: {summary['ground_truth_rows']}, matched: {summary['matched_rows']}\n")
+        print(format_report({k: summary[k] for k in ("lifter", "triangulation")}))
+    print()
+    for name, path in summary["outputs"].items():
+        print(f"{name}: {path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from rumpl_ros.bag.errors import BagError
+    from rumpl_ros.bag.models import resolve_model
+    from rumpl_ros.geometry import CalibrationError
+    from rumpl_ros.model.errors import ModelError
+    from rumpl_ros.model.runtime import Lifter
+
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else Path("runs") / "eval" / (bag.name.removesuffix(".mcap") or "bag")
+    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras else None
+    try:
+        if args.model and args.no_model:
+            raise BagError("--model and --no-model exclude each other")
+        with tempfile.TemporaryDirectory(prefix="rumpl_model_") as tmp:
+            choice = resolve_model(args.model, fallback_dir=tmp if args.no_model else None)
+            lifter = Lifter(choice.path, threads=1)  # loaded into memory: the temporary file may go
+        if not choice.trained:
+            lifter.path = Path("zero-correction export (no trained model)")
+        summary = evaluate_bag(
+            bag, lifter, out_dir=out, cameras=cameras, calibration=args.calibration, slop_ms=args.slop_ms,
+            deadline_ms=args.deadline_ms, min_views=args.min_views, world_frame=args.world_frame,
+            ground_truth_topic=args.ground_truth_topic, plots=not args.no_plots,
+            progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note)
+    except (BagError, CalibrationError, ModelError, ValueError) as exc:
+        print(f"rumpl eval: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        _print_summary(summary)
+    return 0

@@ -1,0 +1,64 @@
+"""``rumpl play``: publish a bag's topics on the live ROS 2 graph (rclpy, no ros2cli needed).
+
+Messages go out at the recorded rate (by log time), or --rate times faster,
+as the CDR bytes stored in the bag. Topics whose types rclpy cannot import are
+skipped with a warning (without a ROS installation that includes /tf_static:
+tf2_msgs is not on PyPI; lifter_node then takes extrinsics from its
+calibration file, e.g. the one `rumpl make-bag` writes).
+
+    rumpl play scene.mcap --rate 2 --topics /cam0/keypoints /cam0/camera_info
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("play", help="publish a bag's topics on the live ROS graph",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="bag folder or .mcap file")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: recorded rate)")
+    p.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
+    p.add_argument("--topics", nargs="+", default=None, help="play only these topics")
+    p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
+                   help="wait up to S seconds for a subscriber on each topic before starting (default 2)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from rumpl_ros.bag.errors import BagError
+    from rumpl_ros.bag.live import BagPlayer
+
+    rclpy.init()
+    node = rclpy.create_node("rumpl_player")  # publishing needs no executor
+    stop = threading.Event()
+    try:
+        try:
+            player = BagPlayer(node, args.bag, topics=args.topics, rate=args.rate)
+        except BagError as exc:
+            print(f"rumpl play: error: {exc}", file=sys.stderr)
+            return 2
+        for t in player.topics:
+            print(f"  {t.name} ({t.msgtype}): {t.count} messages")
+        for name, reason in sorted(player.skipped.items()):
+            print(f"  skipped {name}: {reason}")
+        if args.wait_subscribers > 0:
+            player.wait_for_subscribers([t.name for t in player.topics], args.wait_subscribers)
+        print(f"playing {args.bag} ({player.duration_s:.1f} s at rate {args.rate:g}{', looping' if args.loop else ''})")
+        sent = player.play(loop=args.loop, stop=stop)
+        print(f"published {sent} messages")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        stop.set()
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
