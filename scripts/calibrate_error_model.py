@@ -31,17 +31,28 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import spearmanr
 
-from rumpl_ros.geometry import Camera, load_calibration_toml, triangulate_dlt
-from rumpl_ros.skeleton import COCO17_FLIP
+from rumpl_ros.datasets import (
+    load_pose2sim_openpose,
+    load_trc,
+    pose2sim_demo_dir,
+    pose2sim_select_person,
+    trc_to_coco17,
+)
+from rumpl_ros.geometry import (
+    Camera,
+    load_calibration_toml,
+    pixels_to_normalized,
+    project_points_world,
+    triangulate_dlt,
+)
+from rumpl_ros.skeleton import COCO17_FLIP, KPSTAR_INDICES
 from rumpl_ros.synth.noise import (
     ErrorModelConfig,
     corrupt_keypoints,
@@ -52,30 +63,10 @@ from rumpl_ros.synth.noise import (
 )
 from rumpl_ros.synth.scene import Rig, project_batch
 
-ROOT = Path(__file__).resolve().parents[1]
-TRIAL = "S00_P00_SingleParticipant/S00_P00_T01_BalancingTrial"
-TRC_MARKERS = (
-    *("RHip", "RKnee", "RAnkle", "RBigToe", "RSmallToe", "RHeel"),
-    *("LHip", "LKnee", "LAnkle", "LBigToe", "LSmallToe", "LHeel"),
-    *("Neck", "Head", "Nose", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist"),
-)
-#: COCO-17 joint -> TRC marker name (no eyes or ears in the TRC).
-COCO_TO_TRC = {
-    0: "Nose",
-    5: "LShoulder",
-    6: "RShoulder",
-    7: "LElbow",
-    8: "RElbow",
-    9: "LWrist",
-    10: "RWrist",
-    11: "LHip",
-    12: "RHip",
-    13: "LKnee",
-    14: "RKnee",
-    15: "LAnkle",
-    16: "RAnkle",
-}
+TRIAL = Path("S00_P00_SingleParticipant") / "S00_P00_T01_BalancingTrial"
+TRC_FILE = "S00_P00_T01_BalancingTrial_0-100.trc"
 BODY = np.arange(5, 17)
+FACE = np.arange(5)
 GROUPS = {
     "shoulders": [5, 6],
     "elbows": [7, 8],
@@ -84,80 +75,34 @@ GROUPS = {
     "knees": [13, 14],
     "ankles": [15, 16],
 }
-FACE = np.arange(5)
 
 
 def demo_dir() -> Path:
-    for base in (ROOT / "shared" / "data", ROOT.parent / "shared" / "data", Path("/work/shared/data")):
-        if (base / "pose2sim_demo").is_dir():
-            return base / "pose2sim_demo" / "S00_Demo_Session"
-    raise SystemExit("pose2sim demo data not found (shared/data/pose2sim_demo)")
-
-
-def load_trc_world(path: Path) -> np.ndarray:
-    """(F, 17, 3) COCO joints from the TRC (NaN for eyes/ears), world z-up metres."""
-    data = np.loadtxt(path, skiprows=5)
-    xyz = data[:, 2:].reshape(len(data), len(TRC_MARKERS), 3)
-    world = np.stack([xyz[..., 2], xyz[..., 0], xyz[..., 1]], axis=-1)  # X_w = Z_trc, Y_w = X_trc, Z_w = Y_trc
-    out = np.full((len(data), 17, 3), np.nan)
-    for j, name in COCO_TO_TRC.items():
-        out[:, j] = world[:, TRC_MARKERS.index(name)]
-    return out
-
-
-def project(cam: Camera, pts: np.ndarray) -> np.ndarray:
-    """Pinhole + distortion projection with OpenCV (NaN in, NaN out)."""
-    flat = pts.reshape(-1, 3)
-    out = np.full((len(flat), 2), np.nan)
-    ok = np.all(np.isfinite(flat), axis=1)
-    if ok.any():
-        rvec = cv2.Rodrigues(np.ascontiguousarray(cam.R))[0]
-        px = cv2.projectPoints(np.ascontiguousarray(flat[ok]), rvec, cam.t, cam.K, cam.D)[0]
-        out[ok] = px.reshape(-1, 2)
-    return out.reshape(*pts.shape[:-1], 2)
-
-
-def undistort(cam: Camera, px: np.ndarray) -> np.ndarray:
-    """Raw pixels -> undistorted normalised coordinates (NaN stays NaN)."""
-    flat = px.reshape(-1, 2)
-    out = np.full_like(flat, np.nan)
-    ok = np.all(np.isfinite(flat), axis=1)
-    if ok.any():
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-        src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
-        out[ok] = cv2.undistortPoints(src, cam.K, cam.D, criteria=crit).reshape(-1, 2)
-    return out.reshape(px.shape)
+    session = pose2sim_demo_dir()
+    if session is None:
+        raise SystemExit("pose2sim demo data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+    return session
 
 
 def load_real(session: Path) -> tuple[list[Camera], np.ndarray, np.ndarray]:
-    """Cameras, detections (F, V, 17, 2) raw pixels (NaN missing) and confidences (F, V, 17)."""
+    """Cameras, subject detections (F, V, 17, 2) raw pixels (NaN missing) and confidences (F, V, 17).
+
+    The subject is the person nearest to the reprojected TRC reference in each image.
+    """
     cams = list(load_calibration_toml(session / "S00_Calibration" / "Calib_qualisys.toml").values())
     trial = session / TRIAL
-    ref = load_trc_world(trial / "pose-3d" / "S00_P00_T01_BalancingTrial_0-100.trc")
-    n_frames = ref.shape[0]
-    det = np.full((n_frames, len(cams), 17, 2), np.nan)
-    conf = np.zeros((n_frames, len(cams), 17))
-    for v, cam in enumerate(cams):
-        for f in range(n_frames):
-            path = trial / "pose" / f"cam{v + 1:02d}_json" / f"cam{v + 1:02d}.{f:04d}.json"
-            people = json.loads(path.read_text())["people"]
-            expected = project(cam, ref[f])
-            best, best_err = None, np.inf
-            for person in people:
-                kp = np.asarray(person["pose_keypoints_2d"], dtype=np.float64).reshape(-1, 3)
-                if len(kp) < 17:
-                    continue
-                kp = kp[:17]
-                ok = (kp[:, 2] > 0) & np.all(np.isfinite(expected), axis=1)
-                if not ok.any():
-                    continue
-                err = float(np.median(np.linalg.norm(kp[ok, :2] - expected[ok], axis=1)))
-                if err < best_err:
-                    best, best_err = kp, err
-            if best is not None and best_err < 100.0:
-                ok = best[:, 2] > 0
-                det[f, v, ok] = best[ok, :2]
-                conf[f, v] = np.where(ok, best[:, 2], 0.0)
+    ref = trc_to_coco17(load_trc(trial / "pose-3d" / TRC_FILE))
+    openpose = load_pose2sim_openpose(trial)
+    if len(openpose) != len(cams):
+        raise SystemExit(f"{trial}: {len(openpose)} cameras of detections for {len(cams)} calibrated cameras")
+    det, conf = [], []
+    for cam, key in zip(cams, sorted(openpose), strict=True):
+        expected, _ = project_points_world(cam, ref)
+        person = pose2sim_select_person(openpose[key][:, :, :17], expected)
+        det.append(person[..., :2])
+        conf.append(person[..., 2])
+    det, conf = np.stack(det, axis=1), np.stack(conf, axis=1)
+    conf = np.where(np.isfinite(det[..., 0]), conf, 0.0)
     return cams, det, conf
 
 
@@ -273,7 +218,7 @@ class Setup:
         self.V = len(self.cams)
         self.P = np.stack([c.projection_matrix for c in self.cams])
         self.fpx = np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in self.cams])
-        self.xn = np.stack([undistort(c, det[:, v]) for v, c in enumerate(self.cams)], axis=1)
+        self.xn = np.stack([pixels_to_normalized(c, det[:, v]) for v, c in enumerate(self.cams)], axis=1)
         self.X = robust_reference(self.xn, self.conf, self.P, self.fpx)
         # Frames where every joint has a reference (face joints need 2 views).
         self.frames = np.flatnonzero(np.all(np.isfinite(self.X), axis=(1, 2)))
@@ -295,12 +240,15 @@ class Setup:
         self.real = measure(self.xn, self.conf, self.P, self.fpx, self.h)
         self.real_h_model = person_height_px(self.rig, Xs, person_height_m(Xs))
 
-    def real_stats(self) -> dict[str, float]:
+    def real_stats(self, pairs: bool = False) -> dict[str, float]:
         sel = self.frames
         m = {k: v[sel] for k, v in self.real.items()}
-        return summarise(m, self.occluded[sel], self.hidden[sel])
+        out = summarise(m, self.occluded[sel], self.hidden[sel])
+        if pairs:
+            out["pairs.mpjpe_kpstar_mm"] = pair_mpjpe_mm(self.xn[sel], self.conf[sel], self.P, self.fpx)
+        return out
 
-    def simulate(self, cfg: ErrorModelConfig, repeats: int, seed: int = 0) -> dict[str, float]:
+    def simulate(self, cfg: ErrorModelConfig, repeats: int, seed: int = 0, pairs: bool = False) -> dict[str, float]:
         rng = np.random.default_rng(seed)
         sel = np.tile(self.frames, repeats)
         rig = Rig(*(a[sel] for a in self.rig))
@@ -316,7 +264,10 @@ class Setup:
             axis=-1,
         )
         m = measure(xn, conf, self.P, self.fpx, self.h[sel])
-        return summarise(m, self.occluded[sel], self.hidden[sel])
+        out = summarise(m, self.occluded[sel], self.hidden[sel])
+        if pairs:
+            out["pairs.mpjpe_kpstar_mm"] = pair_mpjpe_mm(xn, conf, self.P, self.fpx)
+        return out
 
 
 #: Fit stages: (parameters, statistics matched with their weights). Parameters are
@@ -335,10 +286,13 @@ ERROR_STAGE = (
         ("face_hidden_drop_prob", 0.0, 1.0),
     ),
     {
+        "all.median": 2.0,
+        "all.p90": 2.0,
+        "pairs.mpjpe_kpstar_mm": 3.0,
         "body.p25": 1.0,
-        "body.median": 3.0,
+        "body.median": 5.0,
         "body.p75": 1.0,
-        "body.p90": 2.0,
+        "body.p90": 3.0,
         "body.p99": 1.0,
         "body.gt5": 1.0,
         "body.gt10": 1.0,
@@ -420,17 +374,23 @@ def loss(real: dict[str, float], sim: dict[str, float], targets: dict[str, float
     return sum(w * (transform(k, sim[k]) - transform(k, real[k])) ** 2 for k, w in targets.items())
 
 
-def fit(setup: Setup, base: ErrorModelConfig, repeats: int, iters: int, rounds: int = 2) -> ErrorModelConfig:
+def fit(setup: Setup, base: ErrorModelConfig, repeats: int, iters: int, rounds: int = 1) -> ErrorModelConfig:
     """Nelder-Mead in stages (error spread, then confidence), with common random numbers."""
-    real = setup.real_stats()
+    real = setup.real_stats(pairs=True)
     cfg = base
     for rnd in range(rounds):
         for params, targets in (ERROR_STAGE, CONF_STAGE):
+            pairs = any(k.startswith("pairs.") for k in targets)
 
             def objective(
-                x: np.ndarray, params: tuple = params, targets: dict = targets, cfg: ErrorModelConfig = cfg
+                x: np.ndarray,
+                params: tuple = params,
+                targets: dict = targets,
+                cfg: ErrorModelConfig = cfg,
+                pairs: bool = pairs,
             ) -> float:
-                return loss(real, setup.simulate(with_params(cfg, params, x), repeats, seed=1), targets)
+                sim = setup.simulate(with_params(cfg, params, x), repeats, seed=1, pairs=pairs)
+                return loss(real, sim, targets)
 
             x0 = params_of(cfg, params)
             res = minimize(
@@ -448,6 +408,18 @@ def fit(setup: Setup, base: ErrorModelConfig, repeats: int, iters: int, rounds: 
     return cfg
 
 
+def pair_mpjpe_mm(xn: np.ndarray, conf: np.ndarray, P: np.ndarray, fpx: np.ndarray) -> float:
+    """Mean KP* error (mm) of every 2-camera DLT against the robust all-view reference of the same keypoints."""
+    ref = robust_reference(xn, conf, P, fpx)
+    errors = []
+    for a in range(len(P)):
+        for b in range(a + 1, len(P)):
+            X = dlt(xn[:, [a, b]], P[[a, b]], conf[:, [a, b]])[:, list(KPSTAR_INDICES)]
+            e = np.linalg.norm(X - ref[:, list(KPSTAR_INDICES)], axis=-1)
+            errors.append(e[np.isfinite(e)])
+    return 1000.0 * float(np.mean(np.concatenate(errors)))
+
+
 def report(real: dict[str, float], sim: dict[str, float]) -> str:
     lines = ["| statistic | real | model |", "|---|---|---|"]
     for name in sorted(set(real) | set(sim)):
@@ -460,17 +432,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--fit", action="store_true", help="fit the parameters (Nelder-Mead), print the result")
     parser.add_argument("--repeats", type=int, default=20, help="simulated repeats of the 100-frame trial")
+    parser.add_argument("--rounds", type=int, default=1, help="rounds over the two fit stages")
     parser.add_argument("--iters", type=int, default=300, help="objective evaluations per fit stage and round")
     args = parser.parse_args(argv)
     setup = Setup(demo_dir())
     cfg = ErrorModelConfig()
     if args.fit:
-        cfg = fit(setup, cfg, max(2, args.repeats // 4), args.iters)
+        cfg = fit(setup, cfg, max(2, args.repeats // 4), args.iters, args.rounds)
         for params, _targets in (ERROR_STAGE, CONF_STAGE):
             values = params_of(cfg, params)
             print("fitted:", ", ".join(f"{name}={v:.4g}" for (name, _lo, _hi), v in zip(params, values, strict=True)))
-    real = setup.real_stats()
-    sim = setup.simulate(cfg, args.repeats, seed=123)
+    real = setup.real_stats(pairs=True)
+    sim = setup.simulate(cfg, args.repeats, seed=123, pairs=True)
     print(
         f"frames used: {len(setup.frames)}; person height (model) {np.nanmedian(setup.real_h_model):.0f} px, "
         f"H = {np.nanmedian(person_height_m(setup.X)):.3f} m"
