@@ -9,6 +9,7 @@ triangulation. Numbers from it are triangulation numbers and are labelled so.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -40,7 +41,9 @@ def zero_correction_model(path: str | Path) -> Path:
     with torch.no_grad():
         model.head_weight.zero_()
         model.head_bias.zero_()
-    return export_model(model, path, meta={"note": "zero-correction stand-in: output == robust triangulation"})
+    with warnings.catch_warnings():  # torch.jit's deprecation notices are not the user's business here
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return export_model(model, path, meta={"note": "zero-correction stand-in: output == robust triangulation"})
 
 
 def resolve_model(model: str | Path | None, *, fallback_dir: str | Path | None = None) -> ModelChoice:

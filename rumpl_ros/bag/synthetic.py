@@ -46,6 +46,7 @@ __all__ = [
     "Dropout",
     "SyntheticBagConfig",
     "SyntheticScene",
+    "builtin_motion",
     "keypoints_topic",
     "parse_dropout",
     "synthesize_scene",
@@ -106,6 +107,8 @@ class SyntheticBagConfig:
         fps: frame rate (the mocap is subsampled to it; at most the source's 120 fps).
         cameras: number of cameras (``cam0`` ... ``cam{N-1}``).
         seed: seed of the clip choice, heading, rig, stamps and 2D errors.
+        motion: ``'cmu'`` (a clip of the CMU data, ``rumpl_ros.synth.motion``) or
+            ``'builtin'`` (:func:`builtin_motion`, no data files needed).
         subjects: CMU subject ids the clip is drawn from.
         trial: a specific trial (``'02_05'``); '' draws one.
         dropouts: cameras that stop publishing keypoints for a while.
@@ -122,6 +125,7 @@ class SyntheticBagConfig:
     fps: float = 30.0
     cameras: int = 4
     seed: int = 0
+    motion: str = "cmu"
     subjects: tuple[str, ...] = ("02", "49")
     trial: str = ""
     dropouts: tuple[Dropout, ...] = ()
@@ -143,6 +147,8 @@ class SyntheticBagConfig:
         if self.stamp_jitter_ms < 0 or self.stamp_jitter_ms * 2e-3 >= 1.0 / self.fps:
             raise ValueError(f"stamp_jitter_ms must be >= 0 and well under half a frame period, "
                              f"got {self.stamp_jitter_ms}")
+        if self.motion not in ("cmu", "builtin"):
+            raise ValueError(f"motion must be 'cmu' or 'builtin', got {self.motion!r}")
         names = {f"cam{i}" for i in range(self.cameras)}
         for d in self.dropouts:
             if d.camera not in names:
@@ -175,6 +181,37 @@ class SyntheticScene(NamedTuple):
     published: np.ndarray
     clip: str
     world_frame: str
+
+
+#: A standing person, COCO-17, world metres (x forward, y left, z up), facing +x.
+_STANDING_POSE_M = np.array([
+    [0.10, 0.00, 1.62], [0.08, 0.03, 1.66], [0.08, -0.03, 1.66], [0.02, 0.07, 1.64], [0.02, -0.07, 1.64],
+    [0.00, 0.19, 1.42], [0.00, -0.19, 1.42], [0.02, 0.24, 1.14], [0.02, -0.24, 1.14], [0.08, 0.25, 0.88],
+    [0.08, -0.25, 0.88], [0.00, 0.11, 0.95], [0.00, -0.11, 0.95], [0.03, 0.12, 0.52], [0.03, -0.12, 0.52],
+    [0.00, 0.12, 0.09], [0.00, -0.12, 0.09],
+])
+
+
+def builtin_motion(frames: int, fps: float = 30.0) -> Any:
+    """A procedural ``Motion`` that needs no mocap files: a standing person turning slowly, arms swinging.
+
+    Args:
+        frames: number of frames; fps: their rate.
+
+    Returns:
+        ``rumpl_ros.synth.motion.Motion`` named ``builtin_01``.
+    """
+    from rumpl_ros.synth.motion import Motion
+
+    t = np.arange(frames) / fps
+    out = np.repeat(_STANDING_POSE_M[None], frames, axis=0)
+    swing = 0.25 * np.sin(2 * np.pi * 0.8 * t)
+    out[:, [9, 10], 0] += np.stack([swing, -swing], axis=1)
+    out[:, [7, 8], 0] += 0.5 * np.stack([swing, -swing], axis=1)
+    c, s = np.cos(0.5 * t)[:, None], np.sin(0.5 * t)[:, None]
+    x, y = out[..., 0].copy(), out[..., 1].copy()
+    out[..., 0], out[..., 1] = c * x - s * y, s * x + c * y
+    return Motion(out.astype(np.float32), float(fps), "builtin", "01", "builtin")
 
 
 def _choose_clip(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random.Generator) -> tuple[Any, int]:
@@ -227,17 +264,23 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
     Args:
         cfg: what to generate.
         motions: ``rumpl_ros.synth.motion.Motion`` trials at ``cfg.fps``; default
-            ``load_cmu_corpus(subjects=cfg.subjects, target_fps=cfg.fps)``.
+            ``load_cmu_corpus(subjects=cfg.subjects, target_fps=cfg.fps)``, or the
+            built-in motion with ``cfg.motion == 'builtin'``.
 
     Raises:
-        BagError: no clip of the requested length exists.
+        BagError: no clip of the requested length exists, or the CMU data is missing.
     """
     from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
     from rumpl_ros.synth.scene import Rig
 
-    if motions is None:
-        from rumpl_ros.synth.motion import load_cmu_corpus
+    if motions is None and cfg.motion == "builtin":
+        motions = [builtin_motion(cfg.frames, cfg.fps)]
+    elif motions is None:
+        from rumpl_ros.synth.motion import DEFAULT_CMU_ROOT, load_cmu_corpus
 
+        if not DEFAULT_CMU_ROOT.is_dir():
+            raise BagError(f"CMU motion data not found at {DEFAULT_CMU_ROOT} (set RUMPL_CMU_ROOT); "
+                           "use the built-in motion instead (--motion builtin)")
         motions = load_cmu_corpus(subjects=cfg.subjects, target_fps=cfg.fps)
     rng = np.random.default_rng(cfg.seed)
     motion, start = _choose_clip(motions, cfg, rng)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import tempfile
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -75,6 +76,7 @@ class BagWriter:
         self.bare = self.path.suffix.lower() == ".mcap"
         self._writer: Any = None
         self._folder: Path | None = None
+        self._scratch: Path | None = None
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
 
@@ -102,9 +104,14 @@ class BagWriter:
         except OSError as exc:
             raise BagError(f"{self.path}: cannot create the parent folder: {exc.strerror or exc}") from None
         if self.bare:
-            self._folder = self.path.parent / f".{self.path.stem}.{os.getpid()}.tmpbag"
-            if self._folder.exists():
-                shutil.rmtree(self._folder)
+            # A private folder beside the target; the bag inside is named like the target, so the path that
+            # rosbags embeds in the file is ``<name>.mcap`` and equal inputs give byte-identical files.
+            try:
+                self._scratch = Path(tempfile.mkdtemp(prefix=f".{self.path.stem}.", dir=self.path.parent))
+            except OSError as exc:
+                raise BagError(f"{self.path}: cannot create a temporary folder beside it: {exc.strerror or exc}"
+                               ) from None
+            self._folder = self._scratch / self.path.stem
         else:
             if self.path.exists():
                 self._remove(self.path)
@@ -145,7 +152,7 @@ class BagWriter:
             except OSError as exc:
                 raise BagError(f"{self.path}: cannot move the finished MCAP file into place: {exc}") from None
             finally:
-                shutil.rmtree(self._folder, ignore_errors=True)
+                shutil.rmtree(self._scratch or self._folder, ignore_errors=True)
 
     def abort(self) -> None:
         """Drop a partly written bag (called by ``with`` on an exception)."""
@@ -153,8 +160,8 @@ class BagWriter:
         if writer is not None:
             with contextlib.suppress(Exception):  # the bag is being discarded anyway
                 writer.close()
-        if self._folder is not None:
-            shutil.rmtree(self._folder, ignore_errors=True)
+        if self._scratch is not None or self._folder is not None:
+            shutil.rmtree(self._scratch or self._folder, ignore_errors=True)
 
     # ------------------------------------------------------------------ topics and messages
     def add_topic(self, topic: str, msgtype: str, *, qos: str = RELIABLE, msgdef: str | None = None,

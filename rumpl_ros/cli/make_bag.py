@@ -30,6 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", default="keypoints_cloud", choices=("keypoints_cloud", "yolo", "hri_skeleton2d"),
                    help="2D keypoint message type (default keypoints_cloud)")
     p.add_argument("--seed", type=int, default=0, help="seed of clip, rig, stamps and 2D errors (default 0)")
+    p.add_argument("--motion", default="cmu", choices=("cmu", "builtin"),
+                   help="cmu: a clip of the CMU mocap data (default); builtin: a procedural motion, no data needed")
     p.add_argument("--subjects", default="test",
                    help="CMU subjects: test, val, train, all, or ids like 02,49 (default test)")
     p.add_argument("--trial", default="", help="a specific trial, e.g. 02_05 (default: drawn from the subjects)")
@@ -70,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
     try:
         cfg = SyntheticBagConfig(
-            frames=args.frames, fps=args.fps, cameras=args.cameras, seed=args.seed, subjects=_subjects(args.subjects),
+            frames=args.frames, fps=args.fps, cameras=args.cameras, seed=args.seed, motion=args.motion,
+            subjects=_subjects(args.subjects),
             trial=args.trial, dropouts=tuple(parse_dropout(d) for d in args.dropout),
             stamp_jitter_ms=args.jitter_ms, distortion=not args.no_distortion)
         if out.exists() and not args.force:
@@ -80,8 +83,9 @@ def run(args: argparse.Namespace) -> int:
     except (BagError, ValueError, MotionFormatError, OSError) as exc:
         print(f"rumpl make-bag: error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {cfg.frames} frames at {cfg.fps:g} fps of "
-          f"CMU {scene.clip}, {cfg.cameras} cameras, {args.format} keypoints, seed {cfg.seed}")
+    source = f"CMU {scene.clip}" if cfg.motion == "cmu" else scene.clip
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {cfg.frames} frames at {cfg.fps:g} fps of {source}, "
+          f"{cfg.cameras} cameras, {args.format} keypoints, seed {cfg.seed}")
     for cam in scene.cameras:
         w, h = cam.image_size
         print(f"  {cam.name}: {w}x{h}, f = {cam.K[0, 0]:.0f} px, {cam.centre_world.round(2).tolist()} m")
