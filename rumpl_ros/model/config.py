@@ -22,6 +22,11 @@ class LifterConfig:
         num_joints: joints per skeleton (COCO-17).
         ray_features: per-(view, joint) geometric features (see ``model.features``).
         ln_eps: LayerNorm epsilon.
+        correction_scale_tri: size of one unit of the head's correction for joints
+            with a triangulated start, in network position units (``POSITION_SCALE_M``
+            = 4 m): 0.0125 = 5 cm, so centimetre corrections need no tiny weights.
+        correction_scale_other: the same for single-view and unseen joints
+            (0.125 = 50 cm: their depth can be far off).
     """
 
     dim: int = 128
@@ -32,6 +37,8 @@ class LifterConfig:
     num_joints: int = 17
     ray_features: int = 14
     ln_eps: float = 1e-6
+    correction_scale_tri: float = 0.0125
+    correction_scale_other: float = 0.125
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:

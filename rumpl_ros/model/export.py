@@ -19,7 +19,7 @@ __all__ = ["FEATURE_VERSION", "META_FILE", "export_checkpoint", "export_model", 
 log = logging.getLogger("rumpl.export")
 
 #: Bumped whenever ``model.features`` changes meaning; checked at load time.
-FEATURE_VERSION = 1
+FEATURE_VERSION = 2
 #: Name of the JSON metadata stored inside the TorchScript archive.
 META_FILE = "rumpl_meta.json"
 

@@ -12,7 +12,8 @@ dims  feature
 0-2   unit ray direction ``d`` (camera -> point)
 3-5   camera centre ``o``
 6-8   Plücker moment ``o x d``
-9-11  perpendicular offset from the starting estimate of the joint to the ray
+9-11  perpendicular offset from the starting estimate of the joint to the ray,
+      ``asinh(offset_m / OFFSET_SCALE_M)`` (centimetre resolution, outliers compressed)
 12    depth of the starting estimate along the ray
 13    1 if the joint has a triangulated starting estimate, else 0
 ====  =====================================================================
@@ -31,10 +32,12 @@ import numpy as np
 
 from rumpl_ros.geometry.triangulation import triangulate_robust
 
-__all__ = ["POSITION_SCALE_M", "LifterInputs", "build_inputs", "default_triangulator"]
+__all__ = ["OFFSET_SCALE_M", "POSITION_SCALE_M", "LifterInputs", "build_inputs", "default_triangulator"]
 
 #: Positions (metres) are divided by this before entering the network.
 POSITION_SCALE_M = 4.0
+#: Unit of the ray-offset features (metres), before ``asinh`` compression.
+OFFSET_SCALE_M = 0.02
 #: Assumed body height (metres) for the single-view centre guess.
 _BODY_HEIGHT_M = 1.6
 
@@ -166,7 +169,7 @@ def build_inputs(
     rel = init[:, None, :, :] - o_b  # (B, V, J, 3) from camera to estimate
     along = np.sum(rel * dirs, axis=-1, keepdims=True)
     foot = o_b + along * dirs
-    offset = foot - init[:, None, :, :]
+    offset = np.arcsinh((foot - init[:, None, :, :]) * (POSITION_SCALE_M / OFFSET_SCALE_M))
     moment = np.cross(o_b, dirs)
     flag = np.broadcast_to(tri_valid[:, None, :, None], (b, v, j, 1)).astype(np.float64)
     feats = np.concatenate([dirs, o_b, moment, offset, along, flag], axis=-1)

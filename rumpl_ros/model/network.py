@@ -78,7 +78,10 @@ class RumplLifter(nn.Module):
         init_state: (B, J, 2) float32 flags [triangulated, single-ray guess].
 
     Output:
-        (B, J, 3) float32 joints, recentred metres (add the centre back for world).
+        (B, J, 3) float32 joints in network units (recentred, divided by
+        ``features.POSITION_SCALE_M``): the starting estimate plus the head's
+        correction times ``correction_scale_tri`` (triangulated joints) or
+        ``correction_scale_other`` (the rest).
     """
 
     def __init__(self, cfg: LifterConfig) -> None:
@@ -98,9 +101,11 @@ class RumplLifter(nn.Module):
         self.head_norm = nn.LayerNorm(d, eps=cfg.ln_eps)
         self.head_weight = nn.Parameter(torch.zeros(cfg.num_joints, d, 3))
         self.head_bias = nn.Parameter(torch.zeros(cfg.num_joints, 3))
+        self.scale_tri = cfg.correction_scale_tri
+        self.scale_other = cfg.correction_scale_other
         nn.init.trunc_normal_(self.fusion_token, std=0.02)
         nn.init.trunc_normal_(self.joint_embed, std=0.02)
-        nn.init.trunc_normal_(self.head_weight, std=1e-3)
+        nn.init.trunc_normal_(self.head_weight, std=1e-4)
 
     def forward(
         self,
@@ -128,4 +133,6 @@ class RumplLifter(nn.Module):
             x = blk(x, joint_mask)
         x = self.head_norm(self.pft_norm(x))
         delta = torch.einsum("bjd,jdk->bjk", x, self.head_weight) + self.head_bias
-        return init_joints + delta
+        triangulated = init_state[..., 0:1]
+        scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
+        return init_joints + delta * scale
