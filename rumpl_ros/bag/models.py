@@ -3,8 +3,9 @@
 :func:`resolve_model` returns the model given, else the shipped default
 (``resource/models/rumpl_default.ts``). Without one, and only when asked, it
 exports a *zero-correction* model: the real network with its correction head
-set to zero, whose output is exactly its starting estimate, the robust
-triangulation. Numbers from it are triangulation numbers and are labelled so.
+set to zero, whose output is exactly its starting estimate (the robust
+triangulation of joints two or more cameras see; a single-ray guess for joints
+one camera sees). Numbers from it are labelled so.
 """
 
 from __future__ import annotations
@@ -72,4 +73,5 @@ def resolve_model(model: str | Path | None, *, fallback_dir: str | Path | None =
                            "--model FILE, or --no-model for triangulation-only numbers") from None
     path = zero_correction_model(Path(fallback_dir) / "zero_correction.ts")
     return ModelChoice(path, False, "no trained model shipped yet: using a zero-correction export of the network, "
-                       "whose output is the robust triangulation (lifter numbers = triangulation numbers)")
+                       "whose output is its starting estimate: the robust triangulation where two or more cameras "
+                       "see a joint, a single-ray guess where one does")

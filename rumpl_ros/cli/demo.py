@@ -223,21 +223,24 @@ def run(args: argparse.Namespace) -> int:
     if live_scores is None or offline["lifter"] is None:
         print("no ground truth in the bag: nothing to score")
     else:
-        label = "lifter" if choice.trained else "lifter (= triangulation)"
+        label = "lifter" if choice.trained else "zero-correction stand-in for the lifter"
         rows = (("MPJPE mm", "mpjpe_mm"), ("MPJPE KP* mm", "mpjpe_kpstar_mm"), ("PA-MPJPE mm", "pa_mpjpe_mm"),
-                ("PCK@100 %", "pck100"), ("PCK@100 KP* %", "pck100_kpstar"), ("coverage %", "coverage"))
+                ("PCK@100 %", "pck100"), ("PCK@100 KP* %", "pck100_kpstar"), ("coverage %", "coverage"),
+                ("MPJPE common mm", "mpjpe_common_mm"))
         head = f"{'':16}{'live node':>14}{'offline eval':>14}{'triangulation':>15}"
         print(f"accuracy against the bag's ground truth ({live_scores['rows']} skeletons; {label}):")
         print(head)
         for name, key in rows:
-            print(f"{name:16}{_fmt(live_scores['lifter'][key]):>14}{_fmt(offline['lifter'][key]):>14}"
+            print(f"{name:16}{_fmt(live_scores['lifter'].get(key)):>14}{_fmt(offline['lifter'][key]):>14}"
                   f"{_fmt(offline['triangulation'][key]):>15}")
+        print("(coverage: % of true joints with an estimate; 'common': on the joints the lifter and triangulation "
+              "both have)")
     print(f"\nlive vs offline: {same} of {n_off} offline frames have a live frame with the same stamp; "
           f"largest joint difference {worst:.3f} mm")
     if dropped or worst > 1.0:
-        print(f"  (the live node's synchroniser dropped {dropped} late messages: under CPU load it decided some sets "
-              "at their deadline before every camera's message was processed, so those sets differ; offline "
-              "replay never waits)")
+        print(f"  (the live node's synchroniser dropped {dropped} late messages: when its callbacks fall behind, at "
+              "start-up while the first lifts of the TorchScript model are slow, or under CPU load, it decides sets "
+              "at their deadline before every camera's message is processed; offline replay never waits)")
     print("\nfiles:")
     print(f"  recorded node output: {live['recorded']}")
     print(f"  offline replay:       {offline['outputs']['lifted_bag']}")
