@@ -74,6 +74,7 @@ class LifterNode(Node):
                                  f"(it has: {sorted(rig)})")
             sources.append(CameraSource(c.name, c.format, calib, bool(c.camera_info_topic), c.optical_frame))
         lifter = Lifter(s.model_path or None, threads=s.torch_threads)
+        lifter.warmup()  # the first TorchScript calls are slow; do them before messages arrive
         self.get_logger().info(f"lifter model: {lifter.path}")
         pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
                               min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px)

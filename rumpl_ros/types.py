@@ -74,12 +74,16 @@ class Skeleton3D:
         confidence: (17,) per-joint confidence in [0, 1] (0 where not valid).
         valid: (17,) True where the joint was observed by at least one view.
         person_id: track id (>= 0), or -1 when untracked.
+        triangulated_world_m: (17, 3) the robust triangulation of the same
+            observations (NaN where it has none), kept for evaluation; ``None``
+            when the producer did not compute it (e.g. skeletons read from a bag).
     """
 
     joints_world_m: np.ndarray
     confidence: np.ndarray
     valid: np.ndarray
     person_id: int = -1
+    triangulated_world_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

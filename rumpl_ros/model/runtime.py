@@ -147,6 +147,20 @@ class Lifter:
             warnings.simplefilter("ignore", DeprecationWarning)
             self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module.eval()))
 
+    def warmup(self, runs: int = 5, max_views: int = 4) -> None:
+        """Run a few dummy lifts so that the first real ones are not slow (TorchScript profiling runs)."""
+        rng = np.random.default_rng(0)
+        for k in range(runs):
+            v = 1 + k % max_views
+            dirs = rng.normal(size=(1, v, NUM_JOINTS, 3))
+            dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+            centres = rng.normal(size=(1, v, 3)) * 3
+            norm = rng.normal(size=(1, v, NUM_JOINTS, 2)) * 0.1
+            proj = np.tile(np.eye(3, 4), (1, v, 1, 1))
+            arrays = RayArrays(dirs, centres, np.full((1, v, NUM_JOINTS), 0.9), np.ones((1, v, NUM_JOINTS), bool),
+                               norm, proj, np.full((1, v), 1000.0))
+            self.lift_inputs(build_inputs(*arrays))
+
     def lift_inputs(self, inp: LifterInputs) -> np.ndarray:
         """Network forward on prepared inputs: (B, J, 3) world metres (NaN where unobserved)."""
         if inp.ray_features.shape[0] == 0:

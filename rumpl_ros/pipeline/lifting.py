@@ -176,7 +176,8 @@ class LiftingPipeline:
                     self.counters["persons_without_valid_joints"] += 1
                     continue
                 joints = np.where(valid[:, None], res.joints_world_m[k], np.nan)
-                skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, pid))
+                skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, pid,
+                                            res.triangulated_world_m[k]))
         self.counters["sets_processed"] += 1
         if skeletons:
             self.counters["sets_with_skeletons"] += 1
