@@ -293,8 +293,8 @@ ERROR_STAGE = (
         "body.median": 5.0,
         "body.p75": 1.0,
         "body.p90": 3.0,
-        "body.p99": 1.0,
-        "body.gt5": 1.0,
+        "body.p99": 0.3,
+        "body.gt5": 0.3,
         "body.gt10": 1.0,
         "body.view_log_std": 1.0,
         "body.occ_ratio": 0.5,
@@ -420,6 +420,66 @@ def pair_mpjpe_mm(xn: np.ndarray, conf: np.ndarray, P: np.ndarray, fpx: np.ndarr
     return 1000.0 * float(np.mean(np.concatenate(errors)))
 
 
+def random_rig_report(cfg: ErrorModelConfig, n: int = 4000, seed: int = 0) -> str:
+    """Statistics of the model on the training distribution (random rigs, CMU test-subject poses)."""
+    from rumpl_ros.synth import motion
+    from rumpl_ros.synth.dataset import SyntheticBatchGenerator
+    from rumpl_ros.synth.scene import SceneConfig, place_person, sample_placement, sample_rig
+
+    motions = motion.load_cmu_corpus(subjects=motion.split_subjects().test, target_fps=30.0)
+    poses = np.concatenate([m.joints_world_m for m in motions])
+    rng = np.random.default_rng(seed)
+    scene = SceneConfig()
+    lines = [
+        "| views | model error median | p90 | > 10 % | DLT residual median | p90 | > 10 % |"
+        " 2-view DLT MPJPE KP* (mm) | observed | swapped views |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for views in (2, 4):
+        batch_poses = poses[rng.integers(0, len(poses), n)]
+        yaw, offset = sample_placement(rng, scene, n)
+        joints = place_person(batch_poses, yaw, offset)
+        rig = sample_rig(rng, scene, np.full(n, views), joints.mean(axis=1))
+        px, depth = project_batch(rig, joints)
+        noisy, conf, det = corrupt_keypoints(
+            rng, px, depth, rig.image_wh, rig.view_mask, joints, rig, cfg, return_details=True
+        )
+        true = np.linalg.norm(noisy - px, axis=-1) / det.height_px[..., None]
+        t = true[np.isfinite(true)]
+        K = rig.K
+        xn = np.stack(
+            [
+                (noisy[..., 0] - K[..., None, 0, 2]) / K[..., None, 0, 0],
+                (noisy[..., 1] - K[..., None, 1, 2]) / K[..., None, 1, 1],
+            ],
+            axis=-1,
+        )
+        P = np.concatenate([rig.R, rig.t[..., None]], axis=-1)
+        pts = np.swapaxes(xn, 1, 2).reshape(n * 17, views, 2)
+        Pn = np.broadcast_to(P[:, None], (n, 17, views, 3, 4)).reshape(n * 17, views, 3, 4)
+        X, _ = triangulate_dlt(pts, Pn, np.swapaxes(conf, 1, 2).reshape(n * 17, views))
+        X = X.reshape(n, 17, 3)
+        reproj, _ = project_batch(rig, np.nan_to_num(X))
+        resid = np.linalg.norm(noisy - reproj, axis=-1) / det.height_px[..., None]
+        resid = resid[np.isfinite(resid) & np.isfinite(X[:, None, :, 0])]
+        e = np.linalg.norm(X - joints, axis=-1)[:, list(KPSTAR_INDICES)]
+        mpjpe = 1000 * np.nanmean(e) if views == 2 else float("nan")
+        swapped = np.mean(np.any(det.source != np.arange(17), axis=-1))
+        lines.append(
+            f"| {views} | {np.median(t):.4f} | {np.quantile(t, 0.9):.4f} | {np.mean(t > 0.1):.4f} "
+            f"| {np.median(resid):.4f} | {np.quantile(resid, 0.9):.4f} | {np.mean(resid > 0.1):.4f} "
+            f"| {mpjpe:.1f} | {np.mean(conf > 0):.3f} | {swapped:.4f} |"
+        )
+    gen = SyntheticBatchGenerator(poses, noise_cfg=cfg)
+    batch = gen.sample(rng, n, num_views=4)
+    c = batch.confidence[batch.joint_mask]
+    qs = ", ".join(f"q{round(q * 100):02d} {np.quantile(c, q):.3f}" for q in (0.05, 0.1, 0.25, 0.5, 0.75, 0.9))
+    lines.append("")
+    lines.append(f"confidence of observed keypoints (4 views, all joints): {qs}")
+    lines.append(f"observed per joint: {np.round(batch.joint_mask.mean(axis=(0, 1)), 3).tolist()}")
+    return "\n".join(lines)
+
+
 def report(real: dict[str, float], sim: dict[str, float]) -> str:
     lines = ["| statistic | real | model |", "|---|---|---|"]
     for name in sorted(set(real) | set(sim)):
@@ -432,6 +492,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--fit", action="store_true", help="fit the parameters (Nelder-Mead), print the result")
     parser.add_argument("--repeats", type=int, default=20, help="simulated repeats of the 100-frame trial")
+    parser.add_argument("--random-rigs", action="store_true", help="also report the model on random training rigs")
     parser.add_argument("--rounds", type=int, default=1, help="rounds over the two fit stages")
     parser.add_argument("--iters", type=int, default=300, help="objective evaluations per fit stage and round")
     args = parser.parse_args(argv)
@@ -449,6 +510,9 @@ def main(argv: list[str] | None = None) -> int:
         f"H = {np.nanmedian(person_height_m(setup.X)):.3f} m"
     )
     print(report(real, sim))
+    if args.random_rigs:
+        print()
+        print(random_rig_report(cfg))
     return 0
 
 

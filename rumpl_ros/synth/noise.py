@@ -180,14 +180,14 @@ class ErrorModelConfig:
             :func:`person_height_m`), so ``h_px`` holds for any posture.
     """
 
-    spread_scale: float = 0.009597
-    sigma_exponent: float = 0.8043
+    spread_scale: float = 0.01018
+    sigma_exponent: float = 0.7898
     pixel_floor_px: float = 1.0
-    view_shift: float = 0.01064
+    view_shift: float = 0.01092
     view_shift_deg: float = 0.0
-    view_log_std: float = 0.263
-    joint_log_std: float = 0.1644
-    outlier_prob: float = 0.006173
+    view_log_std: float = 0.2632
+    joint_log_std: float = 0.1646
+    outlier_prob: float = 0.006071
     outlier_range: tuple[float, float] = (0.1, 0.5)
     body_swap_prob: float = 0.001
     limb_swap_prob: float = 0.001
@@ -195,17 +195,17 @@ class ErrorModelConfig:
     occluded_drop_prob: float = 0.01
     occlusion_margin_m: float = 0.05
     face_hidden_cos: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, -0.4, -0.4)
-    face_hidden_drop_prob: float = 0.6005
-    face_hidden_scale: float = 8.526
-    face_hidden_logit: float = -2.662
+    face_hidden_drop_prob: float = 0.601
+    face_hidden_scale: float = 8.525
+    face_hidden_logit: float = -2.629
     frame_margin: float = 0.03
     random_drop_prob: float = 0.001
     view_drop_prob: float = 0.0025
-    conf_logit_mean: tuple[float, ...] = (0.4875,) * 5 + (0.8268,) * 12
-    conf_difficulty_slope: float = 0.07251
-    conf_logit_std: float = 0.118
-    conf_logit_tail: float = 0.2636
-    conf_occluded_logit: float = -0.1004
+    conf_logit_mean: tuple[float, ...] = (0.4858,) * 5 + (0.8261,) * 12
+    conf_difficulty_slope: float = 0.07435
+    conf_logit_std: float = 0.1175
+    conf_logit_tail: float = 0.262
+    conf_occluded_logit: float = -0.1002
     conf_outlier_logit: tuple[float, float] = (-1.4, 0.6)
     height_per_chain: float = 1.10
 
