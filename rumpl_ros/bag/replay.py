@@ -16,8 +16,9 @@ the skeletons the node gives when the bag is played into it:
    ``flush`` decides what is left at the end.
 
 The robust triangulation of every synchronised set, the lifter's starting
-estimate, is kept beside the lifted skeletons (:class:`TriangulationTap`), so
-evaluation compares both on exactly the same sets. Unknown topics are ignored.
+estimate, is kept beside the lifted skeletons (``Skeleton3D.triangulated_world_m``,
+gathered per frame in :attr:`ReplayResult.triangulated`), so evaluation compares
+both on exactly the same sets. Unknown topics are ignored.
 
 Times are integer nanoseconds; reading the whole bag first costs memory
 proportional to its keypoint messages (small: about 1 kB per camera frame).
@@ -38,7 +39,8 @@ from msg_adapters import INPUT_ADAPTERS, AdapterError, pointcloud2_to_skeleton_f
 from rumpl_ros.geometry import Camera, quaternion_xyzw_to_rotation, rotation_to_quaternion_xyzw
 from rumpl_ros.geometry.errors import GeometryError
 from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
-from rumpl_ros.types import SkeletonFrame
+from rumpl_ros.skeleton import NUM_JOINTS
+from rumpl_ros.types import Skeleton3D, SkeletonFrame
 
 from .errors import BagError
 from .messages import CAMERA_INFO_TYPE
@@ -50,7 +52,6 @@ __all__ = [
     "SKELETONS_TOPIC",
     "BagCamera",
     "ReplayResult",
-    "TriangulationTap",
     "bag_cameras",
     "discover_cameras",
     "replay_bag",
@@ -131,51 +132,6 @@ def discover_cameras(topics: Mapping[str, BagTopic], *, calibrated: Iterable[str
     return cameras
 
 
-class TriangulationTap:
-    """A ``Lifter`` stand-in that lifts with the real one and keeps each set's robust triangulation.
-
-    The session's pipeline calls ``lift`` at most once per synchronised set,
-    before it counts the set in ``pipeline.counters['sets_processed']``; the tap
-    files each ``LiftResult`` under that count, which is the index of the frame
-    the session returns for the set.
-
-    Args:
-        lifter: the runtime ``Lifter``.
-    """
-
-    def __init__(self, lifter: Any) -> None:
-        self.lifter = lifter
-        self.path = getattr(lifter, "path", None)
-        self.meta = getattr(lifter, "meta", {})
-        self.counters: Mapping[str, int] | None = None
-        self.results: dict[int, Any] = {}
-
-    def lift(self, persons: Sequence[Any]) -> Any:
-        result = self.lifter.lift(persons)
-        if self.counters is not None:
-            self.results[int(self.counters.get("sets_processed", 0))] = result
-        return result
-
-    def triangulation_of(self, index: int, frame: SkeletonFrame) -> tuple[np.ndarray, ...]:
-        """Per skeleton of ``frame`` (the ``index``-th frame), its (17, 3) triangulation (NaN where none).
-
-        Raises:
-            BagError: the recorded result does not belong to this frame (an internal inconsistency).
-        """
-        result = self.results.pop(index, None)
-        if result is None:
-            if frame.skeletons:
-                raise BagError(f"internal: no lift result recorded for set {index} that has skeletons")
-            return ()
-        kept = [k for k in range(result.joints_world_m.shape[0])
-                if np.any(result.valid[k] & np.all(np.isfinite(result.joints_world_m[k]), axis=-1))]
-        if len(kept) != len(frame.skeletons) or not all(
-                np.allclose(result.joints_world_m[k][s.valid], s.joints_world_m[s.valid])
-                for k, s in zip(kept, frame.skeletons, strict=True)):
-            raise BagError(f"internal: lift result {index} does not match its skeleton frame")
-        return tuple(np.asarray(result.triangulated_world_m[k], dtype=np.float64) for k in kept)
-
-
 @dataclass
 class ReplayResult:
     """What a replay produced.
@@ -249,6 +205,13 @@ def pose_in_frame(edges: Mapping[str, tuple[str, np.ndarray]], root: str, frame:
 
 
 # --------------------------------------------------------------------------- replay
+
+
+def _triangulation(skeleton: Skeleton3D) -> np.ndarray:
+    """(17, 3) robust triangulation a lifted skeleton carries (all NaN when it has none)."""
+    if skeleton.triangulated_world_m is None:
+        return np.full((NUM_JOINTS, 3), np.nan)
+    return np.asarray(skeleton.triangulated_world_m, dtype=np.float64)
 
 
 class _Item(NamedTuple):
@@ -391,9 +354,7 @@ def replay_bag(
         frame = (frames_seen[0].get(cam.name) or frames_seen[1].get(cam.name)
                  or (calib.frame_id if calib is not None else ""))
         sources.append(CameraSource(cam.name, cam.format, calib, bool(cam.camera_info_topic), frame))
-    tap = TriangulationTap(lifter)
-    session = LiftingSession(sources, tap, config)
-    tap.counters = session.pipeline.counters
+    session = LiftingSession(sources, lifter, config)
     if calibration is None:
         edges = static_transforms(tf_msgs)
         for src in sources:
@@ -410,8 +371,7 @@ def replay_bag(
 
     def collect(frames: list[SkeletonFrame], log_time_ns: int) -> None:
         for frame in frames:
-            index = len(result.frames)
-            result.triangulated.append(tap.triangulation_of(index, frame))
+            result.triangulated.append(tuple(_triangulation(s) for s in frame.skeletons))
             result.frames.append(frame)
             result.log_times_ns.append(log_time_ns)
 
