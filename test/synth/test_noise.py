@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from scipy.stats import spearmanr
+from synth_helpers import STANDING
 
 from rumpl_ros.geometry import look_at_rotation, triangulate_dlt
 from rumpl_ros.skeleton import COCO17_FLIP
@@ -22,28 +23,6 @@ from rumpl_ros.synth.noise import (
 )
 from rumpl_ros.synth.scene import Rig, SceneConfig, place_person, project_batch, sample_placement, sample_rig
 
-#: A standing person facing +x (REP-103), left on +y, metres, COCO-17 order.
-STANDING = np.array(
-    [
-        [0.10, 0.00, 1.62],
-        [0.08, 0.03, 1.65],
-        [0.08, -0.03, 1.65],
-        [0.00, 0.07, 1.62],
-        [0.00, -0.07, 1.62],
-        [0.00, 0.19, 1.42],
-        [0.00, -0.19, 1.42],
-        [0.00, 0.22, 1.12],
-        [0.00, -0.22, 1.12],
-        [0.05, 0.24, 0.86],
-        [0.05, -0.24, 0.86],
-        [0.00, 0.10, 0.92],
-        [0.00, -0.10, 0.92],
-        [0.02, 0.10, 0.50],
-        [0.02, -0.10, 0.50],
-        [0.00, 0.10, 0.08],
-        [0.00, -0.10, 0.08],
-    ]
-)
 BODY = np.arange(5, 17)
 
 
