@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
-from node_scenario import known_motion, rig
+from node_scenario import camera_info_msg, known_motion, rig
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -29,32 +29,6 @@ from rumpl_ros.types import Detections2D
 
 FPS = 30.0
 QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _camera_info(factory: RclpyTypes, cam: Camera, stamp_ns: int, k_override: list[float] | None = None) -> Any:
-    msg = factory.new("sensor_msgs/msg/CameraInfo")
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
-    msg.header.frame_id = cam.frame_id
-    msg.width, msg.height = cam.image_size
-    msg.distortion_model = cam.distortion_model
-    msg.d = [float(v) for v in cam.D]
-    msg.k = k_override if k_override is not None else [float(v) for v in cam.K.reshape(-1)]
-    msg.r = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0]
-    msg.p = [
-        float(cam.K[0, 0]),
-        0.0,
-        float(cam.K[0, 2]),
-        0.0,
-        0.0,
-        float(cam.K[1, 1]),
-        float(cam.K[1, 2]),
-        0.0,
-        0.0,
-        0.0,
-        1.0,
-        0.0,
-    ]
-    return msg
 
 
 class Player:
@@ -96,7 +70,7 @@ class Player:
         for cam in self.cams:
             if cam.name in self.stopped:
                 continue
-            self.info_pubs[cam.name].publish(_camera_info(self.factory, cam, stamp))
+            self.info_pubs[cam.name].publish(camera_info_msg(self.factory, cam, stamp))
             px = project_points_world(cam, joints)[0] + self.rng.normal(0, 1.5, (17, 2))
             jitter = int(self.rng.integers(-2_000_000, 2_000_000))
             det = Detections2D(stamp + jitter, cam.frame_id, px[None], np.full((1, 17), 0.9))
@@ -158,7 +132,7 @@ def _run(
         assert player.matched(), "keypoint subscriptions of the lifter node were not discovered"
         for _ in range(3):  # camera_info first, so calibration exists before keypoints
             for cam in cams:
-                player.info_pubs[cam.name].publish(_camera_info(player.factory, cam, 0))
+                player.info_pubs[cam.name].publish(camera_info_msg(player.factory, cam, 0))
             ex.spin_once(timeout_sec=0.05)
         player.node.create_timer(1.0 / FPS, player.tick)
         end = time.monotonic() + frames / FPS + 8
@@ -248,10 +222,14 @@ def test_bad_input_is_survived_with_warnings_and_no_nan(
         p.kp_pubs["cam0"].publish = publish
 
     def zero_k(p: Player) -> None:  # cam1's camera_info turns uncalibrated (K all zero)
-        cam = p.cams[1]
-        p.info_pubs["cam1"].publish = lambda _m, pub=p.info_pubs["cam1"].publish: pub(
-            _camera_info(p.factory, cam, 0, k_override=[0.0] * 9)
-        )
+        cam, pub = p.cams[1], p.info_pubs["cam1"].publish
+
+        def publish_uncalibrated(_msg: Any) -> None:
+            msg = camera_info_msg(p.factory, cam, 0)
+            msg.k = [0.0] * 9
+            pub(msg)
+
+        p.info_pubs["cam1"].publish = publish_uncalibrated
 
     def wrong_frame(p: Player) -> None:  # cam2 claims another optical frame
         p.cams[2] = Camera(
