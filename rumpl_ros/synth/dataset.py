@@ -157,18 +157,21 @@ class SyntheticBatchGenerator:
 def _assemble(joints: np.ndarray, rig, pixels: np.ndarray, conf: np.ndarray) -> Batch:
     """Rays, normalised points and masks from noisy pixels (pinhole, no distortion)."""
     vm = rig.view_mask
-    mask = np.isfinite(pixels[..., 0]) & (conf > 0) & vm[..., None]
     K = rig.K
     fx, fy = K[..., 0, 0][..., None], K[..., 1, 1][..., None]
     y = (pixels[..., 1] - K[..., 1, 2][..., None]) / fy
     x = (pixels[..., 0] - K[..., 0, 2][..., None] - K[..., 0, 1][..., None] * y) / fx
+    mask = np.isfinite(x) & np.isfinite(y) & (conf > 0) & vm[..., None]
     points_norm = np.stack([x, y], axis=-1)
     points_norm[~mask] = np.nan
-    # d = R^T [x, y, 1]: rows of R weighted by the normalised coordinates.
-    R = rig.R
-    d = x[..., None] * R[:, :, None, 0, :] + y[..., None] * R[:, :, None, 1, :] + R[:, :, None, 2, :]
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    # d = R^T p / |p| with p = [x, y, 1]; |R^T p| = |p| (R orthonormal), so normalise p first (float32).
+    xf = np.where(mask, x, 0.0).astype(np.float32)
+    yf = np.where(mask, y, 0.0).astype(np.float32)
+    p = np.stack([xf, yf, np.ones_like(xf)], axis=-1)
+    p /= np.sqrt(xf * xf + yf * yf + 1)[..., None]
+    d = p @ rig.R.astype(np.float32)  # (B, V, J, 3) @ (B, V, 3, 3): row vectors times R = (R^T p)^T
     d[~mask] = 0.0
+    R = rig.R
     pad = ~vm
     centres = camera_centres(rig)
     centres[pad] = 0.0
@@ -186,7 +189,7 @@ def _assemble(joints: np.ndarray, rig, pixels: np.ndarray, conf: np.ndarray) -> 
         confidence=np.where(mask, conf, 0.0).astype(np.float32),
         joint_mask=mask,
         view_mask=vm.copy(),
-        ray_dirs=d.astype(np.float32),
+        ray_dirs=d,
         cam_centres=centres.astype(np.float32),
         points_norm=points_norm,
         projections=projections,

@@ -162,8 +162,8 @@ class ErrorModelConfig:
         face_hidden_logit: its confidence logit is shifted by ``s * face_hidden_logit``.
         frame_margin: keypoints whose true projection is outside the image by
             more than this (fraction of ``h_px``) are dropped; closer ones are
-            kept (clamped to the margin), like a detector that still places a
-            cut-off wrist near the border.
+            kept, like a detector that still places a cut-off wrist near the
+            border. Gross outliers are clamped to the image plus this margin.
         random_drop_prob: drop probability of any keypoint (missed detection).
         view_drop_prob: probability that the person is not detected at all in a view.
         conf_logit_mean: per COCO joint mean of the confidence logit.
@@ -335,12 +335,16 @@ def face_visibility_cos(rig: Rig, joints_world: np.ndarray) -> np.ndarray:
     direction from the keypoint to the camera: 1 faces the camera, -1 faces away.
     """
     face = joints_world[:, :5, :]
-    head = _mid(joints_world, 3, 4)
-    normal = face - head[:, None, :]
+    normal = face - _mid(joints_world, 3, 4)[:, None, :]
     normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
-    to_cam = camera_centres(rig)[:, :, None, :] - face[:, None, :, :]  # (B, V, 5, 3)
-    dot = np.sum(to_cam * normal[:, None], axis=-1)
-    return dot / np.maximum(np.sqrt(np.sum(to_cam * to_cam, axis=-1)), 1e-9)
+    centres = camera_centres(rig)
+    dot = np.zeros((*rig.view_mask.shape, 5))
+    sq = np.zeros_like(dot)
+    for k in range(3):  # per component on (B, V, 5): avoids reductions over a length-3 axis
+        to_cam = centres[:, :, None, k] - face[:, None, :, k]
+        dot += to_cam * normal[:, None, :, k]
+        sq += to_cam * to_cam
+    return dot / np.maximum(np.sqrt(sq), 1e-9)
 
 
 def self_occlusion(
@@ -571,7 +575,9 @@ def corrupt_keypoints(
 
     # Confidence: the logit falls with the latent difficulty; heavy tails, long low tail.
     logit = np.asarray(cfg.conf_logit_mean, dtype=f32) - f32(cfg.conf_difficulty_slope) * log_scale
-    logit += f32(cfg.conf_logit_std) * rng.logistic(size=(b, v, j)).astype(f32)
+    u = rng.random((b, v, j), dtype=f32)
+    np.clip(u, f32(1e-7), f32(1 - 1e-7), out=u)
+    logit += f32(cfg.conf_logit_std) * np.log(u / (1 - u))  # standard logistic
     if cfg.conf_logit_tail > 0:
         logit -= rng.standard_exponential((b, v, j), dtype=f32) * f32(cfg.conf_logit_tail)
     logit += f32(cfg.conf_occluded_logit) * occluded
@@ -594,7 +600,10 @@ def corrupt_keypoints(
     if cfg.occluded_drop_prob > 0:
         dropped |= occluded & (rng.random((b, v, j), dtype=f32) < cfg.occluded_drop_prob)
     dropped |= (rng.random((b, v)) < cfg.view_drop_prob)[..., None]
-    np.clip(pixels, -margin, wh + margin, out=pixels)
+    if n_out:  # gross outliers stay inside the image (plus margin), as a detector's output does
+        lo = np.broadcast_to(-margin, pixels.shape)[outlier]
+        hi = np.broadcast_to(wh + margin, pixels.shape)[outlier]
+        pixels[outlier] = np.clip(pixels[outlier], lo, hi)
     pixels[dropped] = np.nan
     confidence[dropped] = 0.0
     if not return_details:

@@ -221,8 +221,11 @@ def test_out_of_frame_dropouts() -> None:
     slightly_out = ~outside & np.any((pixels < 0) | (pixels > wh), axis=-1)
     assert slightly_out.any()
     assert np.mean(conf[slightly_out] > 0) > 0.9  # within the margin: still detected
-    inside = ~outside
-    assert np.all(noisy[inside & (conf > 0)] >= -margin[..., 0].max() - 1e-9)
+    seen = conf > 0
+    near = np.all((noisy >= -2 * margin) & (noisy <= wh + 2 * margin), axis=-1)
+    assert near[seen].all()  # detections stay close to the image
+    within = np.all((noisy >= -margin - 1e-3) & (noisy <= wh + margin + 1e-3), axis=-1)
+    assert within[det.outlier].all()  # gross outliers are clamped to the image plus margin
 
 
 def test_face_keypoints_drop_when_turned_away() -> None:
