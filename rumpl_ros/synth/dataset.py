@@ -42,14 +42,17 @@ class Batch(NamedTuple):
         view_mask: (B, V) bool, True for real (non-padded) views.
         ray_dirs: (B, V, 17, 3) float32 unit world directions from the camera
             towards the point; 0 where missing.
-        cam_centres: (B, V, 3) float32 camera centres ``C = -R^T t``, world
-            metres; 0 for padded views.
+        cam_centres: (B, V, 3) float32 camera centres ``C = -R^T t``, world metres.
         points_norm: (B, V, 17, 2) float64 undistorted normalised coordinates
             (``K^-1 [u, v, 1]``); NaN where missing.
-        projections: (B, V, 3, 4) float64 ``[R | t]`` world to normalised
-            coordinates; 0 for padded views.
-        image_wh: (B, V, 2) float32 image width and height, pixels; 0 for padded views.
-        focal_px: (B, V) float32 mean focal length ``(fx + fy) / 2``, pixels; 0 for padded views.
+        projections: (B, V, 3, 4) float64 ``[R | t]`` world to normalised coordinates.
+        image_wh: (B, V, 2) float32 image width and height, pixels.
+        focal_px: (B, V) float32 mean focal length ``(fx + fy) / 2``, pixels.
+
+    Padded views (``view_mask`` False) hold a copy of a real camera of the same
+    sample in the camera fields (finite and valid, so batched geometry needs no
+    special case) and no keypoints: ``joint_mask`` False, NaN pixels and
+    points, zero confidence and rays.
     """
 
     joints_world: np.ndarray
@@ -172,15 +175,11 @@ def _assemble(joints: np.ndarray, rig, pixels: np.ndarray, conf: np.ndarray) -> 
     d = p @ rig.R.astype(np.float32)  # (B, V, J, 3) @ (B, V, 3, 3): row vectors times R = (R^T p)^T
     d[~mask] = 0.0
     R = rig.R
-    pad = ~vm
+    # Padded views keep the copy of a real camera that the rig holds there (finite, valid), masked out.
     centres = camera_centres(rig)
-    centres[pad] = 0.0
     projections = np.concatenate([R, rig.t[..., None]], axis=-1)
-    projections[pad] = 0.0
     wh = rig.image_wh.astype(np.float32)
-    wh[pad] = 0.0
     focal = (0.5 * (K[..., 0, 0] + K[..., 1, 1])).astype(np.float32)
-    focal[pad] = 0.0
     pixels = pixels.astype(np.float32)
     pixels[~mask] = np.nan
     return Batch(

@@ -43,9 +43,13 @@ def _check_contract(batch: Batch, b: int, v: int) -> None:
     assert np.all((batch.confidence >= 0) & (batch.confidence <= 1))
     np.testing.assert_allclose(np.linalg.norm(batch.ray_dirs[m], axis=-1), 1.0, atol=1e-6)
     assert np.all(batch.ray_dirs[~m] == 0)
+    # Padded views: no keypoints; their camera fields copy a real camera (valid for batched geometry).
     pad = ~batch.view_mask
-    for name in ("cam_centres", "projections", "image_wh", "focal_px"):
-        assert np.all(getattr(batch, name)[pad] == 0), name
+    assert np.all(np.isnan(batch.pixels[pad])) and np.all(batch.confidence[pad] == 0)
+    assert np.all(batch.ray_dirs[pad] == 0) and not batch.joint_mask[pad].any()
+    assert np.all(batch.focal_px > 0) and np.all(batch.image_wh > 0)
+    R = batch.projections[..., :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
     for name in ("joints_world", "ray_dirs", "cam_centres", "projections", "image_wh", "focal_px"):
         assert np.all(np.isfinite(getattr(batch, name))), name
 
@@ -85,8 +89,7 @@ def test_noise_free_rays_pass_through_the_joint(poses: np.ndarray) -> None:
     xn = np.nan_to_num(batch.points_norm)
     p = np.concatenate([xn, np.ones_like(xn[..., :1])], axis=-1)
     d = np.einsum("bvji,bvkj->bvki", R, p)
-    with np.errstate(invalid="ignore"):  # padded views have R = 0
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
     # Distance of the (float32) target joint from its float64 ray.
     w = batch.joints_world.astype(np.float64)[:, None] - centres[:, :, None]
     dist = np.linalg.norm(w - np.sum(w * d, axis=-1, keepdims=True) * d, axis=-1)
