@@ -89,8 +89,11 @@ class SceneConfig:
             lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise ValueError(f"SceneConfig.{name}: expected (low, high) with low <= high, got {(lo, hi)}")
-        if self.camera_distance_m[0] <= 0:
-            raise ValueError(f"SceneConfig.camera_distance_m must be positive, got {self.camera_distance_m}")
+        if self.camera_distance_m[0] <= np.sqrt(2) * self.target_jitter_m:
+            raise ValueError(
+                f"SceneConfig.camera_distance_m must exceed sqrt(2) * target_jitter_m (no camera may look straight "
+                f"down), got {self.camera_distance_m} with jitter {self.target_jitter_m}"
+            )
         if not (self.fov_long_side_deg[0] > 0 and self.fov_long_side_deg[1] < 180):
             raise ValueError(f"SceneConfig.fov_long_side_deg must lie in (0, 180), got {self.fov_long_side_deg}")
         if len(self.image_sizes) != len(self.image_size_probs) or not self.image_sizes:
