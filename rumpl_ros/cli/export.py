@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 __all__ = ["add_parser", "run"]
 
@@ -11,13 +13,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a checkpoint to TorchScript", description=__doc__)
     p.add_argument("checkpoint", help="training checkpoint (best.pt or last.pt)")
     p.add_argument("-o", "--output", default="resource/models/rumpl_default.ts", help="TorchScript file to write")
+    p.add_argument("--evaluation", default=None,
+                   help="results.json of `rumpl eval-model` to embed in the metadata and the model card")
+    p.add_argument("--notes", default=None, help="a text/markdown file of notes to add to the model card")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from rumpl_ros.model.export import export_checkpoint
 
-    out = export_checkpoint(args.checkpoint, args.output, card=_provenance())
+    card = _provenance()
+    if args.evaluation:
+        from rumpl_ros.evaluation.synthetic import format_table
+
+        results = json.loads(Path(args.evaluation).read_text(encoding="utf-8"))
+        synthetic = {int(k): v for k, v in results["synthetic"].items()}
+        text = "Held-out synthetic test subjects (MPJPE etc. in mm):\n\n" + format_table(synthetic)
+        if "real" in results:
+            from rumpl_ros.evaluation.real import format_real_table
+
+            text += ("\n\nPose2Sim demo, 2-camera subsets against the 4-camera robust triangulation (mm), on the "
+                     "joints both methods return:\n\n" + format_real_table(results["real"]))
+        card["evaluation"] = text
+    if args.notes:
+        card["notes"] = Path(args.notes).read_text(encoding="utf-8")
+    out = export_checkpoint(args.checkpoint, args.output, card=card)
     print(f"wrote {out} and {out}.md")
     return 0
 

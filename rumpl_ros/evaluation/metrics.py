@@ -88,7 +88,12 @@ def pck(pred: np.ndarray, gt: np.ndarray, threshold_m: float, mask: np.ndarray |
 
 
 def summarize(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float]:
-    """MPJPE, PA-MPJPE and PCK@50/100/150 mm, for all joints and KP*, plus coverage."""
+    """MPJPE, PA-MPJPE and PCK@50/100/150 mm, for all joints and KP*, plus coverage.
+
+    ``pck*`` counts the joints the method returns; ``pck*_all`` counts every
+    ground-truth joint (``mask`` False or NaN prediction = a miss); ``coverage``
+    is the percentage of joints returned.
+    """
     ok = np.all(np.isfinite(np.asarray(pred, dtype=np.float64)), axis=-1)
     if mask is not None:
         ok &= np.asarray(mask, dtype=bool)
@@ -100,8 +105,11 @@ def summarize(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) 
         "pa_mpjpe_mm": mpjpe_mm(aligned, gt, ok),
         "pa_mpjpe_kpstar_mm": mpjpe_mm(aligned, gt, ok, kp),
     }
+    coverage = float(ok.mean() * 100.0) if ok.size else float("nan")
     for t in (50, 100, 150):
         out[f"pck{t}"] = pck(pred, gt, t / 1000.0, ok)
         out[f"pck{t}_kpstar"] = pck(pred, gt, t / 1000.0, ok, kp)
-    out["coverage"] = float(ok.mean() * 100.0) if ok.size else float("nan")
+        # over every ground-truth joint: a joint the method does not return counts as a miss
+        out[f"pck{t}_all"] = out[f"pck{t}"] * coverage / 100.0
+    out["coverage"] = coverage
     return out

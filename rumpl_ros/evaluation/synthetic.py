@@ -80,14 +80,15 @@ def evaluate_synthetic(
 
 def format_table(results: dict[int, dict[str, dict[str, float]]]) -> str:
     """Markdown table: MPJPE / PA-MPJPE / PCK100, all joints and KP*, lifter vs triangulation."""
-    head = ("| views | method | MPJPE | MPJPE KP* | PA-MPJPE | PCK@50 | PCK@100 | PCK@150 | coverage % |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+    head = ("| views | method | MPJPE | MPJPE KP* | PA-MPJPE | PCK@50 | PCK@100 | PCK@150 | PCK@150 of all joints"
+            " | coverage % |\n|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for v, res in sorted(results.items()):
         for name in ("lifter", "lifter_on_tri", "triangulation"):
             m = res[name]
             rows.append(f"| {v} | {name} | {m['mpjpe_mm']:.1f} | {m['mpjpe_kpstar_mm']:.1f} | {m['pa_mpjpe_mm']:.1f}"
-                        f" | {m['pck50']:.1f} | {m['pck100']:.1f} | {m['pck150']:.1f} | {m['coverage']:.1f} |")
+                        f" | {m['pck50']:.1f} | {m['pck100']:.1f} | {m['pck150']:.1f} | {m['pck150_all']:.1f}"
+                        f" | {m['coverage']:.1f} |")
     return "\n".join(rows)
 
 
