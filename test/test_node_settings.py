@@ -1,0 +1,49 @@
+"""Node parameter validation (ROS-free): every problem named, nothing silently accepted."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rumpl_ros.node_settings import settings_from_values
+
+
+def _values(tmp_path: Path, **extra) -> dict:
+    calib = tmp_path / "rig.yaml"
+    calib.write_text("x: 1\n")
+    v = {"cameras": ["a", "b"], "calibration_file": str(calib), "a.keypoints_topic": "/a/kp",
+         "b.keypoints_topic": "/b/kp"}
+    v.update(extra)
+    return v
+
+
+def test_valid_settings_convert_units(tmp_path: Path) -> None:
+    s = settings_from_values(_values(tmp_path, **{"sync.slop_s": 0.02, "sync.deadline_s": 0.05}))
+    assert [c.name for c in s.cameras] == ["a", "b"]
+    assert s.slop_ns == 20_000_000 and s.deadline_ns == 50_000_000
+    assert s.cameras[0].calibration_name == "a"
+
+
+def test_every_problem_is_listed(tmp_path: Path) -> None:
+    bad = _values(tmp_path, **{"b.keypoints_topic": "", "a.format": "openpose", "sync.min_views": 3,
+                               "sync.deadline_s": 0.001, "keypoints_qos": "fast", "model_path": "/no/such.ts"})
+    with pytest.raises(ValueError) as err:
+        settings_from_values(bad)
+    text = str(err.value)
+    for needle in ("b.keypoints_topic: missing", "a.format: 'openpose'", "sync.min_views: must be in 1..2",
+                   "sync.deadline_s", "keypoints_qos", "model_path: '/no/such.ts' does not exist"):
+        assert needle in text
+
+
+def test_unknown_parameters_are_named(tmp_path: Path) -> None:
+    values = _values(tmp_path)
+    with pytest.raises(ValueError, match=r"unknown parameters: \['a\.topic', 'slop'\]"):
+        settings_from_values(values, given={*values, "a.topic", "slop"})
+
+
+def test_no_cameras_and_no_intrinsics_source() -> None:
+    with pytest.raises(ValueError, match="no camera names given"):
+        settings_from_values({"cameras": [""], "extrinsics_source": "tf"})
+    with pytest.raises(ValueError, match="no intrinsics source"):
+        settings_from_values({"cameras": ["a"], "a.keypoints_topic": "/kp", "extrinsics_source": "tf"})
