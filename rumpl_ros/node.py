@@ -162,7 +162,7 @@ class LifterNode(Node):
             tf = self._tf.lookup_transform(self.settings.world_frame, frame, rclpy.time.Time.from_msg(
                 msg.header.stamp))
         except Exception as exc:  # tf2 raises several exception types
-            self.session._warn(f"tf/{name}", f"camera {name!r}: no transform {self.settings.world_frame} <- "
+            self.session.warn_once(f"tf/{name}", f"camera {name!r}: no transform {self.settings.world_frame} <- "
                                f"{frame} at the message stamp: {exc}")
             return
         tr, q = tf.transform.translation, tf.transform.rotation

@@ -107,15 +107,16 @@ class LiftingSession:
                     self.pipeline.set_camera(s.name, s.calibration)
             self.cameras[s.name] = state
         self.counters: Counter[str] = Counter()
-        self._warned: set[str] = set()
 
     # ------------------------------------------------------------------ diagnostics helpers
-    def _warn(self, key: str, message: str) -> None:
-        """Log a warning the first time ``key`` occurs (later ones are counted only)."""
+    def warn_once(self, key: str, message: str) -> None:
+        """Count a problem under ``key``; log it the 1st, 10th, 100th, ... time (with the count)."""
         self.counters[key] += 1
-        if key not in self._warned:
-            self._warned.add(key)
+        n = self.counters[key]
+        if n == 1:
             log.warning(message)
+        elif n == 10 ** (len(str(n)) - 1):
+            log.warning("%s (%d times so far)", message, n)
 
     def _install(self, state: CameraState, camera: Camera | None) -> None:
         state.camera = camera
@@ -131,20 +132,20 @@ class LiftingSession:
             signature = (tuple(np.asarray(msg.k, dtype=float)), tuple(np.asarray(msg.d, dtype=float)),
                          int(msg.width), int(msg.height), str(msg.distortion_model), str(msg.header.frame_id))
         except (AttributeError, TypeError, ValueError) as exc:
-            self._warn(f"camera_info_malformed/{name}", f"camera {name!r}: malformed camera_info ({exc}); ignored")
+            self.warn_once(f"camera_info_malformed/{name}", f"camera {name!r}: malformed camera_info ({exc}); ignored")
             return
         if signature == state.info_signature:
             return
         frame = signature[5].lstrip("/")
         if state.frame_id and frame and frame != state.frame_id.lstrip("/"):
-            self._warn(f"camera_info_frame/{name}/{frame}", f"camera {name!r}: camera_info in frame {frame!r} but "
+            self.warn_once(f"camera_info_frame/{name}/{frame}", f"camera {name!r}: camera_info in frame {frame!r} but "
                        f"the camera's optical frame is {state.frame_id!r}; camera_info ignored")
             return
         state.info_signature = signature
         if not state.frame_id and frame:
             state.frame_id = frame
         if state.pose is None:
-            self._warn(f"no_extrinsics/{name}", f"camera {name!r}: camera_info received but no extrinsics yet "
+            self.warn_once(f"no_extrinsics/{name}", f"camera {name!r}: camera_info received but no extrinsics yet "
                        "(calibration file entry or transform world <- optical frame)")
             state.pending_info = msg
             return
@@ -177,7 +178,7 @@ class LiftingSession:
             try:
                 self._install(state, state.camera.with_pose(*state.pose))
             except CameraError as exc:
-                self._warn(f"bad_extrinsics/{name}", f"camera {name!r}: invalid extrinsics: {exc}")
+                self.warn_once(f"bad_extrinsics/{name}", f"camera {name!r}: invalid extrinsics: {exc}")
 
     def on_transform(self, parent_frame: str, child_frame: str, translation: Any, rotation_xyzw: Any) -> None:
         """A transform (e.g. from ``/tf_static``): used when parent is the world and child a camera frame."""
@@ -189,7 +190,7 @@ class LiftingSession:
                 try:
                     R, t = pose_from_tf(translation, rotation_xyzw)
                 except (CameraError, ValueError) as exc:
-                    self._warn(f"bad_transform/{name}", f"camera {name!r}: unusable transform: {exc}")
+                    self.warn_once(f"bad_transform/{name}", f"camera {name!r}: unusable transform: {exc}")
                     continue
                 self.set_extrinsics(name, R, t)
 
@@ -198,22 +199,22 @@ class LiftingSession:
         """Convert one keypoint message, synchronise it, lift what becomes complete."""
         state = self.cameras.get(name)
         if state is None:
-            self._warn(f"unknown_camera/{name}", f"keypoints for unknown camera {name!r} ignored")
+            self.warn_once(f"unknown_camera/{name}", f"keypoints for unknown camera {name!r} ignored")
             return []
         adapter = get_input_adapter(state.source.format)
         image_size = state.camera.image_size if state.camera is not None else None
         if adapter.needs_image_size and image_size is None:
-            self._warn(f"no_image_size/{name}", f"camera {name!r}: {adapter.name} keypoints need the image size; "
+            self.warn_once(f"no_image_size/{name}", f"camera {name!r}: {adapter.name} keypoints need the image size; "
                        "waiting for its calibration")
             return []
         try:
             det = adapter.convert(msg, camera=name, image_size=image_size)
         except AdapterError as exc:
-            self._warn(f"bad_keypoints/{name}", f"camera {name!r}: keypoint message rejected: {exc}")
+            self.warn_once(f"bad_keypoints/{name}", f"camera {name!r}: keypoint message rejected: {exc}")
             return []
         expected = state.source.optical_frame or state.frame_id
         if expected and det.frame_id and det.frame_id.lstrip("/") != expected.lstrip("/"):
-            self._warn(f"unknown_frame/{name}/{det.frame_id}", f"camera {name!r}: keypoints in frame "
+            self.warn_once(f"unknown_frame/{name}/{det.frame_id}", f"camera {name!r}: keypoints in frame "
                        f"{det.frame_id!r} but the camera's optical frame is {expected!r}; message dropped")
             return []
         if receive_ns is not None:
