@@ -26,6 +26,7 @@ from rumpl_ros.model.runtime import Lifter, PersonViews
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 
 from .association import Association, associate_single
+from .problems import count_problem
 
 __all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig"]
 
@@ -98,7 +99,6 @@ class LiftingPipeline:
         )
         self.counters: Counter[str] = Counter()
         self.latency = LatencyStats()
-        self._warned: set[str] = set()
 
     def set_camera(self, name: str, camera: Camera | None) -> None:
         """Install or remove (``None``) the calibration of a camera."""
@@ -106,11 +106,6 @@ class LiftingPipeline:
             self.cameras.pop(name, None)
         else:
             self.cameras[name] = camera
-
-    def _warn_once(self, key: str, message: str) -> None:
-        if key not in self._warned:
-            self._warned.add(key)
-            log.warning(message)
 
     def clean(self, camera: Camera, det: Detections2D) -> Detections2D:
         """Drop non-finite, low-confidence and out-of-image keypoints (counted in ``counters``)."""
@@ -125,9 +120,9 @@ class LiftingPipeline:
         drop = low | outside
         n_out = int((outside & present).sum())
         if n_out:
-            self.counters[f"keypoints_out_of_image/{camera.name}"] += n_out
-            self._warn_once(f"out/{camera.name}", f"camera {camera.name!r}: {n_out} keypoints outside the "
-                            f"{w}x{h} image (+{m:.0f} px margin) dropped; check the camera's image size and topic")
+            count_problem(self.counters, f"keypoints_out_of_image/{camera.name}",
+                          f"camera {camera.name!r}: keypoints outside the {w}x{h} image (+{m:.0f} px margin) dropped; "
+                          "check the camera's image size and topic", log, amount=n_out)
         px[drop] = np.nan
         conf[drop] = 0.0
         return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
@@ -146,9 +141,9 @@ class LiftingPipeline:
         for name, det in views.items():
             cam = self.cameras.get(name)
             if cam is None:
-                self.counters[f"no_calibration/{name}"] += 1
-                self._warn_once(f"nocal/{name}", f"camera {name!r}: no valid calibration yet; its keypoints are "
-                                "ignored until camera_info / the calibration file provides one")
+                count_problem(self.counters, f"no_calibration/{name}",
+                              f"camera {name!r}: no valid calibration yet; its keypoints are ignored until "
+                              "camera_info / the calibration file provides one", log)
                 continue
             usable[name] = self.clean(cam, det)
         persons: list[PersonViews] = []

@@ -28,6 +28,7 @@ from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.types import Detections2D, SkeletonFrame
 
 from .lifting import LiftingPipeline, PipelineConfig
+from .problems import count_problem
 from .sync import ApproxTimeSync, SyncPolicy
 
 __all__ = ["CameraSource", "CameraState", "LiftingSession", "SessionConfig"]
@@ -111,12 +112,7 @@ class LiftingSession:
     # ------------------------------------------------------------------ diagnostics helpers
     def warn_once(self, key: str, message: str) -> None:
         """Count a problem under ``key``; log it the 1st, 10th, 100th, ... time (with the count)."""
-        self.counters[key] += 1
-        n = self.counters[key]
-        if n == 1:
-            log.warning(message)
-        elif n == 10 ** (len(str(n)) - 1):
-            log.warning("%s (%d times so far)", message, n)
+        count_problem(self.counters, key, message, log)
 
     def _install(self, state: CameraState, camera: Camera | None) -> None:
         state.camera = camera
