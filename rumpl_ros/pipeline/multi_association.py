@@ -1,0 +1,467 @@
+"""Multi-person cross-view association: group per-view 2D persons into people by ray geometry.
+
+Drop-in for ``association.associate_single`` (bind the cameras, e.g. with
+``MultiViewAssociator``, and ``LiftingPipeline`` takes it as its ``associate``).
+Method, parameters and measured numbers: ``docs/multi-person.md``.
+
+1. **Detections.** Every 2D person of every calibrated view with at least
+   ``min_keypoints`` keypoints (confidence >= ``min_confidence``) becomes a
+   detection; its keypoints are undistorted and turned into world rays
+   (``geometry.pixels_to_rays_world``).
+2. **Pair cost.** For two detections in different cameras: the confidence-weighted
+   median, over the joints both see, of the closest-approach distance between the
+   two rays of that joint, in metres. Rays are half-lines, so rays that would
+   meet behind a camera do not match. With ``allow_flip`` the cost against the
+   second detection's left/right-mirrored joints is computed too and the smaller
+   kept (a detector that swaps a person's sides in one view does not split that
+   person). Pairs sharing fewer than ``min_common_joints`` joints have no cost
+   (unknown): they neither link nor veto.
+3. **Global grouping.** Agglomerative clustering over all cameras at once: start
+   with one cluster per detection; repeatedly merge the two clusters with the
+   smallest mean pair cost, provided (a) no camera appears twice, (b) every known
+   pair cost between them is at most ``max_ray_distance_m`` (complete-linkage
+   gate), (c) at least one pair cost is known.
+4. **Track-id hints.** Detections whose (camera, detector track id) share a hint
+   label have their pair cost lowered by ``track_hint_bonus_m`` for the ranking
+   only; the gate always uses the geometric cost, so a hint never groups
+   inconsistent detections.
+5. Clusters seen by fewer than ``min_views`` cameras (false detections, persons
+   seen by one camera) are left unassigned.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Hashable, Mapping
+from typing import NamedTuple
+
+import numpy as np
+
+from rumpl_ros.geometry import Camera, pixels_to_rays_world
+from rumpl_ros.skeleton import COCO17_FLIP
+from rumpl_ros.types import Detections2D
+
+from .association import Association
+from .errors import PipelineError
+
+__all__ = [
+    "DEFAULT_MAX_RAY_DISTANCE_M",
+    "MultiViewAssociator",
+    "PairCosts",
+    "associate_multi",
+    "pair_costs",
+    "ray_distances",
+]
+
+#: Default gate on the pair cost (median closest-approach distance of corresponding rays), metres.
+#: Correct pairs under the calibrated detector noise: median 0.6 cm, p99 3 cm; different people
+#: 0.5 m or more apart: below 0.15 m in under 0.3 % of pairs (docs/multi-person.md).
+DEFAULT_MAX_RAY_DISTANCE_M = 0.15
+
+_PARALLEL_EPS = 1e-9
+
+
+def ray_distances(
+    origins_a: np.ndarray, dirs_a: np.ndarray, origins_b: np.ndarray, dirs_b: np.ndarray
+) -> np.ndarray:
+    """Closest-approach distance between pairs of rays (half-lines), batched.
+
+    For rays ``a(s) = o_a + s d_a`` and ``b(t) = o_b + t d_b`` with ``s, t >= 0``
+    and unit ``d``, minimises ``|a(s) - b(t)|``. With ``w = o_a - o_b``,
+    ``c = d_a . d_b``, ``p = d_a . w``, ``q = d_b . w`` the unconstrained minimum
+    is ``s = (c q - p) / (1 - c^2)``, ``t = (q - c p) / (1 - c^2)``; when it lies
+    behind either origin the minimum is on a boundary (``s = 0, t = max(q, 0)``
+    or ``t = 0, s = max(-p, 0)``), whichever is closer.
+
+    Args:
+        origins_a: (..., 3) ray origins, world metres (broadcast against ``dirs_a``).
+        dirs_a: (..., 3) unit directions.
+        origins_b: (..., 3) ray origins.
+        dirs_b: (..., 3) unit directions.
+
+    Returns:
+        (...) distances, metres; NaN where a direction is NaN.
+
+    Example:
+        >>> o = np.zeros(3); d = np.array([1.0, 0, 0])
+        >>> float(ray_distances(o, d, np.array([1.0, 1, 0]), np.array([0, 0, 1.0])))
+        1.0
+    """
+    da = np.asarray(dirs_a, dtype=np.float64)
+    db = np.asarray(dirs_b, dtype=np.float64)
+    for name, arr in (("origins_a", origins_a), ("dirs_a", da), ("origins_b", origins_b), ("dirs_b", db)):
+        if np.shape(arr)[-1:] != (3,):
+            raise ValueError(f"{name}: expected shape (..., 3), got {np.shape(arr)}")
+    w = np.asarray(origins_a, dtype=np.float64) - np.asarray(origins_b, dtype=np.float64)
+    c = np.sum(da * db, axis=-1)
+    p = np.sum(da * w, axis=-1)
+    q = np.sum(db * w, axis=-1)
+    denom = 1.0 - c * c
+    parallel = denom < _PARALLEL_EPS
+    safe = np.where(parallel, 1.0, denom)
+    s = np.where(parallel, 0.0, (c * q - p) / safe)
+    t = np.where(parallel, q, (q - c * p) / safe)
+
+    def dist(s_: np.ndarray, t_: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(w + s_[..., None] * da - t_[..., None] * db, axis=-1)
+
+    inside = dist(s, t)
+    edge_a = dist(np.zeros_like(s), np.maximum(q, 0.0))
+    edge_b = dist(np.maximum(-p, 0.0), np.zeros_like(t))
+    with np.errstate(invalid="ignore"):
+        return np.where((s >= 0) & (t >= 0), inside, np.minimum(edge_a, edge_b))
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Row-wise weighted median: (M, J) values and weights -> (M,); weight 0 excludes; NaN where all are 0.
+
+    The lower weighted median: the first sorted value whose cumulative weight reaches half the total.
+    """
+    v = np.where(weights > 0, values, np.inf)
+    order = np.argsort(v, axis=-1)
+    rows = np.arange(v.shape[0])[:, None]
+    cum = np.cumsum(weights[rows, order], axis=-1)
+    total = cum[:, -1]
+    idx = np.minimum((cum < 0.5 * total[:, None]).sum(axis=-1), v.shape[1] - 1)
+    return np.where(total > 0, v[rows[:, 0], order[rows[:, 0], idx]], np.nan)
+
+
+class PairCosts(NamedTuple):
+    """Detections of one set and their pairwise costs.
+
+    Attributes:
+        cameras: (N,) camera name of each detection.
+        indices: (N,) person index of each detection in its view's ``Detections2D``.
+        track_ids: (N,) detector track id of each detection (``""`` when none).
+        cost_m: (N, N) symmetric pair cost, metres; NaN where unknown (too few
+            common joints, same detection); ``inf`` for two detections of one camera.
+    """
+
+    cameras: tuple[str, ...]
+    indices: tuple[int, ...]
+    track_ids: tuple[str, ...]
+    cost_m: np.ndarray
+
+
+def pair_costs(
+    views: Mapping[str, Detections2D],
+    cameras: Mapping[str, Camera],
+    *,
+    min_keypoints: int = 3,
+    min_confidence: float = 0.1,
+    min_common_joints: int = 3,
+    allow_flip: bool = True,
+) -> PairCosts:
+    """Detections and their ray-distance pair costs (step 1 and 2 of the module docstring).
+
+    Views whose camera is not in ``cameras`` are skipped.
+
+    Args:
+        views: camera name -> detections of one synchronised set.
+        cameras: camera name -> calibrated camera.
+        min_keypoints: a 2D person is a detection only with this many keypoints.
+        min_confidence: keypoints below this confidence are ignored.
+        min_common_joints: joints two detections must share for their cost to be known.
+        allow_flip: also match against left/right-mirrored joints, keep the smaller cost.
+
+    Returns:
+        ``PairCosts`` (N detections, ordered by camera name, then person index).
+    """
+    names: list[str] = []
+    indices: list[int] = []
+    tids: list[str] = []
+    cam_idx: list[np.ndarray] = []
+    centres: list[np.ndarray] = []
+    dirs: list[np.ndarray] = []
+    weights: list[np.ndarray] = []
+    for name in sorted(views):
+        det, cam = views[name], cameras.get(name)
+        if cam is None or det.num_persons == 0:
+            continue
+        conf = np.where(det.confidence >= min_confidence, det.confidence, 0.0)  # (P, J)
+        _, d = pixels_to_rays_world(cam, det.pixels)  # (P, J, 3)
+        ok = np.all(np.isfinite(d), axis=-1) & (conf > 0)
+        keep = np.flatnonzero(ok.sum(axis=1) >= max(min_keypoints, 1))
+        if keep.size == 0:
+            continue
+        names += [name] * keep.size
+        indices += keep.tolist()
+        tids += [det.track_ids[i] for i in keep]
+        cam_idx.append(np.full(keep.size, len(centres)))
+        centres.append(cam.centre_world)
+        dirs.append(np.where(ok[keep, :, None], d[keep], 0.0))
+        weights.append(np.where(ok[keep], conf[keep], 0.0))
+    n = len(names)
+    cost = np.full((n, n), np.nan)
+    if n >= 2:
+        cam_of = np.concatenate(cam_idx)
+        cost[:] = np.inf
+        cost[np.diag_indices(n)] = np.nan
+        ia, ib = np.nonzero(np.triu(cam_of[:, None] != cam_of[None, :], k=1))
+        if ia.size:
+            flip = COCO17_FLIP if allow_flip else None
+            c = _pair_list_costs(np.stack(centres), cam_of, np.concatenate(dirs), np.concatenate(weights), ia, ib,
+                                 min_common_joints, flip)
+            cost[ia, ib] = c
+            cost[ib, ia] = c
+    return PairCosts(tuple(names), tuple(indices), tuple(tids), cost)
+
+
+def _pair_list_costs(
+    centres: np.ndarray,
+    cam_of: np.ndarray,
+    dirs: np.ndarray,
+    weights: np.ndarray,
+    ia: np.ndarray,
+    ib: np.ndarray,
+    min_common: int,
+    flip: np.ndarray | None,
+) -> np.ndarray:
+    """(M,) weighted-median ray distance of the detection pairs ``(ia[m], ib[m])``.
+
+    Args:
+        centres: (K, 3) camera centres, world metres.
+        cam_of: (N,) camera index of each detection.
+        dirs: (N, J, 3) unit ray directions (anything where the weight is 0).
+        weights: (N, J) keypoint weights, 0 where missing.
+        ia, ib: (M,) detection indices of each pair (different cameras).
+        min_common: joints both detections must have, else the cost is NaN.
+        flip: (J,) left/right joint permutation; when given, the second detection is
+            also matched mirrored and the smaller cost kept.
+
+    The ray-ray distance of ``ray_distances`` in dot products only
+    (``|w + s d_a - t d_b|^2 = |w|^2 + s^2 + t^2 + 2 s p - 2 t q - 2 s t c``), all pairs,
+    joints and both mirror variants at once.
+    """
+    j = dirs.shape[1]
+    ka, kb = cam_of[ia], cam_of[ib]
+    dc = np.einsum("njx,kx->nkj", dirs, centres)  # (N, K, J) d_n . o_k
+    p = dc[ia, ka] - dc[ia, kb]  # (M, J) d_a . (o_a - o_b)
+    q_all = dc[ib, ka] - dc[ib, kb]  # d_b . (o_a - o_b), joints of b in their own order
+    diff = centres[ka] - centres[kb]
+    ww = np.sum(diff * diff, axis=-1)[:, None]  # (M, 1)
+    variants = [np.arange(j)] if flip is None else [np.arange(j), np.asarray(flip)]
+    per_joint = dirs.transpose(1, 0, 2)  # (J, N, 3)
+    # (F, M, J) d_a . d_b for every pair, joint and variant, from one Gram matrix per joint
+    c = np.stack([(per_joint @ per_joint[f].transpose(0, 2, 1))[:, ia, ib].T for f in variants])
+    q = np.stack([q_all[:, f] for f in variants])
+    wa, wb = weights[ia], weights[ib]
+    w = np.sqrt(np.stack([wa * wb[:, f] for f in variants]))
+    denom = 1.0 - c * c
+    parallel = denom < _PARALLEL_EPS
+    safe = np.where(parallel, 1.0, denom)
+    s = np.where(parallel, 0.0, (c * q - p) / safe)
+    t = np.where(parallel, q, (q - c * p) / safe)
+    inside = ww + s * s + t * t + 2 * s * p - 2 * t * q - 2 * s * t * c
+    te = np.maximum(q, 0.0)
+    se = np.maximum(-p, 0.0)
+    edge = np.minimum(ww + te * te - 2 * te * q, ww + se * se + 2 * se * p)
+    dist = np.sqrt(np.maximum(np.where((s >= 0) & (t >= 0), inside, edge), 0.0))
+    med = _weighted_median(dist.reshape(-1, j), w.reshape(-1, j)).reshape(len(variants), -1)
+    med = np.where((w > 0).sum(axis=-1) >= max(min_common, 1), med, np.nan)
+    return np.fmin.reduce(med, axis=0)
+
+
+def _check(min_views: int, max_ray_distance_m: float, track_hint_bonus_m: float) -> None:
+    if min_views < 1:
+        raise PipelineError(f"associate_multi: min_views must be >= 1, got {min_views}")
+    if not max_ray_distance_m > 0:
+        raise PipelineError(f"associate_multi: max_ray_distance_m must be > 0, got {max_ray_distance_m}")
+    if not track_hint_bonus_m >= 0:
+        raise PipelineError(f"associate_multi: track_hint_bonus_m must be >= 0, got {track_hint_bonus_m}")
+
+
+def associate_multi(
+    views: Mapping[str, Detections2D],
+    cameras: Mapping[str, Camera],
+    *,
+    min_views: int = 2,
+    max_ray_distance_m: float = DEFAULT_MAX_RAY_DISTANCE_M,
+    min_keypoints: int = 3,
+    min_confidence: float = 0.1,
+    min_common_joints: int = 3,
+    allow_flip: bool = True,
+    track_hint_bonus_m: float = 0.02,
+    hint_groups: Mapping[tuple[str, str], Hashable] | None = None,
+) -> list[Association]:
+    """Group the 2D persons of all views into people (the module docstring has the method).
+
+    Args:
+        views: camera name -> detections of one synchronised set.
+        cameras: camera name -> calibrated camera; views without one are skipped.
+        min_views: a person is returned only when seen by this many cameras.
+        max_ray_distance_m: gate on every pair cost within a person, metres.
+        min_keypoints: a 2D person takes part only with this many keypoints.
+        min_confidence: keypoints below this confidence are ignored.
+        min_common_joints: joints two detections must share for their cost to count.
+        allow_flip: tolerate a left/right swapped detection (see the module docstring).
+        track_hint_bonus_m: ranking bonus for detections with the same hint label, metres.
+        hint_groups: ``(camera, detector track id) -> label``; detections whose labels
+            are equal are hinted to be one person. ``None``: no hints.
+
+    Returns:
+        One ``Association`` per person, most cameras first; ``track_hint`` is the most
+        common detector track id among its members (``""`` when none has one).
+
+    Raises:
+        PipelineError: on invalid parameters.
+    """
+    _check(min_views, max_ray_distance_m, track_hint_bonus_m)
+    pc = pair_costs(views, cameras, min_keypoints=min_keypoints, min_confidence=min_confidence,
+                    min_common_joints=min_common_joints, allow_flip=allow_flip)
+    rank = pc.cost_m
+    if hint_groups and track_hint_bonus_m > 0:
+        codes: dict[Hashable, int] = {}
+        lab = np.array([codes.setdefault(hint_groups[(c, t)], len(codes)) if t and (c, t) in hint_groups else -1
+                        for c, t in zip(pc.cameras, pc.track_ids, strict=True)], dtype=np.int64)
+        same = (lab[:, None] >= 0) & (lab[:, None] == lab[None, :])
+        rank = np.where(same, np.maximum(rank - track_hint_bonus_m, 0.0), rank)
+    clusters = _cluster(pc.cameras, pc.cost_m, rank, max_ray_distance_m)
+    out: list[Association] = []
+    for members in clusters:
+        if len(members) < min_views:
+            continue
+        ids = Counter(pc.track_ids[m] for m in members if pc.track_ids[m])
+        hint = min(ids, key=lambda t: (-ids[t], t)) if ids else ""
+        out.append(Association({pc.cameras[m]: pc.indices[m] for m in members}, hint))
+    out.sort(key=lambda a: (-len(a.members), sorted(a.members.items())))
+    return out
+
+
+def _cluster(names: tuple[str, ...], gate_cost: np.ndarray, rank_cost: np.ndarray, gate_m: float) -> list[list[int]]:
+    """Constrained average-linkage clustering, then single-detection moves (step 3 of the module docstring).
+
+    Args:
+        names: (N,) camera of each detection.
+        gate_cost: (N, N) geometric pair costs (NaN unknown, inf same camera).
+        rank_cost: (N, N) costs used to rank merges (``gate_cost`` minus hint bonuses).
+        gate_m: largest allowed known pair cost within a cluster.
+
+    Returns:
+        Member lists (detection indices, ascending) of every cluster, singletons included.
+    """
+    n = len(names)
+    if n == 0:
+        return []
+    cam_names = sorted(set(names))
+    cam_of = np.array([cam_names.index(c) for c in names])
+    known = np.isfinite(gate_cost)
+    total = np.where(known, rank_cost, 0.0)
+    count = known.astype(np.int64)
+    pair_bad = known & (gate_cost > gate_m)
+    bad = pair_bad.copy()
+    conflict = (cam_of[:, None] == cam_of[None, :]) & ~np.eye(n, dtype=bool)
+    blocked = bad | conflict | ~known
+    link = np.where(blocked, np.inf, total / np.maximum(count, 1))
+    label = np.arange(n)
+    alive = np.ones(n, dtype=bool)
+    while True:
+        flat = int(np.argmin(link))
+        i, j = divmod(flat, n)
+        if not np.isfinite(link[i, j]):
+            break
+        i, j = min(i, j), max(i, j)
+        total[i] += total[j]
+        count[i] += count[j]
+        bad[i] |= bad[j]
+        conflict[i] |= conflict[j]
+        alive[j] = False
+        row = np.where(bad[i] | conflict[i] | (count[i] == 0) | ~alive, np.inf, total[i] / np.maximum(count[i], 1))
+        link[i], link[:, i] = row, row
+        link[j], link[:, j] = np.inf, np.inf
+        link[i, i] = np.inf
+        for arr in (total, count, bad, conflict):
+            arr[:, i] = arr[i]
+        label[label == j] = i
+    label = _refine(label, cam_of, known, pair_bad, np.where(known, rank_cost - gate_m, 0.0))
+    return [np.flatnonzero(label == c).tolist() for c in np.unique(label)]
+
+
+def _refine(
+    label: np.ndarray, cam_of: np.ndarray, known: np.ndarray, bad: np.ndarray, gain: np.ndarray, max_moves: int = 0
+) -> np.ndarray:
+    """Move single detections between clusters while that lowers the total within-cluster cost.
+
+    The objective is the sum, over known pairs inside clusters, of ``cost - gate``
+    (``gain``: (N, N), 0 for unknown pairs), so a cluster of several mutually
+    consistent views outweighs a lone pair that merged first because its cost
+    happened to be lower (the two-view "ghost" of two different people).
+    Moves keep one detection per camera and every known pair under the gate.
+
+    Args:
+        label: (N,) cluster label of each detection (labels are detection indices).
+        cam_of: (N,) camera index of each detection.
+        known: (N, N) pair cost known.
+        bad: (N, N) pair cost above the gate (a veto).
+        gain: (N, N) ``cost - gate`` of known pairs, 0 elsewhere.
+        max_moves: most moves (0: 2 N).
+
+    Returns:
+        (N,) labels.
+    """
+    n = label.size
+    label = label.copy()
+    eye = np.arange(n)
+    for _ in range(max_moves or 2 * n):
+        member = label[None, :] == eye[:, None]  # (K=N, N): cluster k holds detection i
+        score = gain @ member.T  # (N, K): cost change of putting detection i in cluster k
+        veto = (bad.astype(np.int64) @ member.T) > 0
+        link = (known.astype(np.int64) @ member.T) > 0
+        cams = np.zeros((n, int(cam_of.max()) + 1), dtype=bool)
+        cams[label, cam_of] = True
+        clash = cams[:, cam_of].T  # (N, K): cluster k already has a detection of i's camera
+        own = label[:, None] == eye[None, :]
+        empty = ~member.any(axis=1)
+        allowed = (~veto & link & ~clash & ~own) | (empty[None, :] & ~own)
+        current = score[eye, label]
+        delta = np.where(allowed, score - current[:, None], np.inf)
+        i, k = divmod(int(np.argmin(delta)), n)
+        if not delta[i, k] < -1e-12:
+            break
+        label[i] = k
+    return label
+
+
+class MultiViewAssociator:
+    """``associate_multi`` bound to a rig, with detector track ids carried from the previous set as hints.
+
+    Callable as ``associate(views) -> list[Association]`` (``LiftingPipeline``'s
+    ``associate``). Detections whose (camera, detector track id) were grouped
+    together in the previous call get the ``track_hint_bonus_m`` ranking bonus;
+    with ``shared_track_ids`` equal non-empty ids in different cameras do too
+    (for detectors whose ids are global across cameras, e.g. a person manager).
+
+    Args:
+        cameras: camera name -> calibrated camera; read on every call, so a dict
+            updated in place (``LiftingPipeline.cameras``) stays current.
+        shared_track_ids: also hint equal track ids across cameras.
+        **options: keyword arguments of ``associate_multi``.
+    """
+
+    def __init__(self, cameras: Mapping[str, Camera], *, shared_track_ids: bool = False, **options: object) -> None:
+        if "hint_groups" in options:
+            raise PipelineError("MultiViewAssociator: hint_groups is managed by the associator")
+        _check(int(options.get("min_views", 2)), float(options.get("max_ray_distance_m", DEFAULT_MAX_RAY_DISTANCE_M)),
+               float(options.get("track_hint_bonus_m", 0.02)))
+        self.cameras = cameras
+        self.shared_track_ids = shared_track_ids
+        self.options = options
+        self._previous: dict[tuple[str, str], Hashable] = {}
+
+    def reset(self) -> None:
+        """Forget the previous set's grouping."""
+        self._previous = {}
+
+    def __call__(self, views: Mapping[str, Detections2D]) -> list[Association]:
+        hints: dict[tuple[str, str], Hashable] = {}
+        if self.shared_track_ids:
+            hints.update({(c, t): ("id", t) for c, det in views.items() for t in det.track_ids if t})
+        hints.update(self._previous)
+        out = associate_multi(views, self.cameras, hint_groups=hints, **self.options)  # type: ignore[arg-type]
+        self._previous = {
+            (c, views[c].track_ids[i]): ("group", k)
+            for k, a in enumerate(out)
+            for c, i in a.members.items()
+            if views[c].track_ids[i]
+        }
+        return out
