@@ -20,7 +20,10 @@ Method, parameters and measured numbers: ``docs/multi-person.md``.
    with one cluster per detection; repeatedly merge the two clusters with the
    smallest mean pair cost, provided (a) no camera appears twice, (b) every known
    pair cost between them is at most ``max_ray_distance_m`` (complete-linkage
-   gate), (c) at least one pair cost is known.
+   gate), (c) at least one pair cost is known. Then single detections move between
+   clusters while that lowers the summed ``cost - max_ray_distance_m`` of the
+   pairs inside clusters (same constraints): this undoes a two-view "ghost" (views
+   of two different people whose rays happen to nearly meet) that merged first.
 4. **Track-id hints.** Detections whose (camera, detector track id) share a hint
    label have their pair cost lowered by ``track_hint_bonus_m`` for the ranking
    only; the gate always uses the geometric cost, so a hint never groups
@@ -54,8 +57,8 @@ __all__ = [
 ]
 
 #: Default gate on the pair cost (median closest-approach distance of corresponding rays), metres.
-#: Correct pairs under the calibrated detector noise: median 0.6 cm, p99 3 cm; different people
-#: 0.5 m or more apart: below 0.15 m in under 0.3 % of pairs (docs/multi-person.md).
+#: Correct pairs under the calibrated detector error model: median 2.5 cm, p99 7 cm; pairs of
+#: different people fall below it in 15 % of cases, which the global grouping sorts out (docs/multi-person.md).
 DEFAULT_MAX_RAY_DISTANCE_M = 0.15
 
 _PARALLEL_EPS = 1e-9
