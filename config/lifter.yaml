@@ -28,6 +28,22 @@ lifter_node:
       yolo_topic: ""                    # yolo_msgs/DetectionArray with keypoints3d ('' = off)
       marker_lifetime_s: 0.25
     diagnostics_period_s: 1.0
+    multi_person:
+      enabled: false                    # true: lift everyone (cross-view association; docs/multi-person.md)
+      max_ray_distance_m: 0.15          # gate on the median distance of corresponding joint rays, metres
+      track_hint_bonus_m: 0.02          # ranking bonus for detector track ids grouped in the previous set
+    tracking:
+      enabled: false                    # true: stable person ids (3D tracks); needed with multi_person
+      max_distance_m: 0.3               # gate: mean joint distance to the predicted track, metres
+      gate_growth_mps: 0.5              # gate widening while a track is unmatched, m/s
+      min_hits: 3                       # consecutive sets before a new track gets an id
+      max_misses: 30                    # consecutive missed sets before a track dies
+      max_coast_s: 1.0                  # unmatched longer than this: the track dies, seconds
+    smoothing:
+      enabled: false                    # One-Euro filter of tracked joints
+      min_cutoff_hz: 1.0
+      beta: 1.5
+      d_cutoff_hz: 1.0
     cam_front:
       keypoints_topic: /cam_front/yolo/detections
       format: yolo                      # yolo | hri_skeleton2d | keypoints_cloud

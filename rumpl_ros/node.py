@@ -77,7 +77,9 @@ class LifterNode(Node):
         lifter.warmup()  # the first TorchScript calls are slow; do them before messages arrive
         self.get_logger().info(f"lifter model: {lifter.path}")
         pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
-                              min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px)
+                              min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
+                              multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
+                              track_hint_bonus_m=s.track_hint_bonus_m, tracking=s.tracking, smoothing=s.smoothing)
         self.session = LiftingSession(sources, lifter, SessionConfig(
             slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views, max_queue=s.max_queue,
             pipeline=pipe))

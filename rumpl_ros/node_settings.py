@@ -15,6 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from rumpl_ros.pipeline.errors import PipelineError
+from rumpl_ros.pipeline.smoothing import OneEuroConfig
+from rumpl_ros.pipeline.tracking import TrackerConfig
+
 __all__ = [
     "CAMERA_PARAMETERS",
     "GLOBAL_PARAMETERS",
@@ -61,6 +65,22 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("output.yolo_topic", "", "yolo_msgs/DetectionArray with keypoints3d; '' = off (needs yolo_msgs)"),
     ParameterSpec("output.marker_lifetime_s", 0.25, "lifetime of RViz markers, seconds"),
     ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)"),
+    ParameterSpec("multi_person.enabled", False, "lift everyone: cross-view association of all 2D persons "
+                  "(false: the most confident person per view)"),
+    ParameterSpec("multi_person.max_ray_distance_m", 0.15, "association gate: median distance between "
+                  "corresponding joint rays of two views of one person, metres"),
+    ParameterSpec("multi_person.track_hint_bonus_m", 0.02, "association ranking bonus for detector track ids "
+                  "grouped together in the previous set, metres (0 = ignore track ids)"),
+    ParameterSpec("tracking.enabled", False, "stable person ids across sets (3D tracks)"),
+    ParameterSpec("tracking.max_distance_m", 0.3, "track gate: mean joint distance to the predicted track, metres"),
+    ParameterSpec("tracking.gate_growth_mps", 0.5, "widening of the track gate while a track is unmatched, m/s"),
+    ParameterSpec("tracking.min_hits", 3, "consecutive sets before a new track gets an id"),
+    ParameterSpec("tracking.max_misses", 30, "consecutive missed sets after which a track dies"),
+    ParameterSpec("tracking.max_coast_s", 1.0, "a track unmatched for longer than this dies, seconds"),
+    ParameterSpec("smoothing.enabled", False, "One-Euro filter of tracked joints"),
+    ParameterSpec("smoothing.min_cutoff_hz", 1.0, "One-Euro cut-off of a still joint, Hz (lower: less jitter)"),
+    ParameterSpec("smoothing.beta", 1.5, "One-Euro cut-off increase per m/s of joint speed (higher: less lag)"),
+    ParameterSpec("smoothing.d_cutoff_hz", 1.0, "One-Euro cut-off of the speed estimate, Hz"),
 )
 
 CAMERA_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -108,6 +128,11 @@ class NodeSettings:
     yolo_topic: str
     marker_lifetime_s: float
     diagnostics_period_s: float
+    multi_person: bool = False
+    max_ray_distance_m: float = 0.15
+    track_hint_bonus_m: float = 0.02
+    tracking: TrackerConfig | None = None
+    smoothing: OneEuroConfig | None = None
 
 
 def _typed(values: Mapping[str, Any], spec: ParameterSpec, problems: list[str], key: str | None = None) -> Any:
@@ -185,6 +210,25 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         problems.append("diagnostics_period_s: must be >= 0")
     if not g["output.skeletons_topic"]:
         problems.append("output.skeletons_topic: must not be empty")
+    if not g["multi_person.max_ray_distance_m"] > 0:
+        problems.append(f"multi_person.max_ray_distance_m: must be > 0, got {g['multi_person.max_ray_distance_m']}")
+    if not g["multi_person.track_hint_bonus_m"] >= 0:
+        problems.append(f"multi_person.track_hint_bonus_m: must be >= 0, got {g['multi_person.track_hint_bonus_m']}")
+    tracking = smoothing = None
+    try:
+        tracking = TrackerConfig(
+            max_distance_m=g["tracking.max_distance_m"], gate_growth_mps=g["tracking.gate_growth_mps"],
+            min_hits=g["tracking.min_hits"], max_misses=g["tracking.max_misses"], max_coast_s=g["tracking.max_coast_s"],
+        ) if g["tracking.enabled"] else None
+    except PipelineError as exc:
+        problems.append(f"tracking.*: {exc}")
+    try:
+        smoothing = OneEuroConfig(min_cutoff_hz=g["smoothing.min_cutoff_hz"], beta=g["smoothing.beta"],
+                                  d_cutoff_hz=g["smoothing.d_cutoff_hz"]) if g["smoothing.enabled"] else None
+    except PipelineError as exc:
+        problems.append(f"smoothing.*: {exc}")
+    if smoothing is not None and tracking is None:
+        problems.append("smoothing.enabled needs tracking.enabled (the filters are kept per track id)")
     if given is not None:
         known = {s.name for s in GLOBAL_PARAMETERS} | {f"{n}.{s.name}" for n in names for s in CAMERA_PARAMETERS}
         unknown = sorted(k for k in given if k not in known and not k.startswith(("use_sim_time", "qos_overrides")))
@@ -214,4 +258,9 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         yolo_topic=g["output.yolo_topic"],
         marker_lifetime_s=g["output.marker_lifetime_s"],
         diagnostics_period_s=g["diagnostics_period_s"],
+        multi_person=g["multi_person.enabled"],
+        max_ray_distance_m=g["multi_person.max_ray_distance_m"],
+        track_hint_bonus_m=g["multi_person.track_hint_bonus_m"],
+        tracking=tracking,
+        smoothing=smoothing,
     )

@@ -47,3 +47,23 @@ def test_no_cameras_and_no_intrinsics_source() -> None:
         settings_from_values({"cameras": [""], "extrinsics_source": "tf"})
     with pytest.raises(ValueError, match="no intrinsics source"):
         settings_from_values({"cameras": ["a"], "a.keypoints_topic": "/kp", "extrinsics_source": "tf"})
+
+
+def test_multi_person_tracking_and_smoothing_settings(tmp_path: Path) -> None:
+    assert settings_from_values(_values(tmp_path)).tracking is None  # off by default
+    s = settings_from_values(_values(tmp_path, **{"multi_person.enabled": True, "tracking.enabled": True,
+                                                  "tracking.min_hits": 5,
+                                                  "smoothing.enabled": True, "smoothing.beta": 0.5}))
+    assert s.multi_person and s.tracking.min_hits == 5 and s.smoothing.beta == 0.5
+    assert settings_from_values(_values(tmp_path, **{"tracking.enabled": False})).tracking is None
+    bad = _values(tmp_path, **{"tracking.enabled": True, "tracking.min_hits": 0,
+                               "multi_person.max_ray_distance_m": 0.0,
+                               "smoothing.enabled": True, "smoothing.min_cutoff_hz": -1.0})
+    with pytest.raises(ValueError) as err:
+        settings_from_values(bad)
+    text = str(err.value)
+    for needle in ("tracking.*: TrackerConfig: min_hits must be >= 1", "multi_person.max_ray_distance_m: must be > 0",
+                   "smoothing.*: OneEuroConfig: min_cutoff_hz must be > 0"):
+        assert needle in text
+    with pytest.raises(ValueError, match=r"smoothing\.enabled needs tracking\.enabled"):
+        settings_from_values(_values(tmp_path, **{"tracking.enabled": False, "smoothing.enabled": True}))

@@ -8,6 +8,10 @@ drivers reject the same bad data with the same diagnostics:
   camera's image (beyond ``image_margin_px``) are dropped and counted;
 * detections from a camera with no valid calibration are skipped and counted;
 * persons seen by fewer than ``min_views`` cameras are not lifted;
+* with ``multi_person`` every person is found by cross-view association
+  (``multi_association``), all are lifted in one batched ``Lifter.lift`` call,
+  and, with ``tracking``, get stable ``person_id``s (``tracking``), optionally
+  smoothed over time (``smoothing``); see ``docs/multi-person.md``;
 * no NaN ever leaves: invalid joints are flagged and left out by the adapters.
 """
 
@@ -26,7 +30,10 @@ from rumpl_ros.model.runtime import Lifter, PersonViews
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 
 from .association import Association, associate_single
+from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, MultiViewAssociator
 from .problems import count_problem
+from .smoothing import OneEuroConfig, SkeletonSmoother
+from .tracking import Tracker, TrackerConfig
 
 __all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig"]
 
@@ -45,6 +52,12 @@ class PipelineConfig:
         min_joint_confidence: keypoints below this confidence are ignored.
         image_margin_px: keypoints further than this outside the image are dropped.
         min_keypoints_per_view: a view's person counts only with this many keypoints.
+        multi_person: group every person across views (``MultiViewAssociator``);
+            False keeps the single-person policy (``associate_single``).
+        max_ray_distance_m: multi-person association gate, metres.
+        track_hint_bonus_m: multi-person ranking bonus of detector track-id hints, metres.
+        tracking: 3D track settings; ``None`` leaves ``person_id`` at -1.
+        smoothing: One-Euro settings for tracked people; ``None`` is off.
     """
 
     world_frame: str = "world"
@@ -52,6 +65,11 @@ class PipelineConfig:
     min_joint_confidence: float = 0.05
     image_margin_px: float = 50.0
     min_keypoints_per_view: int = 3
+    multi_person: bool = False
+    max_ray_distance_m: float = DEFAULT_MAX_RAY_DISTANCE_M
+    track_hint_bonus_m: float = 0.02
+    tracking: TrackerConfig | None = None
+    smoothing: OneEuroConfig | None = None
 
     def __post_init__(self) -> None:
         if self.min_views < 1:
@@ -81,7 +99,7 @@ class LiftingPipeline:
         lifter: the runtime lifter.
         cameras: camera name -> calibrated ``Camera`` (may be updated with ``set_camera``).
         config: pipeline settings.
-        associate: association function (default: single person).
+        associate: association function (default: ``config.multi_person`` decides).
     """
 
     def __init__(
@@ -94,9 +112,17 @@ class LiftingPipeline:
         self.lifter = lifter
         self.config = config or PipelineConfig()
         self.cameras: dict[str, Camera] = dict(cameras or {})
+        cfg = self.config
+        if associate is None and cfg.multi_person:
+            associate = MultiViewAssociator(
+                self.cameras, min_views=cfg.min_views, min_keypoints=cfg.min_keypoints_per_view,
+                min_confidence=cfg.min_joint_confidence, max_ray_distance_m=cfg.max_ray_distance_m,
+                track_hint_bonus_m=cfg.track_hint_bonus_m)  # reads self.cameras, kept current by set_camera
         self._associate = associate or (
             lambda views: associate_single(views, min_keypoints=self.config.min_keypoints_per_view)
         )
+        self.tracker = Tracker(cfg.tracking) if cfg.tracking is not None else None
+        self.smoother = SkeletonSmoother(cfg.smoothing) if cfg.smoothing is not None else None
         self.counters: Counter[str] = Counter()
         self.latency = LatencyStats()
 
@@ -147,7 +173,6 @@ class LiftingPipeline:
                 continue
             usable[name] = self.clean(cam, det)
         persons: list[PersonViews] = []
-        ids: list[int] = []
         for assoc in self._associate(usable):
             members = {c: i for c, i in assoc.members.items() if c in usable}
             if len(members) < self.config.min_views:
@@ -159,20 +184,24 @@ class LiftingPipeline:
                 pixels=np.stack([usable[c].pixels[members[c]] for c in names]),
                 confidence=np.stack([usable[c].confidence[members[c]] for c in names]),
             ))
-            ids.append(-1)
         skeletons: list[Skeleton3D] = []
         if persons:
             t0 = time.perf_counter()
             res = self.lifter.lift(persons)
             self.latency.add(time.perf_counter() - t0)
-            for k, pid in enumerate(ids):
+            for k in range(len(persons)):
                 valid = res.valid[k] & np.all(np.isfinite(res.joints_world_m[k]), axis=-1)
                 if not valid.any():
                     self.counters["persons_without_valid_joints"] += 1
                     continue
                 joints = np.where(valid[:, None], res.joints_world_m[k], np.nan)
-                skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, pid,
+                skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, -1,
                                             res.triangulated_world_m[k]))
+        if self.tracker is not None:  # every set, also empty ones: misses age the tracks
+            skeletons = list(self.tracker.update(stamp_ns, skeletons))
+            self.counters["tracks_born"] = self.tracker.counters["births"]
+        if self.smoother is not None:
+            skeletons = list(self.smoother.update(stamp_ns, skeletons))
         self.counters["sets_processed"] += 1
         if skeletons:
             self.counters["sets_with_skeletons"] += 1

@@ -1,0 +1,58 @@
+"""LiftingPipeline with multi-person association, tracking and smoothing (zero-correction lifter)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from test_multi_association import _scene  # test/pipeline is on sys.path (plain module, like synth_helpers)
+
+from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.export import export_model
+from rumpl_ros.model.network import RumplLifter
+from rumpl_ros.model.runtime import Lifter
+from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig
+from rumpl_ros.pipeline.smoothing import OneEuroConfig
+from rumpl_ros.pipeline.tracking import TrackerConfig
+from rumpl_ros.types import Detections2D
+
+
+@pytest.fixture(scope="module")
+def zero_lifter(tmp_path_factory: pytest.TempPathFactory) -> Lifter:
+    """A lifter whose correction head is zero: its output is the robust triangulation."""
+    m = RumplLifter(LifterConfig(dim=32, heads=4, vft_depth=1, pft_depth=1))
+    with torch.no_grad():
+        m.head_weight.zero_()
+        m.head_bias.zero_()
+    return Lifter(export_model(m, tmp_path_factory.mktemp("m") / "zero.ts"))
+
+
+def _with_fresh_noise(scene, rng: np.random.Generator) -> dict[str, Detections2D]:
+    """The scene's detections with 1 px of new noise (the people stand still)."""
+    return {c: Detections2D(d.stamp_ns, d.frame_id, d.pixels + rng.normal(0, 1.0, d.pixels.shape), d.confidence,
+                            d.track_ids, c) for c, d in scene.views.items()}
+
+
+def test_everyone_is_lifted_in_one_call_and_keeps_an_id(zero_lifter: Lifter, monkeypatch) -> None:
+    rng = np.random.default_rng(21)
+    scene = _scene(3, 4, rng)
+    config = PipelineConfig(multi_person=True, tracking=TrackerConfig(min_hits=2), smoothing=OneEuroConfig())
+    pipe = LiftingPipeline(zero_lifter, scene.cameras, config)
+    calls = []
+    lift = zero_lifter.lift
+    monkeypatch.setattr(zero_lifter, "lift", lambda persons: calls.append(len(persons)) or lift(persons))
+    frames = [pipe.process(k * 33_333_333, _with_fresh_noise(scene, rng)) for k in range(6)]
+    assert calls == [3] * 6
+    assert [s.person_id for s in frames[0].skeletons] == [-1, -1, -1]
+    ids = [sorted(s.person_id for s in f.skeletons) for f in frames[1:]]
+    assert ids == [[0, 1, 2]] * 5
+    centres = {s.person_id: np.nanmean(s.joints_world_m, axis=0) for s in frames[1].skeletons}
+    for s in frames[-1].skeletons:
+        assert np.linalg.norm(np.nanmean(s.joints_world_m, axis=0) - centres[s.person_id]) < 0.1
+
+
+def test_single_person_default_is_unchanged(zero_lifter: Lifter) -> None:
+    scene = _scene(3, 4, np.random.default_rng(22))
+    frame = LiftingPipeline(zero_lifter, scene.cameras).process(0, scene.views)
+    assert len(frame.skeletons) <= 1
+    assert all(s.person_id == -1 for s in frame.skeletons)
