@@ -200,7 +200,10 @@ def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
     keys = sorted(k for k in history[-1] if k.endswith("_lifter_kpstar_on_tri"))
     for k in keys:
         v = k.split("_")[0]
-        line = axes[1].plot(steps, [h.get(k, np.nan) for h in history], label=f"lifter {v}")[0]
+        line = axes[1].plot(steps, [h.get(f"{v}_lifter_kpstar", np.nan) for h in history],
+                            label=f"lifter {v}, every observed joint")[0]
+        axes[1].plot(steps, [h.get(k, np.nan) for h in history], "-.", color=line.get_color(),
+                     label=f"lifter {v}, triangulated joints")
         axes[1].plot(steps, [h.get(f"{v}_tri_kpstar", np.nan) for h in history], "--", color=line.get_color(),
                      label=f"triangulation {v}")
     axes[1].set_xlabel("step")
