@@ -1,0 +1,55 @@
+"""Quality gate of the shipped default model on held-out synthetic data.
+
+The held-out *test* subjects of the CMU split (never used for training or model
+selection), seeded rigs and seeded 2D errors; the lifter and the robust
+triangulation see exactly the same inputs. Fails if the lifter does not beat
+triangulation by a margin over all ground-truth joints (it also returns the
+joints a single view sees), or if it makes the triangulated joints worse.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rumpl_ros import resources
+from rumpl_ros.datasets import shared_data_dir
+
+SAMPLES = 400
+SEED = 1234
+
+
+@pytest.fixture(scope="module")
+def results():
+    root = shared_data_dir()
+    if root is None or not (root / "cmu_mocap").is_dir():
+        pytest.skip("CMU mocap data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+    from rumpl_ros.evaluation.synthetic import evaluate_synthetic
+    from rumpl_ros.model.runtime import Lifter
+    from rumpl_ros.synth import motion
+
+    lifter = Lifter(resources.default_model_path(), threads=2)  # fails (not skips) if the model is not shipped
+    motions = motion.load_cmu_corpus(root / "cmu_mocap", subjects=motion.split_subjects().test, target_fps=10)
+    poses = np.concatenate([m.joints_world_m for m in motions])
+    return evaluate_synthetic(lifter, poses, views=(2, 3), samples=SAMPLES, seed=SEED)
+
+
+@pytest.mark.parametrize("views", [2, 3])
+def test_lifter_beats_robust_triangulation(results, views: int) -> None:
+    """Over every ground-truth joint (a joint not returned is a miss), PCK@150 mm by a 5-point margin."""
+    lifter = results[views]["lifter"]["pck150_all"]
+    tri = results[views]["triangulation"]["pck150_all"]
+    assert lifter > tri + 5.0, f"{views} views: PCK@150 of all joints, lifter {lifter:.1f} vs triangulation {tri:.1f}"
+
+
+@pytest.mark.parametrize("views", [2, 3])
+def test_lifter_does_not_degrade_triangulated_joints(results, views: int) -> None:
+    lifter = results[views]["lifter_on_tri"]["mpjpe_kpstar_mm"]
+    tri = results[views]["triangulation"]["mpjpe_kpstar_mm"]
+    assert np.isfinite(lifter) and np.isfinite(tri)
+    assert lifter < 1.03 * tri, f"{views} views: lifter {lifter:.1f} mm vs triangulation {tri:.1f} mm (KP*)"
+
+
+def test_lifter_returns_every_observed_joint(results) -> None:
+    r = results[2]
+    assert r["lifter"]["coverage"] > r["triangulation"]["coverage"] + 10.0
