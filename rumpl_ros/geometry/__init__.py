@@ -15,6 +15,7 @@ from .camera import DISTORTION_LENGTHS, Camera, DistortionModel, look_at_rotatio
 from .errors import CalibrationError, CameraError, GeometryError
 from .projection import (
     distort_normalized,
+    normalized_to_directions_world,
     normalized_to_pixels,
     pixels_to_normalized,
     pixels_to_rays_world,
@@ -51,6 +52,7 @@ __all__ = [
     "load_cameras_yaml",
     "load_opencv_yaml",
     "look_at_rotation",
+    "normalized_to_directions_world",
     "normalized_to_pixels",
     "pixels_to_normalized",
     "pixels_to_rays_world",

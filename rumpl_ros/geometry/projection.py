@@ -15,6 +15,7 @@ from .camera import Camera
 __all__ = [
     "UNDISTORT_TOL_PX",
     "distort_normalized",
+    "normalized_to_directions_world",
     "normalized_to_pixels",
     "pixels_to_normalized",
     "pixels_to_rays_world",
@@ -195,9 +196,14 @@ def pixels_to_rays_world(camera: Camera, pixels: np.ndarray) -> tuple[np.ndarray
         origins_world: (..., 3) camera centre, world metres (broadcast to the input shape).
         directions_world: (..., 3) unit directions in the world frame (NaN where input is NaN).
     """
-    xy = pixels_to_normalized(camera, pixels)
-    p = np.concatenate([xy, np.ones_like(xy[..., :1])], axis=-1)
-    d = p @ camera.R  # == (R.T @ p.T).T
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    d = normalized_to_directions_world(camera, pixels_to_normalized(camera, pixels))
     origins = np.broadcast_to(camera.centre_world, d.shape).copy()
     return origins, d
+
+
+def normalized_to_directions_world(camera: Camera, xy: np.ndarray) -> np.ndarray:
+    """(..., 2) undistorted normalised points -> (..., 3) unit world ray directions (camera -> point)."""
+    xy = _check_last("xy", xy, 2)
+    p = np.concatenate([xy, np.ones_like(xy[..., :1])], axis=-1)
+    d = p @ camera.R  # == (R.T @ p.T).T
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)

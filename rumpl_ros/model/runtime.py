@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from rumpl_ros.geometry import Camera, pixels_to_normalized
+from rumpl_ros.geometry import Camera, normalized_to_directions_world, pixels_to_normalized
 from rumpl_ros.skeleton import NUM_JOINTS
 
 from .errors import ModelError, ModelFileError
@@ -92,8 +92,7 @@ def views_to_arrays(persons: Sequence[PersonViews]) -> RayArrays:
         for k, cam in enumerate(person.cameras):
             xy = pixels_to_normalized(cam, px[k])
             ok = np.all(np.isfinite(xy), axis=-1) & np.isfinite(cf[k]) & (cf[k] > 0)
-            ray = np.concatenate([xy, np.ones((j, 1))], axis=-1) @ cam.R
-            ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+            ray = normalized_to_directions_world(cam, xy)
             dirs[i, k] = np.where(ok[:, None], np.nan_to_num(ray), 0.0)
             centres[i, k] = cam.centre_world
             conf[i, k] = np.where(ok, np.clip(cf[k], 0.0, 1.0), 0.0)
