@@ -1,0 +1,234 @@
+#!/usr/bin/env python3
+"""Multi-person pipeline latency: 6 people x 5 cameras, association + batched lifting + tracking per frame.
+
+A synthetic scene (people walking straight lines across a 4.4 x 4.4 m room, bouncing off its walls, so
+their paths cross; the calibrated detector error model of ``rumpl_ros.synth.noise`` on 5 distorted
+cameras; detections shuffled per view) is generated first, then every frame goes through
+``LiftingPipeline`` with ``multi_person=True`` and tracking on. Per frame it times:
+
+  * ``association``: ``MultiViewAssociator`` on the cleaned detections;
+  * ``lifting``: the one batched ``Lifter.lift`` call (all people of the frame);
+  * ``tracking``: ``Tracker.update``;
+  * ``total``: the whole ``LiftingPipeline.process`` call (cleaning included);
+  * baseline ``triangulation``: the robust triangulation (undistort + rays + triangulate) of the same
+    associated people, measured in the same run; ratios are against its percentile.
+
+It also scores the run with ``rumpl_ros.evaluation.multi_person``: association F1, id switches,
+AP / PCP / MPJPE of the lifter and of the triangulation of the same associations.
+
+    python bench/multi_person.py [--frames 200] [--threads 2] [--model resource/models/rumpl_default.ts]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from rumpl_ros.evaluation.multi_person import (
+    AssociationCounts,
+    association_counts,
+    average_precision,
+    id_switches,
+    match_people,
+    pcp,
+    person_scores,
+)
+from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
+from rumpl_ros.model.features import build_inputs
+from rumpl_ros.model.runtime import Lifter, views_to_arrays
+from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig
+from rumpl_ros.pipeline.multi_association import MultiViewAssociator
+from rumpl_ros.pipeline.tracking import TrackerConfig
+from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
+from rumpl_ros.synth.scene import Rig, place_person
+from rumpl_ros.types import Detections2D
+
+FPS = 30.0
+HALF_ROOM_M = 2.2
+
+#: A 1.75 m person facing +x, COCO-17 (x forward, y left, z up), metres; scaled per person.
+_BODY_M = np.array([
+    [0.09, 0.00, 1.64], [0.07, 0.035, 1.68], [0.07, -0.035, 1.68], [0.0, 0.08, 1.65], [0.0, -0.08, 1.65],
+    [0.0, 0.20, 1.44], [0.0, -0.20, 1.44], [0.0, 0.23, 1.15], [0.0, -0.23, 1.15], [0.05, 0.24, 0.89],
+    [0.05, -0.24, 0.89], [0.0, 0.10, 0.96], [0.0, -0.10, 0.96], [0.02, 0.11, 0.53], [0.02, -0.11, 0.53],
+    [0.0, 0.11, 0.08], [0.0, -0.11, 0.08],
+])
+
+
+def _cameras(n: int, rng: np.random.Generator) -> list[Camera]:
+    cams = []
+    for i in range(n):
+        az = 2 * np.pi * i / n + rng.uniform(-0.15, 0.15)
+        eye = np.array([5.5 * np.cos(az), 5.5 * np.sin(az), rng.uniform(1.8, 2.8)])
+        R = look_at_rotation(eye, np.array([0.0, 0.0, 1.0]))
+        f = rng.uniform(850, 1000)
+        K = np.array([[f, 0, 640], [0, f, 360], [0, 0, 1.0]])
+        cams.append(Camera(f"cam{i}", K, np.array([-0.08, 0.01, 0, 0, 0]), (1280, 720), R=R, t=-R @ eye))
+    return cams
+
+
+def _walk(num_people: int, frames: int, rng: np.random.Generator) -> np.ndarray:
+    """(T, P, 17, 3) people walking at 0.6-1.4 m/s, arms and legs swinging, bouncing off the walls."""
+    pos = rng.uniform(-HALF_ROOM_M + 0.3, HALF_ROOM_M - 0.3, (num_people, 2))
+    heading = rng.uniform(-np.pi, np.pi, num_people)
+    vel = rng.uniform(0.6, 1.4, (num_people, 1)) * np.stack([np.cos(heading), np.sin(heading)], -1)
+    scale = rng.uniform(0.9, 1.08, num_people)
+    phase = rng.uniform(0, 2 * np.pi, num_people)
+    out = np.empty((frames, num_people, 17, 3))
+    for k in range(frames):
+        pos = pos + vel / FPS
+        for axis in range(2):
+            hit = np.abs(pos[:, axis]) > HALF_ROOM_M
+            vel[hit, axis] *= -1
+            pos[:, axis] = np.clip(pos[:, axis], -HALF_ROOM_M, HALF_ROOM_M)
+        body = np.repeat(_BODY_M[None], num_people, 0) * scale[:, None, None]
+        swing = 0.25 * np.sin(phase + 2 * np.pi * 0.9 * k / FPS) * scale  # forward swing, metres
+        body[:, [9, 16], 0] += swing[:, None]  # left wrist, right ankle forward
+        body[:, [10, 15], 0] -= swing[:, None]
+        body[:, [7, 14], 0] += 0.4 * swing[:, None]
+        body[:, [8, 13], 0] -= 0.4 * swing[:, None]
+        yaw = np.arctan2(vel[:, 1], vel[:, 0])
+        out[k] = place_person(body, yaw, pos)
+    return out
+
+
+def _detect(cams: list[Camera], joints: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(P, V, 17, 2) detected pixels and (P, V, 17) confidence of (P, 17, 3) people."""
+    p = joints.shape[0]
+    proj = [project_points_world(c, joints) for c in cams]
+    px = np.stack([q[0] for q in proj], 1)
+    depth = np.stack([q[1] for q in proj], 1)
+
+    def rep(x: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(x, (p, *x.shape)).copy()
+
+    rig = Rig(K=rep(np.stack([c.K for c in cams])), R=rep(np.stack([c.R for c in cams])),
+              t=rep(np.stack([c.t for c in cams])), image_wh=rep(np.array([c.image_size for c in cams], float)),
+              view_mask=np.ones((p, len(cams)), dtype=bool))
+    return corrupt_keypoints(rng, px, depth, rig.image_wh, rig.view_mask, joints, rig, ErrorModelConfig())
+
+
+def _frames(cams: list[Camera], truth: np.ndarray, rng: np.random.Generator):
+    """Per frame: camera -> Detections2D (shuffled) and the ground-truth groups (one dict per person)."""
+    out = []
+    for k, joints in enumerate(truth):
+        px, conf = _detect(cams, joints, rng)
+        views, groups = {}, [{} for _ in range(len(joints))]
+        for v, cam in enumerate(cams):
+            order = rng.permutation(len(joints))
+            views[cam.name] = Detections2D(int(k * 1e9 / FPS), "", px[order, v], conf[order, v], camera=cam.name)
+            for i, person in enumerate(order):
+                if (conf[person, v] > 0).sum() >= 3:
+                    groups[person][cam.name] = i
+        out.append((views, [g for g in groups if len(g) >= 2]))
+    return out
+
+
+def _pct(x: list[float]) -> tuple[float, float]:
+    a = np.asarray(x) * 1000.0
+    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--people", type=int, default=6)
+    ap.add_argument("--cameras", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--warmup", type=int, default=10, help="leading frames left out of the timings")
+    ap.add_argument("--model", default=None, help="TorchScript model (default: the shipped one)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    cams = _cameras(args.cameras, rng)
+    truth = _walk(args.people, args.frames, rng)
+    data = _frames(cams, truth, rng)
+
+    lifter = Lifter(args.model, threads=args.threads)
+    lifter.warmup()
+    config = PipelineConfig(multi_person=True, tracking=TrackerConfig())
+    cameras = {c.name: c for c in cams}
+    associator = MultiViewAssociator(
+        cameras, min_views=config.min_views, min_keypoints=config.min_keypoints_per_view,
+        min_confidence=config.min_joint_confidence, max_ray_distance_m=config.max_ray_distance_m,
+        track_hint_bonus_m=config.track_hint_bonus_m)
+    times: dict[str, list[float]] = {"association": [], "lifting": [], "tracking": [], "total": []}
+    seen: dict[str, list] = {"assocs": [], "persons": []}
+
+    def timed_associate(views):
+        t0 = time.perf_counter()
+        out = associator(views)
+        times["association"].append(time.perf_counter() - t0)
+        seen["assocs"].append(out)
+        return out
+
+    pipe = LiftingPipeline(lifter, cameras, config, associate=timed_associate)
+    lift, update = lifter.lift, pipe.tracker.update
+
+    def timed_lift(persons):
+        seen["persons"][-1] = list(persons)
+        t0 = time.perf_counter()
+        out = lift(persons)
+        times["lifting"].append(time.perf_counter() - t0)
+        return out
+
+    def timed_update(stamp_ns, skeletons):
+        t0 = time.perf_counter()
+        out = update(stamp_ns, skeletons)
+        times["tracking"].append(time.perf_counter() - t0)
+        return out
+
+    lifter.lift = timed_lift
+    pipe.tracker.update = timed_update
+    results = []
+    for k, (views, _) in enumerate(data):
+        seen["persons"].append([])
+        t0 = time.perf_counter()
+        results.append(pipe.process(int(k * 1e9 / FPS), views))
+        times["total"].append(time.perf_counter() - t0)
+        if not seen["persons"][-1]:
+            times["lifting"].append(0.0)  # keep one sample per frame
+    tri_times = []
+    for persons in seen["persons"]:
+        t0 = time.perf_counter()
+        if persons:
+            build_inputs(*views_to_arrays(persons))
+        tri_times.append(time.perf_counter() - t0)
+
+    w = args.warmup
+    base50, base99 = _pct(tri_times[w:])
+    print(f"{args.people} people x {args.cameras} cameras, {args.frames} frames ({w} warm-up frames not timed), "
+          f"torch threads={args.threads}")
+    print("| stage | p50 ms | p99 ms | p50 / triangulation | p99 / triangulation |\n|---|---|---|---|---|")
+    print(f"| triangulation (baseline) | {base50:.2f} | {base99:.2f} | 1.00x | 1.00x |")
+    for name, t in times.items():
+        p50, p99 = _pct(t[w:])
+        print(f"| {name} | {p50:.2f} | {p99:.2f} | {p50 / base50:.1f}x | {p99 / base99:.1f}x |")
+
+    counts = AssociationCounts()
+    for (_, gt_groups), assocs in zip(data, seen["assocs"], strict=True):
+        counts += association_counts([a.members for a in assocs], gt_groups)
+    preds = [np.array([s.joints_world_m for s in f.skeletons]).reshape(-1, 17, 3) for f in results]
+    tris = [np.array([s.triangulated_world_m for s in f.skeletons]).reshape(-1, 17, 3) for f in results]
+    scores = [person_scores(np.array([s.confidence for s in f.skeletons]).reshape(-1, 17),
+                            np.array([s.valid for s in f.skeletons]).reshape(-1, 17)) for f in results]
+    ids = [[s.person_id for s in f.skeletons] for f in results]
+    gt = list(truth)
+    sw = id_switches(preds, ids, gt, [range(args.people)] * len(gt))
+    print(f"\nassociation: precision {counts.precision:.3f}, recall {counts.recall:.3f}, F1 {counts.f1:.3f}")
+    print(f"id switches: {sw.switches} over {sw.matched_person_frames} matched person-frames "
+          f"({sw.per_1000:.2f} per 1,000)")
+    for name, poses in (("lifter", preds), ("triangulation", tris)):
+        apv = average_precision(poses, scores, gt)
+        mp = np.concatenate([match_people(p, g).mpjpe_mm for p, g in zip(poses, gt, strict=True)])
+        print(f"{name}: " + ", ".join(f"{k.upper()} {v:.1f}" for k, v in apv.items())
+              + f", PCP {pcp(poses, gt):.1f}, per-person MPJPE {np.mean(mp):.1f} mm")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
