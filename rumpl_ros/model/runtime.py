@@ -74,32 +74,41 @@ class RayArrays(NamedTuple):
 
 
 def views_to_arrays(persons: Sequence[PersonViews]) -> RayArrays:
-    """Undistort every person's keypoints and form world rays, padded to the max view count."""
+    """Undistort every person's keypoints and form world rays, padded to the max view count.
+
+    The keypoints of all persons seen by the same ``Camera`` object are undistorted in
+    one call (a set of P persons and V cameras costs V calls, not P x V).
+    """
     p = len(persons)
     v = max((len(x.cameras) for x in persons), default=0)
     j = NUM_JOINTS
-    dirs = np.zeros((p, v, j, 3))
     centres = np.zeros((p, v, 3))
-    conf = np.zeros((p, v, j))
-    mask = np.zeros((p, v, j), dtype=bool)
-    norm = np.full((p, v, j, 2), np.nan)
     proj = np.zeros((p, v, 3, 4))
     proj[..., :3, :3] = np.eye(3)
     focal = np.ones((p, v))
+    px_all = np.full((p, v, j, 2), np.nan)
+    cf_all = np.zeros((p, v, j))
+    norm = np.full((p, v, j, 2), np.nan)
+    dirs_raw = np.zeros((p, v, j, 3))
+    groups: dict[int, tuple[Camera, list[tuple[int, int]]]] = {}
     for i, person in enumerate(persons):
-        px = np.asarray(person.pixels, dtype=np.float64).reshape(len(person.cameras), j, 2)
-        cf = np.asarray(person.confidence, dtype=np.float64).reshape(len(person.cameras), j)
+        n = len(person.cameras)
+        px_all[i, :n] = np.asarray(person.pixels, dtype=np.float64).reshape(n, j, 2)
+        cf_all[i, :n] = np.asarray(person.confidence, dtype=np.float64).reshape(n, j)
         for k, cam in enumerate(person.cameras):
-            xy = pixels_to_normalized(cam, px[k])
-            ok = np.all(np.isfinite(xy), axis=-1) & np.isfinite(cf[k]) & (cf[k] > 0)
-            ray = normalized_to_directions_world(cam, xy)
-            dirs[i, k] = np.where(ok[:, None], np.nan_to_num(ray), 0.0)
+            groups.setdefault(id(cam), (cam, []))[1].append((i, k))
             centres[i, k] = cam.centre_world
-            conf[i, k] = np.where(ok, np.clip(cf[k], 0.0, 1.0), 0.0)
-            mask[i, k] = ok
-            norm[i, k] = np.where(ok[:, None], xy, np.nan)
             proj[i, k] = cam.projection_matrix
             focal[i, k] = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
+    for cam, slots in groups.values():
+        ii, kk = np.array(slots).T
+        xy = pixels_to_normalized(cam, px_all[ii, kk])
+        norm[ii, kk] = xy
+        dirs_raw[ii, kk] = normalized_to_directions_world(cam, xy)
+    mask = np.all(np.isfinite(norm), axis=-1) & np.isfinite(cf_all) & (cf_all > 0)
+    dirs = np.where(mask[..., None], np.nan_to_num(dirs_raw), 0.0)
+    conf = np.where(mask, np.clip(np.nan_to_num(cf_all), 0.0, 1.0), 0.0)
+    norm = np.where(mask[..., None], norm, np.nan)
     return RayArrays(dirs, centres, conf, mask, norm, proj, focal)
 
 
