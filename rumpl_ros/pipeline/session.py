@@ -134,15 +134,15 @@ class LiftingSession:
             return
         frame = signature[5].lstrip("/")
         if state.frame_id and frame and frame != state.frame_id.lstrip("/"):
-            self.warn_once(f"camera_info_frame/{name}/{frame}", f"camera {name!r}: camera_info in frame {frame!r} but "
-                       f"the camera's optical frame is {state.frame_id!r}; camera_info ignored")
+            self.warn_once(f"camera_info_frame/{name}/{frame}", f"camera {name!r}: camera_info in frame {frame!r} "
+                           f"but the camera's optical frame is {state.frame_id!r}; camera_info ignored")
             return
         state.info_signature = signature
         if not state.frame_id and frame:
             state.frame_id = frame
         if state.pose is None:
             self.warn_once(f"no_extrinsics/{name}", f"camera {name!r}: camera_info received but no extrinsics yet "
-                       "(calibration file entry or transform world <- optical frame)")
+                           "(calibration file entry or transform world <- optical frame)")
             state.pending_info = msg
             return
         self._build_from_info(state, msg)
@@ -153,9 +153,8 @@ class LiftingSession:
         try:
             cam = camera_from_camera_info(msg, R, t, name=name)
         except CameraError as exc:
-            self.counters[f"camera_info_invalid/{name}"] += 1
-            log.warning("camera %r: invalid camera_info, %s; %s", name, exc,
-                        "keeping the previous calibration" if state.camera else "camera unusable until fixed")
+            keep = "keeping the previous calibration" if state.camera else "camera unusable until fixed"
+            self.warn_once(f"camera_info_invalid/{name}", f"camera {name!r}: invalid camera_info, {exc}; {keep}")
             return
         log.info("camera %r: calibration %s (%dx%d, %s)", name, "updated" if state.camera else "received",
                  cam.image_size[0], cam.image_size[1], cam.distortion_model)
