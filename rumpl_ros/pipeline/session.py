@@ -200,7 +200,7 @@ class LiftingSession:
         image_size = state.camera.image_size if state.camera is not None else None
         if adapter.needs_image_size and image_size is None:
             self.warn_once(f"no_image_size/{name}", f"camera {name!r}: {adapter.name} keypoints need the image size; "
-                       "waiting for its calibration")
+                           "waiting for its calibration")
             return []
         try:
             det = adapter.convert(msg, camera=name, image_size=image_size)
@@ -210,7 +210,7 @@ class LiftingSession:
         expected = state.source.optical_frame or state.frame_id
         if expected and det.frame_id and det.frame_id.lstrip("/") != expected.lstrip("/"):
             self.warn_once(f"unknown_frame/{name}/{det.frame_id}", f"camera {name!r}: keypoints in frame "
-                       f"{det.frame_id!r} but the camera's optical frame is {expected!r}; message dropped")
+                           f"{det.frame_id!r} but the camera's optical frame is {expected!r}; message dropped")
             return []
         if receive_ns is not None:
             state.arrivals_ns.append((receive_ns, det.stamp_ns))
