@@ -19,6 +19,16 @@ the motion at *its* stamp, so the views of a set are really a few ms apart. The
 2D errors come from ``rumpl_ros.synth.noise.corrupt_keypoints``. Log times are
 stamp + a random detector latency, so log order is not stamp order.
 
+With ``people`` > 1 (2..6, :func:`synthesize_scene` -> :func:`_synthesize_crowd`) the
+scene holds that many clips, each put on a straight path through a common area
+near the room's centre (headings spread over the half circle, crossing times
+spread over the clip), all seen by the one rig; a joint of a person that lies
+behind another person's projected torso (a capsule test) is mostly dropped,
+otherwise kept at a low confidence. Every keypoint message then carries every
+person the camera detects, in a shuffled order per frame, with a per-camera
+detector track id ('0'.., consistent over time within a camera, not across
+cameras); the ground truth holds one skeleton per person, ``person`` = its id.
+
 Times are integer nanoseconds, lengths metres, pixels raw (distorted) image coordinates.
 """
 
@@ -119,6 +129,7 @@ class SyntheticBagConfig:
         camera_distance_m: (low, high) distance of the cameras from the clip's centre.
         distortion: give the cameras mild seeded plumb_bob lens distortion.
         world_frame: frame id of the world (``/tf_static`` parent, ground truth).
+        people: number of persons, 1..6 (1: the single-person scene; more: crossing paths).
     """
 
     frames: int = 300
@@ -136,6 +147,7 @@ class SyntheticBagConfig:
     distortion: bool = True
     world_frame: str = "world"
     max_travel_m: float = field(default=1.2, repr=False)
+    people: int = 1
 
     def __post_init__(self) -> None:
         if self.frames < 1:
@@ -147,6 +159,8 @@ class SyntheticBagConfig:
         if self.stamp_jitter_ms < 0 or self.stamp_jitter_ms * 2e-3 >= 1.0 / self.fps:
             raise ValueError(f"stamp_jitter_ms must be >= 0 and well under half a frame period, "
                              f"got {self.stamp_jitter_ms}")
+        if not 1 <= self.people <= 6:
+            raise ValueError(f"people must be in 1..6, got {self.people}")
         if self.motion not in ("cmu", "builtin"):
             raise ValueError(f"motion must be 'cmu' or 'builtin', got {self.motion!r}")
         names = {f"cam{i}" for i in range(self.cameras)}
@@ -167,8 +181,15 @@ class SyntheticScene(NamedTuple):
         pixels: (F, V, 17, 2) detected keypoints, raw pixels; NaN where missing.
         confidence: (F, V, 17) detector confidence; 0 where missing.
         published: (F, V) whether the camera published keypoints (False in drop-outs).
-        clip: ``'SS_TT@start'`` of the mocap clip.
+        clip: ``'SS_TT@start'`` of the mocap clip (several joined by ``+`` with people).
         world_frame: world frame id.
+        people_joints_world_m: multi-person scenes only (else None): (F, N, 17, 3)
+            ground truth of the N persons (person id = index); ``joints_world_m``,
+            ``pixels`` and ``confidence`` then hold person 0.
+        people_pixels: (F, V, N, 17, 2) detected keypoints of every person (occlusion applied).
+        people_confidence: (F, V, N, 17).
+        track_ids: (V, N) detector track id of each person in each camera.
+        person_order: (F, V, N) the order the persons are written in each message.
     """
 
     cameras: tuple[Camera, ...]
@@ -181,6 +202,11 @@ class SyntheticScene(NamedTuple):
     published: np.ndarray
     clip: str
     world_frame: str
+    people_joints_world_m: np.ndarray | None = None
+    people_pixels: np.ndarray | None = None
+    people_confidence: np.ndarray | None = None
+    track_ids: np.ndarray | None = None
+    person_order: np.ndarray | None = None
 
 
 #: A standing person, COCO-17, world metres (x forward, y left, z up), facing +x.
@@ -282,6 +308,8 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
             raise BagError(f"CMU motion data not found at {DEFAULT_CMU_ROOT} (set RUMPL_CMU_ROOT); "
                            "use the built-in motion instead (--motion builtin)")
         motions = load_cmu_corpus(subjects=cfg.subjects, target_fps=cfg.fps)
+    if cfg.people > 1:
+        return _synthesize_crowd(cfg, motions)
     rng = np.random.default_rng(cfg.seed)
     motion, start = _choose_clip(motions, cfg, rng)
     fps = float(motion.fps)
@@ -338,6 +366,166 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
     )
 
 
+#: Half the width of a torso (metres) in the occlusion test.
+_TORSO_HALF_WIDTH_M = 0.18
+#: An occluded joint is dropped with this probability, otherwise kept at a lower confidence.
+_OCCLUDED_DROP_P = 0.85
+#: Paths are redrawn (up to ``_PATH_TRIES`` times) until no two pelvises come closer than this.
+_MIN_GAP_M = 0.6
+_PATH_TRIES = 30
+
+
+def _crowd_clips(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random.Generator) -> list[tuple[Any, int]]:
+    """``cfg.people`` (motion, start) pairs, distinct trials while there are enough, random starts."""
+    pool = [m for m in motions if not cfg.trial or m.name == cfg.trial]
+    if not pool:
+        raise BagError(f"trial {cfg.trial!r} not found among subjects {', '.join(cfg.subjects)} "
+                       f"(have: {', '.join(m.name for m in motions)})")
+    long_enough = [m for m in pool if len(m.joints_world_m) >= cfg.frames]
+    if not long_enough:
+        best = max(pool, key=lambda m: len(m.joints_world_m))
+        raise BagError(f"no trial has {cfg.frames} frames at {cfg.fps:g} fps; the longest, {best.name}, has "
+                       f"{len(best.joints_world_m)} (use fewer --frames or a higher --fps)")
+    order = rng.permutation(len(long_enough))
+    out = []
+    for i in range(cfg.people):
+        m = long_enough[int(order[i % len(order)])]
+        out.append((m, int(rng.integers(len(m.joints_world_m) - cfg.frames + 1))))
+    return out
+
+
+def _place_on_path(clip: np.ndarray, heading: float, point: np.ndarray, speed: float, t_cross: float,
+                   fps: float) -> np.ndarray:
+    """``clip`` (F, 17, 3) walking a straight line: in place, facing ``heading``, through ``point`` at ``t_cross``."""
+    clip = clip.copy()
+    pelvis = 0.5 * (clip[:, 11, :2] + clip[:, 12, :2])
+    clip[..., :2] -= pelvis[:, None]
+    lr = (clip[:, 11, :2] - clip[:, 12, :2]).mean(axis=0)  # left hip - right hip; forward = lr x up
+    facing = float(np.arctan2(-lr[0], lr[1]))
+    c, s = np.cos(heading - facing), np.sin(heading - facing)
+    x, y = clip[..., 0].copy(), clip[..., 1].copy()
+    clip[..., 0], clip[..., 1] = c * x - s * y, s * x + c * y
+    t = np.arange(len(clip)) / fps
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    clip[..., :2] += (point[None] + speed * (t - t_cross)[:, None] * direction[None])[:, None]
+    return clip
+
+
+def _torso_occlusion(px: np.ndarray, depth: np.ndarray, focal: np.ndarray) -> np.ndarray:
+    """(F, V, N, 17) True where a joint lies behind another person's projected torso capsule.
+
+    Args:
+        px: (F, V, N, 17, 2) exact pixels; depth: (F, V, N, 17) optical depth; focal: (V,) focal length, px.
+    """
+    a = 0.5 * (px[..., 5, :] + px[..., 6, :])  # mid-shoulder (F, V, N, 2)
+    b = 0.5 * (px[..., 11, :] + px[..., 12, :])  # mid-hip
+    d_torso = depth[..., [5, 6, 11, 12]].mean(axis=-1)  # (F, V, N)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        radius = _TORSO_HALF_WIDTH_M * focal[None, :, None] / d_torso
+    # occluder q (axis 2) vs joint of person p (axis 3)
+    pa = px[:, :, None] - a[:, :, :, None, None]  # (F, V, Q, P, 17, 2)
+    ab = (b - a)[:, :, :, None, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.clip((pa * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-9), 0.0, 1.0)
+    dist = np.linalg.norm(pa - u[..., None] * ab, axis=-1)  # (F, V, Q, P, 17)
+    with np.errstate(invalid="ignore"):
+        behind = depth[:, :, None] > d_torso[:, :, :, None, None] + 0.15
+        hit = (dist < radius[..., None, None]) & behind & (d_torso[:, :, :, None, None] > 0)
+    n = px.shape[2]
+    hit &= ~np.eye(n, dtype=bool)[None, None, :, :, None]
+    return hit.any(axis=2)
+
+
+def _synthesize_crowd(cfg: SyntheticBagConfig, motions: Sequence[Any]) -> SyntheticScene:
+    """The multi-person scene of ``cfg.people`` persons on crossing paths (see the module docstring)."""
+    from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
+    from rumpl_ros.synth.scene import Rig
+
+    rng = np.random.default_rng(cfg.seed)
+    picks = _crowd_clips(motions, cfg, rng)
+    fps = float(picks[0][0].fps)
+    f_n, v_n, n = cfg.frames, cfg.cameras, cfg.people
+    duration = (f_n - 1) / fps
+    joints, gap = np.empty(0), -1.0
+    for _ in range(_PATH_TRIES):  # keep the draw whose people come least close (no walking through each other)
+        base = rng.uniform(-np.pi, np.pi)
+        people = []
+        for i, (m, start) in enumerate(picks):
+            heading = base + np.pi * i / n + rng.uniform(-0.2, 0.2)
+            t_cross = duration * (0.2 + 0.6 * i / (n - 1))
+            speed = min(rng.uniform(0.7, 1.3), 2.0 / max(t_cross, duration - t_cross, 1e-6))
+            point = rng.normal(0.0, 0.3, size=2)
+            people.append(_place_on_path(m.joints_world_m[start:start + f_n].astype(np.float64), heading, point,
+                                         speed, t_cross, fps))
+        draw = np.stack(people, axis=1)  # (F, N, 17, 3)
+        pelvis = 0.5 * (draw[:, :, 11, :2] + draw[:, :, 12, :2])
+        dist = np.linalg.norm(pelvis[:, :, None] - pelvis[:, None], axis=-1) + 1e3 * np.eye(n)
+        if float(dist.min()) > gap:
+            joints, gap = draw, float(dist.min())
+        if gap >= _MIN_GAP_M:
+            break
+    cams = _sample_cameras(cfg, rng, joints.reshape(-1, 3).mean(axis=0))
+
+    period_ns = 1e9 / fps
+    frame_ns = cfg.start_time_ns + np.rint(np.arange(f_n) * period_ns).astype(np.int64)
+    jit = cfg.stamp_jitter_ms * 1e6
+    offset = rng.uniform(-0.6 * jit, 0.6 * jit, size=v_n)
+    delta_ns = np.rint(offset[None, :] + rng.uniform(-0.4 * jit, 0.4 * jit, size=(f_n, v_n))).astype(np.int64)
+    cam_ns = frame_ns[:, None] + delta_ns
+    latency = rng.uniform(*cfg.latency_ms, size=(f_n, v_n)) * 1e6
+    receive_ns = cam_ns + np.rint(latency).astype(np.int64)
+
+    velocity = np.gradient(joints, axis=0) * fps if f_n > 1 else np.zeros_like(joints)
+    seen = joints[:, None] + (delta_ns / 1e9)[..., None, None, None] * velocity[:, None]  # (F, V, N, 17, 3)
+    px_true = np.empty((f_n, v_n, n, NUM_JOINTS, 2))
+    depth = np.empty((f_n, v_n, n, NUM_JOINTS))
+    for v, cam in enumerate(cams):
+        px_true[:, v], depth[:, v] = project_points_world(cam, seen[:, v])
+    b_n = f_n * n  # the error model's batch: one row per (frame, person)
+
+    def rows(a: np.ndarray) -> np.ndarray:  # (F, V, N, ...) -> (F * N, V, ...)
+        return np.swapaxes(a, 1, 2).reshape(b_n, v_n, *a.shape[3:])
+
+    rig = Rig(
+        K=np.broadcast_to(np.stack([cam.K for cam in cams]), (b_n, v_n, 3, 3)).copy(),
+        R=np.broadcast_to(np.stack([cam.R for cam in cams]), (b_n, v_n, 3, 3)).copy(),
+        t=np.broadcast_to(np.stack([cam.t for cam in cams]), (b_n, v_n, 3)).copy(),
+        image_wh=np.broadcast_to(np.array([cam.image_size for cam in cams], dtype=np.float64), (b_n, v_n, 2)).copy(),
+        view_mask=np.ones((b_n, v_n), dtype=bool),
+    )
+    pixels, confidence = corrupt_keypoints(rng, rows(px_true), rows(depth), rig.image_wh, rig.view_mask,
+                                           joints.reshape(b_n, NUM_JOINTS, 3), rig, ErrorModelConfig())
+    pixels = np.swapaxes(pixels.reshape(f_n, n, v_n, NUM_JOINTS, 2), 1, 2).copy()
+    confidence = np.swapaxes(confidence.reshape(f_n, n, v_n, NUM_JOINTS), 1, 2).copy()
+    occluded = _torso_occlusion(px_true, depth, np.array([cam.K[0, 0] for cam in cams]))
+    drop = occluded & (rng.random(occluded.shape) < _OCCLUDED_DROP_P)
+    pixels[drop] = np.nan
+    confidence[drop] = 0.0
+    confidence[occluded & ~drop] *= 0.3
+    track_ids = np.stack([rng.permutation(n) for _ in range(v_n)])
+    order = rng.permuted(np.broadcast_to(np.arange(n), (f_n, v_n, n)).copy(), axis=-1)
+    published = np.ones((f_n, v_n), dtype=bool)
+    for d in cfg.dropouts:
+        published[d.first:d.last + 1, int(d.camera.removeprefix("cam"))] = False
+    return SyntheticScene(
+        cameras=cams,
+        joints_world_m=joints[:, 0],
+        frame_stamps_ns=frame_ns,
+        camera_stamps_ns=cam_ns,
+        receive_ns=receive_ns,
+        pixels=pixels[:, :, 0],
+        confidence=confidence[:, :, 0],
+        published=published,
+        clip="+".join(f"{m.name}@{start}" for m, start in picks),
+        world_frame=cfg.world_frame,
+        people_joints_world_m=joints,
+        people_pixels=pixels,
+        people_confidence=confidence,
+        track_ids=track_ids,
+        person_order=order,
+    )
+
+
 def _keypoint_message(factory: Any, fmt: str, det: Detections2D, camera: Camera) -> Any | None:
     from msg_adapters import detections2d_to_keypoints_cloud, detections2d_to_skeleton2d, detections2d_to_yolo
 
@@ -374,6 +562,8 @@ def write_scene_bag(scene: SyntheticScene, path: str | Path, fmt: str = "keypoin
     queue: list[tuple[int, int, str, Any]] = []  # (log time, order, topic, message)
     t0 = int(scene.frame_stamps_ns[0])
     queue.append((t0 - 1_000_000, 0, "/tf_static", tf_message(factory, scene.cameras, t0, scene.world_frame)))
+    if scene.people_pixels is not None:
+        return _write_crowd_bag(scene, path, fmt, typestore, factory, queue, overwrite=overwrite)
     for f in range(f_n):
         for v, cam in enumerate(scene.cameras):
             stamp = int(scene.camera_stamps_ns[f, v])
@@ -396,6 +586,58 @@ def write_scene_bag(scene: SyntheticScene, path: str | Path, fmt: str = "keypoin
         for cam in scene.cameras:
             bag.add_topic(f"/{cam.name}/camera_info", CAMERA_INFO_TYPE, qos=RELIABLE)
             bag.add_topic(keypoints_topic(cam.name, fmt), _FORMAT_TYPES[fmt], qos=RELIABLE)
+        bag.add_topic(GROUND_TRUTH_TOPIC, "sensor_msgs/msg/PointCloud2", qos=RELIABLE)
+        for log_ns, _order, topic, msg in queue:
+            bag.write(topic, log_ns, msg)
+        counts = dict(bag.counts)
+    return counts
+
+
+def _body_topic(camera: str, track_id: str) -> str:
+    return f"/{camera}/humans/bodies/body{track_id}/skeleton2d"
+
+
+def _write_crowd_bag(scene: SyntheticScene, path: str | Path, fmt: str, typestore: Any, factory: Any,
+                     queue: list[tuple[int, int, str, Any]], *, overwrite: bool) -> dict[str, int]:
+    """:func:`write_scene_bag` of a multi-person scene: every detected person in each keypoint message."""
+    from msg_adapters import detections2d_to_skeleton2d, skeleton_frame_to_pointcloud2
+
+    assert scene.people_pixels is not None and scene.people_confidence is not None
+    assert scene.people_joints_world_m is not None and scene.track_ids is not None and scene.person_order is not None
+    f_n, _v_n, n = scene.people_pixels.shape[:3]
+    for f in range(f_n):
+        for v, cam in enumerate(scene.cameras):
+            stamp = int(scene.camera_stamps_ns[f, v])
+            queue.append((stamp + 1_000_000, 1, f"/{cam.name}/camera_info", camera_info_message(factory, cam, stamp)))
+            if not scene.published[f, v]:
+                continue
+            conf = scene.people_confidence[f, v]
+            keep = [int(p) for p in scene.person_order[f, v] if np.any(conf[p] > 0)]
+            ids = tuple(str(int(scene.track_ids[v, p])) for p in keep)
+            det = Detections2D(stamp, cam.frame_id, scene.people_pixels[f, v, keep].reshape(-1, NUM_JOINTS, 2),
+                               conf[keep].reshape(-1, NUM_JOINTS), ids)
+            log_ns = int(scene.receive_ns[f, v])
+            if fmt == "hri_skeleton2d":  # one message per body, the body id (track id) in the topic
+                for k, tid in enumerate(ids):
+                    msg = detections2d_to_skeleton2d(det, factory, image_size=cam.image_size, person=k)
+                    queue.append((log_ns, 2, _body_topic(cam.name, tid), msg))
+            else:
+                queue.append((log_ns, 2, keypoints_topic(cam.name, fmt), _keypoint_message(factory, fmt, det, cam)))
+        stamp = int(scene.frame_stamps_ns[f])
+        ones, valid = np.ones(NUM_JOINTS), np.ones(NUM_JOINTS, dtype=bool)
+        truth = tuple(Skeleton3D(scene.people_joints_world_m[f, p], ones, valid, p) for p in range(n))
+        gt = skeleton_frame_to_pointcloud2(SkeletonFrame(stamp, scene.world_frame, truth), factory)
+        queue.append((stamp + 500_000, 3, GROUND_TRUTH_TOPIC, gt))
+    queue.sort(key=lambda item: (item[0], item[1]))
+    with BagWriter(path, typestore, overwrite=overwrite) as bag:
+        bag.add_topic("/tf_static", TF_MESSAGE_TYPE, qos=LATCHED)
+        for cam in scene.cameras:
+            bag.add_topic(f"/{cam.name}/camera_info", CAMERA_INFO_TYPE, qos=RELIABLE)
+            if fmt == "hri_skeleton2d":
+                for tid in range(n):
+                    bag.add_topic(_body_topic(cam.name, str(tid)), _FORMAT_TYPES[fmt], qos=RELIABLE)
+            else:
+                bag.add_topic(keypoints_topic(cam.name, fmt), _FORMAT_TYPES[fmt], qos=RELIABLE)
         bag.add_topic(GROUND_TRUTH_TOPIC, "sensor_msgs/msg/PointCloud2", qos=RELIABLE)
         for log_ns, _order, topic, msg in queue:
             bag.write(topic, log_ns, msg)

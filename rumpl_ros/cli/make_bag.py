@@ -9,6 +9,7 @@ written as a native calibration YAML beside it (for lifter_node's
 calibration_file). Same arguments, same bag.
 
     rumpl make-bag -o scene.mcap --frames 300 --cameras 4 --dropout cam2:100-150
+    rumpl make-bag -o crowd.mcap --frames 300 --cameras 4 --people 4
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--subjects", default="test",
                    help="CMU subjects: test, val, train, all, or ids like 02,49 (default test)")
     p.add_argument("--trial", default="", help="a specific trial, e.g. 02_05 (default: drawn from the subjects)")
+    p.add_argument("--people", type=int, default=1,
+                   help="persons in the scene, 1..6 (default 1); 2..6 walk crossing paths and occlude each other")
     p.add_argument("--dropout", action="append", default=[], metavar="CAM:FIRST-LAST",
                    help="camera publishes no keypoints in these frames, e.g. cam2:100-150 (repeatable)")
     p.add_argument("--jitter-ms", type=float, default=3.0, help="largest stamp offset of a camera (default 3 ms)")
@@ -75,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             frames=args.frames, fps=args.fps, cameras=args.cameras, seed=args.seed, motion=args.motion,
             subjects=_subjects(args.subjects),
             trial=args.trial, dropouts=tuple(parse_dropout(d) for d in args.dropout),
-            stamp_jitter_ms=args.jitter_ms, distortion=not args.no_distortion)
+            stamp_jitter_ms=args.jitter_ms, distortion=not args.no_distortion, people=args.people)
         if out.exists() and not args.force:
             raise BagError(f"{out}: exists already (use --force to overwrite)")
         scene = synthesize_scene(cfg)
@@ -85,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     source = f"CMU {scene.clip}" if cfg.motion == "cmu" else scene.clip
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {cfg.frames} frames at {cfg.fps:g} fps of {source}, "
-          f"{cfg.cameras} cameras, {args.format} keypoints, seed {cfg.seed}")
+          f"{cfg.cameras} cameras, {args.format} keypoints, seed {cfg.seed}"
+          + (f", {cfg.people} people" if cfg.people > 1 else ""))
     for cam in scene.cameras:
         w, h = cam.image_size
         print(f"  {cam.name}: {w}x{h}, f = {cam.K[0, 0]:.0f} px, {cam.centre_world.round(2).tolist()} m")

@@ -9,7 +9,7 @@ import pytest
 from bag_helpers import known_motion, make_bag
 
 from rumpl_ros.bag import BagReader, header_stamp_ns
-from rumpl_ros.bag.synthetic import Dropout, SyntheticBagConfig, parse_dropout, synthesize_scene
+from rumpl_ros.bag.synthetic import Dropout, SyntheticBagConfig, parse_dropout, synthesize_scene, write_scene_bag
 
 
 def test_parse_dropout() -> None:
@@ -57,3 +57,48 @@ def test_every_format_carries_the_same_keypoints(tmp_path: Path) -> None:
         with BagReader(bag) as reader:
             cams = discover_cameras(reader.topics)
         assert (cams[0].name, cams[0].format, cams[0].keypoints_topics) == ("cam0", fmt, (topic,))
+
+
+def test_three_person_bag_reads_back_with_person_ids_and_counts(tmp_path: Path) -> None:
+    from msg_adapters import keypoints_cloud_to_detections2d, pointcloud2_to_skeleton_frame
+
+    cfg = SyntheticBagConfig(frames=30, cameras=3, seed=2, people=3)
+    scene = synthesize_scene(cfg, motions=[known_motion(40)])
+    assert scene.people_joints_world_m.shape == (30, 3, 17, 3) and scene.people_pixels.shape == (30, 3, 3, 17, 2)
+    again = synthesize_scene(cfg, motions=[known_motion(40)])
+    np.testing.assert_array_equal(scene.people_pixels, again.people_pixels)  # seeded
+    pelvis = scene.people_joints_world_m[:, :, 11:13, :2].mean(axis=2)
+    assert np.ptp(pelvis, axis=0).max() > 0.5  # they walk
+    assert {tuple(sorted(row)) for row in scene.track_ids} == {(0, 1, 2)}
+    assert np.all(np.isnan(scene.people_pixels[:, :, 0]) == np.isnan(scene.pixels))  # person 0 in the old fields
+    counts = write_scene_bag(scene, tmp_path / "crowd.mcap")
+    assert counts["/cam0/keypoints"] == 30 and counts["/ground_truth/skeletons"] == 30
+    persons, orders = [], set()
+    with BagReader(tmp_path / "crowd.mcap") as reader:
+        for m in reader.messages(["/cam0/keypoints", "/cam1/keypoints", "/cam2/keypoints"]):
+            det = keypoints_cloud_to_detections2d(reader.deserialize(m))
+            assert set(det.track_ids) <= {"0", "1", "2"} and len(set(det.track_ids)) == det.num_persons
+            persons.append(det.num_persons)
+            orders.add(det.track_ids)
+        truth = [pointcloud2_to_skeleton_frame(reader.deserialize(m))
+                 for m in reader.messages(["/ground_truth/skeletons"])]
+    assert len(persons) == 90 and max(persons) == 3 and np.mean(persons) > 2.5
+    assert len(orders) > 1  # shuffled order per frame
+    assert len(truth) == 30 and all(sorted(s.person_id for s in f.skeletons) == [0, 1, 2] for f in truth)
+    np.testing.assert_allclose(truth[7].skeletons[1].joints_world_m, scene.people_joints_world_m[7, 1], atol=1e-5)
+
+
+def test_torso_occlusion_hides_the_person_behind() -> None:
+    from rumpl_ros.bag.synthetic import _torso_occlusion
+
+    px = np.zeros((1, 1, 2, 17, 2))
+    px[..., [5, 11], 0], px[..., [6, 12], 0] = -20.0, 20.0  # both torsos around x = 0 ...
+    px[..., [5, 6], 1], px[..., [11, 12], 1] = -50.0, 50.0
+    px[0, 0, 1, 9] = (300.0, 0.0)  # ... but person 1's left wrist is off to the side
+    depth = np.ones((1, 1, 2, 17))
+    depth[..., 1, :] = 3.0  # person 1 is behind person 0
+    hidden = _torso_occlusion(px, depth, np.array([500.0]))
+    assert not hidden[0, 0, 0].any()
+    assert hidden[0, 0, 1, 5] and not hidden[0, 0, 1, 9]
+    with pytest.raises(ValueError, match="people"):
+        SyntheticBagConfig(people=7)
