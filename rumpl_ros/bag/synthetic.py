@@ -284,6 +284,45 @@ def _sample_cameras(cfg: SyntheticBagConfig, rng: np.random.Generator, centre: n
     return tuple(cams)
 
 
+def _stamps(
+    cfg: SyntheticBagConfig, rng: np.random.Generator, f_n: int, v_n: int, fps: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Frame stamps (F,), per-camera stamp offsets, camera stamps and receive times (F, V), all ns.
+
+    Each camera has a constant offset plus per-frame jitter (``stamp_jitter_ms``);
+    receive time = camera stamp + a detector latency drawn from ``latency_ms``.
+    """
+    frame_ns = cfg.start_time_ns + np.rint(np.arange(f_n) * (1e9 / fps)).astype(np.int64)
+    jit = cfg.stamp_jitter_ms * 1e6
+    offset = rng.uniform(-0.6 * jit, 0.6 * jit, size=v_n)
+    delta_ns = np.rint(offset[None, :] + rng.uniform(-0.4 * jit, 0.4 * jit, size=(f_n, v_n))).astype(np.int64)
+    cam_ns = frame_ns[:, None] + delta_ns
+    latency = rng.uniform(*cfg.latency_ms, size=(f_n, v_n)) * 1e6
+    return frame_ns, delta_ns, cam_ns, cam_ns + np.rint(latency).astype(np.int64)
+
+
+def _static_rig(cams: Sequence[Camera], rows: int) -> Any:
+    """The fixed cameras repeated over ``rows`` samples, as the error model's batched ``synth.scene.Rig``."""
+    from rumpl_ros.synth.scene import Rig
+
+    v_n = len(cams)
+    return Rig(
+        K=np.broadcast_to(np.stack([cam.K for cam in cams]), (rows, v_n, 3, 3)).copy(),
+        R=np.broadcast_to(np.stack([cam.R for cam in cams]), (rows, v_n, 3, 3)).copy(),
+        t=np.broadcast_to(np.stack([cam.t for cam in cams]), (rows, v_n, 3)).copy(),
+        image_wh=np.broadcast_to(np.array([cam.image_size for cam in cams], dtype=np.float64), (rows, v_n, 2)).copy(),
+        view_mask=np.ones((rows, v_n), dtype=bool),
+    )
+
+
+def _published(cfg: SyntheticBagConfig, f_n: int, v_n: int) -> np.ndarray:
+    """(F, V) bool: False where ``--dropout`` silences a camera."""
+    published = np.ones((f_n, v_n), dtype=bool)
+    for d in cfg.dropouts:
+        published[d.first:d.last + 1, int(d.camera.removeprefix("cam"))] = False
+    return published
+
+
 def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = None) -> SyntheticScene:
     """Generate a synthetic recording (see the module docstring).
 
@@ -297,7 +336,6 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
         BagError: no clip of the requested length exists, or the CMU data is missing.
     """
     from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
-    from rumpl_ros.synth.scene import Rig
 
     if motions is None and cfg.motion == "builtin":
         motions = [builtin_motion(cfg.frames, cfg.fps)]
@@ -324,14 +362,7 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
     clip[..., 0], clip[..., 1] = c * x - s * y, s * x + c * y
     cams = _sample_cameras(cfg, rng, clip.reshape(-1, 3).mean(axis=0))
 
-    period_ns = 1e9 / fps
-    frame_ns = cfg.start_time_ns + np.rint(np.arange(f_n) * period_ns).astype(np.int64)
-    jit = cfg.stamp_jitter_ms * 1e6
-    offset = rng.uniform(-0.6 * jit, 0.6 * jit, size=v_n)
-    delta_ns = np.rint(offset[None, :] + rng.uniform(-0.4 * jit, 0.4 * jit, size=(f_n, v_n))).astype(np.int64)
-    cam_ns = frame_ns[:, None] + delta_ns
-    latency = rng.uniform(*cfg.latency_ms, size=(f_n, v_n)) * 1e6
-    receive_ns = cam_ns + np.rint(latency).astype(np.int64)
+    frame_ns, delta_ns, cam_ns, receive_ns = _stamps(cfg, rng, f_n, v_n, fps)
 
     # Each camera sees the pose at its own stamp (first-order in the stamp offset).
     velocity = np.gradient(clip, axis=0) * fps if f_n > 1 else np.zeros_like(clip)
@@ -340,18 +371,10 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
     depth = np.empty((f_n, v_n, NUM_JOINTS))
     for v, cam in enumerate(cams):
         px_true[:, v], depth[:, v] = project_points_world(cam, seen[:, v])
-    rig = Rig(
-        K=np.broadcast_to(np.stack([cam.K for cam in cams]), (f_n, v_n, 3, 3)).copy(),
-        R=np.broadcast_to(np.stack([cam.R for cam in cams]), (f_n, v_n, 3, 3)).copy(),
-        t=np.broadcast_to(np.stack([cam.t for cam in cams]), (f_n, v_n, 3)).copy(),
-        image_wh=np.broadcast_to(np.array([cam.image_size for cam in cams], dtype=np.float64), (f_n, v_n, 2)).copy(),
-        view_mask=np.ones((f_n, v_n), dtype=bool),
-    )
+    rig = _static_rig(cams, f_n)
     pixels, confidence = corrupt_keypoints(rng, px_true, depth, rig.image_wh, rig.view_mask, clip, rig,
                                            ErrorModelConfig())
-    published = np.ones((f_n, v_n), dtype=bool)
-    for d in cfg.dropouts:
-        published[d.first:d.last + 1, int(d.camera.removeprefix("cam"))] = False
+    published = _published(cfg, f_n, v_n)
     return SyntheticScene(
         cameras=cams,
         joints_world_m=clip,
@@ -439,7 +462,6 @@ def _torso_occlusion(px: np.ndarray, depth: np.ndarray, focal: np.ndarray) -> np
 def _synthesize_crowd(cfg: SyntheticBagConfig, motions: Sequence[Any]) -> SyntheticScene:
     """The multi-person scene of ``cfg.people`` persons on crossing paths (see the module docstring)."""
     from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
-    from rumpl_ros.synth.scene import Rig
 
     rng = np.random.default_rng(cfg.seed)
     picks = _crowd_clips(motions, cfg, rng)
@@ -466,14 +488,7 @@ def _synthesize_crowd(cfg: SyntheticBagConfig, motions: Sequence[Any]) -> Synthe
             break
     cams = _sample_cameras(cfg, rng, joints.reshape(-1, 3).mean(axis=0))
 
-    period_ns = 1e9 / fps
-    frame_ns = cfg.start_time_ns + np.rint(np.arange(f_n) * period_ns).astype(np.int64)
-    jit = cfg.stamp_jitter_ms * 1e6
-    offset = rng.uniform(-0.6 * jit, 0.6 * jit, size=v_n)
-    delta_ns = np.rint(offset[None, :] + rng.uniform(-0.4 * jit, 0.4 * jit, size=(f_n, v_n))).astype(np.int64)
-    cam_ns = frame_ns[:, None] + delta_ns
-    latency = rng.uniform(*cfg.latency_ms, size=(f_n, v_n)) * 1e6
-    receive_ns = cam_ns + np.rint(latency).astype(np.int64)
+    frame_ns, delta_ns, cam_ns, receive_ns = _stamps(cfg, rng, f_n, v_n, fps)
 
     velocity = np.gradient(joints, axis=0) * fps if f_n > 1 else np.zeros_like(joints)
     seen = joints[:, None] + (delta_ns / 1e9)[..., None, None, None] * velocity[:, None]  # (F, V, N, 17, 3)
@@ -486,13 +501,7 @@ def _synthesize_crowd(cfg: SyntheticBagConfig, motions: Sequence[Any]) -> Synthe
     def rows(a: np.ndarray) -> np.ndarray:  # (F, V, N, ...) -> (F * N, V, ...)
         return np.swapaxes(a, 1, 2).reshape(b_n, v_n, *a.shape[3:])
 
-    rig = Rig(
-        K=np.broadcast_to(np.stack([cam.K for cam in cams]), (b_n, v_n, 3, 3)).copy(),
-        R=np.broadcast_to(np.stack([cam.R for cam in cams]), (b_n, v_n, 3, 3)).copy(),
-        t=np.broadcast_to(np.stack([cam.t for cam in cams]), (b_n, v_n, 3)).copy(),
-        image_wh=np.broadcast_to(np.array([cam.image_size for cam in cams], dtype=np.float64), (b_n, v_n, 2)).copy(),
-        view_mask=np.ones((b_n, v_n), dtype=bool),
-    )
+    rig = _static_rig(cams, b_n)
     pixels, confidence = corrupt_keypoints(rng, rows(px_true), rows(depth), rig.image_wh, rig.view_mask,
                                            joints.reshape(b_n, NUM_JOINTS, 3), rig, ErrorModelConfig())
     pixels = np.swapaxes(pixels.reshape(f_n, n, v_n, NUM_JOINTS, 2), 1, 2).copy()
@@ -504,9 +513,7 @@ def _synthesize_crowd(cfg: SyntheticBagConfig, motions: Sequence[Any]) -> Synthe
     confidence[occluded & ~drop] *= 0.3
     track_ids = np.stack([rng.permutation(n) for _ in range(v_n)])
     order = rng.permuted(np.broadcast_to(np.arange(n), (f_n, v_n, n)).copy(), axis=-1)
-    published = np.ones((f_n, v_n), dtype=bool)
-    for d in cfg.dropouts:
-        published[d.first:d.last + 1, int(d.camera.removeprefix("cam"))] = False
+    published = _published(cfg, f_n, v_n)
     return SyntheticScene(
         cameras=cams,
         joints_world_m=joints[:, 0],
