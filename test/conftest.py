@@ -99,3 +99,20 @@ def built_interface_prefix() -> Path:
 def interface_prefix() -> Path:
     """Install prefix holding rclpy ``yolo_msgs`` and ``hri_msgs`` (built once, cached)."""
     return built_interface_prefix()
+
+
+@pytest.fixture(scope="session")
+def lifter_model_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shipped model; where none is shipped, a zero-correction export (output == robust triangulation).
+
+    The zero-correction model is a real TorchScript export of the real network with
+    its correction head zeroed (``rumpl_ros.bag.models.zero_correction_model``).
+    """
+    from rumpl_ros import resources
+
+    try:
+        return resources.default_model_path()
+    except resources.ResourceNotFoundError:
+        from rumpl_ros.bag.models import zero_correction_model
+
+        return zero_correction_model(tmp_path_factory.mktemp("model") / "zero_correction.ts")
