@@ -21,10 +21,6 @@ __all__ = ["batch_to_arrays", "evaluate_batch", "evaluate_synthetic", "format_ta
 
 def batch_to_arrays(batch: Any) -> RayArrays:
     """A synthetic ``Batch`` as the runtime's padded ray arrays."""
-    focal = getattr(batch, "focal_px", None)
-    if focal is None:
-        wh = np.asarray(batch.image_wh, dtype=np.float64)
-        focal = np.maximum(wh[..., 0], wh[..., 1]) * 0.8
     return RayArrays(
         np.asarray(batch.ray_dirs, dtype=np.float64),
         np.asarray(batch.cam_centres, dtype=np.float64),
@@ -32,7 +28,7 @@ def batch_to_arrays(batch: Any) -> RayArrays:
         np.asarray(batch.joint_mask, dtype=bool) & np.asarray(batch.view_mask, dtype=bool)[..., None],
         np.asarray(batch.points_norm, dtype=np.float64),
         np.asarray(batch.projections, dtype=np.float64),
-        np.asarray(focal, dtype=np.float64),
+        np.asarray(batch.focal_px, dtype=np.float64),
     )
 
 

@@ -106,25 +106,10 @@ def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
 
 
 def batch_to_inputs(batch: Any) -> LifterInputs:
-    """Synthetic ``Batch`` -> network inputs (the same function the runtime uses)."""
-    focal = np.asarray(batch.focal_px) if hasattr(batch, "focal_px") else None
-    if focal is None:
-        focal = _focal_from_pixels(batch)
-    return build_inputs(
-        batch.ray_dirs,
-        batch.cam_centres,
-        batch.confidence,
-        batch.joint_mask & batch.view_mask[..., None],
-        batch.points_norm,
-        batch.projections,
-        focal,
-    )
+    """Synthetic ``Batch`` -> network inputs, through the runtime's own ray arrays and ``build_inputs``."""
+    from rumpl_ros.evaluation.synthetic import batch_to_arrays  # deferred: evaluation imports the runtime
 
-
-def _focal_from_pixels(batch: Any) -> np.ndarray:
-    """Approximate focal length (px) from image width when the batch does not carry it."""
-    wh = np.asarray(batch.image_wh, dtype=np.float64)
-    return np.maximum(wh[..., 0], wh[..., 1]) * 0.8
+    return build_inputs(*batch_to_arrays(batch))
 
 
 def to_tensors(inp: LifterInputs) -> tuple[torch.Tensor, ...]:
