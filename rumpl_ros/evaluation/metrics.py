@@ -13,7 +13,7 @@ import numpy as np
 
 from rumpl_ros.skeleton import KPSTAR_INDICES
 
-__all__ = ["JointErrors", "joint_errors_m", "mpjpe_mm", "pa_align", "pck", "summarize"]
+__all__ = ["JointErrors", "joint_errors_m", "mpjpe_mm", "pa_align", "pck", "summarize", "translation_shape_mm"]
 
 
 class JointErrors(NamedTuple):
@@ -87,6 +87,33 @@ def pck(pred: np.ndarray, gt: np.ndarray, threshold_m: float, mask: np.ndarray |
     return float((err[ok] < threshold_m).mean() * 100.0) if ok.any() else float("nan")
 
 
+def translation_shape_mm(
+    pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None, joints=None, min_joints: int = 3
+) -> tuple[float, float]:
+    """Split the error into the person's mean offset and what is left (mm, world frame).
+
+    Per person, ``t`` is the mean error vector (metres) over its valid joints (of
+    ``joints``, default all); ``translation`` is the mean of ``|t|`` over persons,
+    ``shape`` the mean per-joint ``|e - t|``. A per-view shift of a whole 2D skeleton
+    moves the triangulated person without deforming it: it lands in ``translation``,
+    which no pose prior can reduce. Persons with fewer than ``min_joints`` valid
+    joints are skipped; NaN when none is left.
+    """
+    ok = joint_errors_m(pred, gt, mask).ok
+    diff = np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64)
+    if joints is not None:
+        diff, ok = diff[..., list(joints), :], ok[..., list(joints)]
+    diff = diff.reshape(-1, diff.shape[-2], 3)
+    ok = ok.reshape(-1, ok.shape[-1])
+    keep = ok.sum(axis=-1) >= min_joints
+    if not keep.any():
+        return float("nan"), float("nan")
+    diff, ok = np.where(ok[keep, :, None], diff[keep], 0.0), ok[keep]
+    t = diff.sum(axis=1) / ok.sum(axis=1, keepdims=True)
+    shape = np.linalg.norm(diff - t[:, None, :], axis=-1)[ok]
+    return float(np.linalg.norm(t, axis=-1).mean() * 1000.0), float(shape.mean() * 1000.0)
+
+
 def summarize(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float]:
     """MPJPE, PA-MPJPE and PCK@50/100/150 mm, for all joints and KP*, plus coverage.
 
@@ -105,6 +132,7 @@ def summarize(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) 
         "pa_mpjpe_mm": mpjpe_mm(aligned, gt, ok),
         "pa_mpjpe_kpstar_mm": mpjpe_mm(aligned, gt, ok, kp),
     }
+    out["translation_kpstar_mm"], out["shape_kpstar_mm"] = translation_shape_mm(pred, gt, ok, kp)
     coverage = float(ok.mean() * 100.0) if ok.size else float("nan")
     for t in (50, 100, 150):
         out[f"pck{t}"] = pck(pred, gt, t / 1000.0, ok)
