@@ -99,7 +99,7 @@ def translation_shape_mm(
     which no pose prior can reduce. Persons with fewer than ``min_joints`` valid
     joints are skipped; NaN when none is left.
     """
-    ok = joint_errors_m(pred, gt, mask).ok
+    ok = joint_errors_m(pred, gt, mask).mask
     diff = np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64)
     if joints is not None:
         diff, ok = diff[..., list(joints), :], ok[..., list(joints)]
