@@ -38,6 +38,7 @@ import numpy as np
 from msg_adapters import INPUT_ADAPTERS, AdapterError, pointcloud2_to_skeleton_frame
 from rumpl_ros.geometry import Camera, quaternion_xyzw_to_rotation, rotation_to_quaternion_xyzw
 from rumpl_ros.geometry.errors import GeometryError
+from rumpl_ros.pipeline.lifting import SetRecord
 from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
 from rumpl_ros.skeleton import NUM_JOINTS
 from rumpl_ros.types import Skeleton3D, SkeletonFrame
@@ -54,6 +55,7 @@ __all__ = [
     "ReplayResult",
     "bag_cameras",
     "discover_cameras",
+    "ground_truth_people",
     "replay_bag",
     "write_replay_bag",
 ]
@@ -141,6 +143,8 @@ class ReplayResult:
         cameras: the cameras used.
         frames: one ``SkeletonFrame`` per synchronised set, in stamp order.
         triangulated: per frame, per skeleton the (17, 3) robust triangulation of the same set.
+        sets: per frame, what its set was made of (detections and the association of each
+            skeleton, ``pipeline.lifting.SetRecord``), for multi-person evaluation.
         log_times_ns: per frame, the log time of the message that completed its set.
         ground_truth: ground-truth frames read from the bag (empty when it has none).
         keypoint_span_ns: (first, last) keypoint stamp, or None.
@@ -153,6 +157,7 @@ class ReplayResult:
     cameras: list[BagCamera]
     frames: list[SkeletonFrame] = field(default_factory=list)
     triangulated: list[tuple[np.ndarray, ...]] = field(default_factory=list)
+    sets: list[SetRecord] = field(default_factory=list)
     log_times_ns: list[int] = field(default_factory=list)
     ground_truth: list[SkeletonFrame] = field(default_factory=list)
     keypoint_span_ns: tuple[int, int] | None = None
@@ -264,6 +269,30 @@ def bag_cameras(path: str | Path, *, world_frame: str = "world", cameras: Sequen
     return out
 
 
+def ground_truth_people(path: str | Path, ground_truth_topic: str = GROUND_TRUTH_TOPIC, *,
+                        typestore: Any = None) -> int:
+    """Most ground-truth people at one instant of a bag (0 without ground truth).
+
+    Counts the distinct ``person`` values of each ``ground_truth_topic`` message (structured skeleton
+    cloud); ``rumpl eval`` uses it to switch multi-person replay and scoring on.
+
+    Raises:
+        BagError: unreadable bag, or a ground-truth message that is not a skeleton cloud.
+    """
+    most = 0
+    with BagReader(path, typestore) as reader:
+        if ground_truth_topic not in reader.topics:
+            return 0
+        for message in reader.messages([ground_truth_topic]):
+            try:
+                frame = pointcloud2_to_skeleton_frame(reader.deserialize(message))
+            except AdapterError as exc:
+                raise BagError(f"{path}: topic {ground_truth_topic!r}: not a structured skeleton cloud "
+                               f"(see docs/bags.md): {exc}") from None
+            most = max(most, len({s.person_id for s in frame.skeletons}))
+    return most
+
+
 def replay_bag(
     path: str | Path,
     lifter: Any,
@@ -355,6 +384,8 @@ def replay_bag(
                  or (calib.frame_id if calib is not None else ""))
         sources.append(CameraSource(cam.name, cam.format, calib, bool(cam.camera_info_topic), frame))
     session = LiftingSession(sources, lifter, config)
+    records: list[SetRecord] = []
+    session.pipeline.observer = records.append  # one record per processed set, in the order frames come out
     if calibration is None:
         edges = static_transforms(tf_msgs)
         for src in sources:
@@ -374,6 +405,8 @@ def replay_bag(
             result.triangulated.append(tuple(_triangulation(s) for s in frame.skeletons))
             result.frames.append(frame)
             result.log_times_ns.append(log_time_ns)
+        result.sets.extend(records)
+        records.clear()
 
     stream: Iterable[_Item] = items
     if bar is not None:

@@ -9,7 +9,20 @@ plots. With ground truth on /ground_truth/skeletons (docs/bags.md), the report
 has MPJPE, PA-MPJPE and PCK (all joints, KP*, per joint) of the lifter and of
 robust triangulation on the same synchronised sets.
 
+Several people (--multi-person, on by default when a ground-truth instant has
+two or more people): every 2D person is associated across views, all are
+lifted in one batched call and tracked (the node's multi_person.* and
+tracking.* defaults), and the report adds, for the lifter and for the
+triangulation of the same associations (tracked by the same tracker):
+per-person MPJPE of the matched people, PCP, AP@25/50/100/150 mm (a person
+lacking a true joint is no hit; AP on returned joints only is given beside),
+association precision/recall/F1 of same-person detection pairs (true pairs
+from the ground truth projected into each camera), id switches (and per 1,000
+tracked person-frames); multi_person.png plots AP/PCP and each person's error
+over time. See docs/multi-person.md.
+
     rumpl eval scene.mcap --cameras cam0,cam2 --json
+    rumpl eval crowd.mcap --multi-person on
 """
 
 from __future__ import annotations
@@ -41,6 +54,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--min-views", type=int, default=2, help="fewest cameras per set / person (default 2)")
     p.add_argument("--world-frame", default="world", help="world frame id (default world)")
     p.add_argument("--ground-truth-topic", default="/ground_truth/skeletons", help="ground-truth skeleton topic")
+    p.add_argument("--multi-person", choices=("auto", "on", "off"), default="auto",
+                   help="associate, lift and track several people and add the multi-person metrics; "
+                        "auto (default): on when the ground truth has 2+ people at some instant")
+    p.add_argument("--max-ray-distance-m", type=float, default=0.15,
+                   help="multi-person association gate, metres (node parameter multi_person.max_ray_distance_m)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -49,24 +67,40 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: list[str] | None = None,
                  calibration: str | None = None, slop_ms: float = 15.0, deadline_ms: float = 100.0,
                  min_views: int = 2, world_frame: str = "world", ground_truth_topic: str = "/ground_truth/skeletons",
-                 plots: bool = True, progress: bool = False, model_note: str = "") -> dict[str, Any]:
-    """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary."""
-    from rumpl_ros.bag.replay import replay_bag, write_replay_bag
+                 plots: bool = True, progress: bool = False, model_note: str = "", multi_person: str = "auto",
+                 max_ray_distance_m: float = 0.15) -> dict[str, Any]:
+    """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary.
+
+    ``multi_person``: ``"on"``, ``"off"`` or ``"auto"`` (on when the ground truth has 2+ people at an
+    instant); on, the pipeline associates every person (gate ``max_ray_distance_m``, metres) and
+    tracks them, and the summary gains ``multi_person`` (``score_multi_person``).
+    """
+    from rumpl_ros.bag.replay import ground_truth_people, replay_bag, write_replay_bag
     from rumpl_ros.evaluation.replay_report import (
         dump_json,
+        format_multi_report,
         format_report,
         json_safe,
         match_ground_truth,
+        match_multi_person,
+        plot_multi_person,
         plot_report,
         score,
+        score_multi_person,
     )
     from rumpl_ros.geometry import load_cameras
     from rumpl_ros.pipeline.lifting import PipelineConfig
     from rumpl_ros.pipeline.session import SessionConfig
+    from rumpl_ros.pipeline.tracking import TrackerConfig
 
+    if multi_person not in ("auto", "on", "off"):
+        raise ValueError(f"multi_person must be auto, on or off, got {multi_person!r}")
+    many = multi_person == "on" or (multi_person == "auto" and ground_truth_people(bag, ground_truth_topic) >= 2)
+    tracker = TrackerConfig() if many else None
     slop_ns, deadline_ns = round(slop_ms * 1e6), round(deadline_ms * 1e6)
     config = SessionConfig(slop_ns=slop_ns, deadline_ns=deadline_ns, min_views=min_views,
-                           pipeline=PipelineConfig(world_frame=world_frame, min_views=min_views))
+                           pipeline=PipelineConfig(world_frame=world_frame, min_views=min_views, multi_person=many,
+                                                   max_ray_distance_m=max_ray_distance_m, tracking=tracker))
     rig = load_cameras(calibration) if calibration else None
     result = replay_bag(bag, lifter, cameras=cameras, config=config, calibration=rig,
                         ground_truth_topic=ground_truth_topic, progress=progress)
@@ -85,6 +119,8 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         "ground_truth": bool(result.ground_truth),
         "lifter": None,
         "triangulation": None,
+        "multi_person_mode": many,
+        "multi_person": None,
         "counters": result.counters,
         "outputs": {"lifted_bag": str(lifted)},
     }
@@ -96,18 +132,29 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                        lifter=scores["lifter"], triangulation=scores["triangulation"])
         report = out / "report.md"
         head = f"# {Path(bag).name}\n\nmodel: {result.model}" + (f" ({model_note})" if model_note else "")
-        report.write_text(f"{head}\n\n{format_report(json_safe(scores))}\n", encoding="utf-8")
+        text = format_report(json_safe(scores))
+        multi_rows = None
+        if many:
+            multi_rows = match_multi_person(result.frames, result.sets, result.ground_truth, result.calibrated,
+                                            slop_ns=slop_ns, span_ns=result.keypoint_span_ns, tracker=tracker)
+            summary["multi_person"] = score_multi_person(multi_rows)
+            text = f"## Several people\n\n{format_multi_report(json_safe(summary['multi_person']))}\n\n" \
+                   f"## Per joint (every true person)\n\n{text}"
+        report.write_text(f"{head}\n\n{text}\n", encoding="utf-8")
         summary["outputs"]["report"] = str(report)
         if plots and scores["rows"]:
             for png in plot_report(rows, scores, out, title=Path(bag).name):
                 summary["outputs"][png.stem] = str(png)
+        if plots and multi_rows:
+            png = plot_multi_person(multi_rows, summary["multi_person"], out, title=Path(bag).name)
+            summary["outputs"][png.stem] = str(png)
     summary["outputs"]["summary"] = str(out / "report.json")
     dump_json(summary, out / "report.json")
     return json_safe(summary)
 
 
 def _print_summary(summary: dict[str, Any]) -> None:
-    from rumpl_ros.evaluation.replay_report import format_report
+    from rumpl_ros.evaluation.replay_report import format_multi_report, format_report
 
     cams = ", ".join(f"{c['name']} ({c['format']}{'' if c['calibrated'] else ', NOT calibrated'})"
                      for c in summary["cameras"])
@@ -119,6 +166,8 @@ def _print_summary(summary: dict[str, Any]) -> None:
         print("no ground truth in the bag (/ground_truth/skeletons, see docs/bags.md): no metrics")
     else:
         print(f"ground-truth skeletons evaluated: {summary['ground_truth_rows']}, matched: {summary['matched_rows']}\n")
+        if summary["multi_person"] is not None:
+            print(format_multi_report(summary["multi_person"]) + "\n")
         print(format_report({k: summary[k] for k in ("lifter", "triangulation")}))
     print()
     for name, path in summary["outputs"].items():
@@ -147,7 +196,8 @@ def run(args: argparse.Namespace) -> int:
             bag, lifter, out_dir=out, cameras=cameras, calibration=args.calibration, slop_ms=args.slop_ms,
             deadline_ms=args.deadline_ms, min_views=args.min_views, world_frame=args.world_frame,
             ground_truth_topic=args.ground_truth_topic, plots=not args.no_plots,
-            progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note)
+            progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note,
+            multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m)
     except (BagError, CalibrationError, ModelError, ValueError) as exc:
         print(f"rumpl eval: error: {exc}", file=sys.stderr)
         return 2

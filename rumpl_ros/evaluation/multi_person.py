@@ -15,10 +15,13 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from rumpl_ros.skeleton import COCO17_BONES
+from rumpl_ros.geometry import Camera, project_points_world
+from rumpl_ros.skeleton import COCO17_BONES, COCO17_FLIP
+from rumpl_ros.types import Detections2D
 
 __all__ = [
     "AP_THRESHOLDS_MM",
+    "DEFAULT_MAX_LABEL_ERROR",
     "DEFAULT_MAX_MATCH_DISTANCE_M",
     "LIMB_BONES",
     "AssociationCounts",
@@ -26,6 +29,7 @@ __all__ = [
     "Matches",
     "association_counts",
     "average_precision",
+    "ground_truth_groups",
     "id_switches",
     "match_people",
     "pairwise_mpjpe_m",
@@ -37,6 +41,9 @@ __all__ = [
 AP_THRESHOLDS_MM: tuple[int, ...] = (25, 50, 100, 150)
 #: Predicted and ground-truth people further apart than this (mean joint distance) are never matched, metres.
 DEFAULT_MAX_MATCH_DISTANCE_M = 0.5
+#: ``ground_truth_groups``: a detection belongs to a ground-truth person only when its median keypoint
+#: distance to the person's projection is at most this fraction of the projection's size (bounding-box diagonal).
+DEFAULT_MAX_LABEL_ERROR = 0.2
 #: The limb bones of COCO-17 used by PCP: upper arms, forearms, thighs, shins (no face, no torso).
 LIMB_BONES: tuple[tuple[int, int], ...] = tuple(
     b for b in COCO17_BONES if b in {(5, 7), (7, 9), (6, 8), (8, 10), (11, 13), (13, 15), (12, 14), (14, 16)}
@@ -52,15 +59,21 @@ def _poses(x: np.ndarray | Sequence, name: str) -> np.ndarray:
     return a
 
 
-def pairwise_mpjpe_m(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+def pairwise_mpjpe_m(pred: np.ndarray, gt: np.ndarray, *, missing: str = "ignore") -> np.ndarray:
     """Mean joint distance between every predicted and every ground-truth person.
 
     Args:
         pred: (P, J, 3) predicted people, metres (NaN = joint missing).
         gt: (G, J, 3) ground-truth people, metres (NaN = joint missing).
+        missing: ``"ignore"``: the mean over the joints both have; ``"fail"``: the mean over every joint
+            the ground truth has, and a predicted person that lacks one of them is ``inf`` away from that
+            ground-truth person (a pose with a joint missing is never a hit; see ``average_precision``).
     Returns:
-        (P, G) mean Euclidean distance over the joints both have, metres; ``inf`` where they share none.
+        (P, G) mean Euclidean distance, metres; ``inf`` where they share no joint (or, with ``"fail"``,
+        where the prediction lacks a true joint).
     """
+    if missing not in ("ignore", "fail"):
+        raise ValueError(f"missing must be 'ignore' or 'fail', got {missing!r}")
     pred, gt = _poses(pred, "pred"), _poses(gt, "gt")
     if pred.shape[1:] != gt.shape[1:] and pred.shape[0] and gt.shape[0]:
         raise ValueError(f"pred {pred.shape} and gt {gt.shape} must have the same joints")
@@ -69,7 +82,11 @@ def pairwise_mpjpe_m(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     n = ok.sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(ok, d, 0.0).sum(-1) / n
-    return np.where(n > 0, mean, np.inf)
+    out = np.where(n > 0, mean, np.inf)
+    if missing == "fail":
+        lacks = (np.all(np.isfinite(gt), axis=-1)[None] & ~np.all(np.isfinite(pred), axis=-1)[:, None]).any(-1)
+        out = np.where(lacks, np.inf, out)
+    return out
 
 
 class Matches(NamedTuple):
@@ -182,6 +199,8 @@ def average_precision(
     score_frames: Iterable[np.ndarray],
     gt_frames: Iterable[np.ndarray],
     thresholds_mm: Sequence[float] = AP_THRESHOLDS_MM,
+    *,
+    missing: str = "ignore",
 ) -> dict[str, float]:
     """Average precision of 3D person detection at MPJPE thresholds, in percent (0-100).
 
@@ -191,11 +210,18 @@ def average_precision(
     is then taken. Otherwise it is a false positive. AP is the area under the precision-recall curve
     with all-points interpolation (PASCAL VOC 2010+), recall over every ground-truth person.
 
+    The MPJPE is ``pairwise_mpjpe_m(..., missing=missing)``. With ``"ignore"`` it is over the joints
+    both have, which favours a method that returns only its easy joints (a triangulation has none for
+    joints seen by one camera). With ``"fail"`` it is over every true joint, as in the CMU Panoptic
+    protocol where every method returns full poses, and a prediction that lacks a true joint is a false
+    positive at every threshold. Compare methods that return different joints with ``"fail"``.
+
     Args:
         pred_frames: per frame, (P, J, 3) predicted people, metres.
         score_frames: per frame, (P,) scores (e.g. ``person_scores``).
         gt_frames: per frame, (G, J, 3) ground-truth people, metres.
         thresholds_mm: MPJPE thresholds, millimetres.
+        missing: ``"ignore"`` or ``"fail"``, how joints the prediction lacks count (above).
     Returns:
         ``{"ap25": ..., "ap50": ..., ...}`` (keys ``f"ap{t:g}"``); NaN when there is no ground truth.
     """
@@ -204,7 +230,7 @@ def average_precision(
     frame_of: list[np.ndarray] = []
     num_gt = 0
     for f, (pred, score, gt) in enumerate(zip(pred_frames, score_frames, gt_frames, strict=True)):
-        d = pairwise_mpjpe_m(pred, gt) * 1000.0
+        d = pairwise_mpjpe_m(pred, gt, missing=missing) * 1000.0
         s = np.asarray(score, dtype=np.float64).reshape(-1)
         if s.shape[0] != d.shape[0]:
             raise ValueError(f"frame {f}: {d.shape[0]} predictions but {s.shape[0]} scores")
@@ -337,3 +363,68 @@ def id_switches(
                 switches += 1
             last[who] = tid
     return IdSwitches(switches, matched)
+
+
+def ground_truth_groups(
+    views: Mapping[str, Detections2D],
+    cameras: Mapping[str, Camera],
+    gt: np.ndarray,
+    *,
+    min_keypoints: int = 3,
+    max_error: float = DEFAULT_MAX_LABEL_ERROR,
+) -> list[dict[str, int]]:
+    """Which 2D detection of each view shows which ground-truth person, found by projecting the ground truth.
+
+    For bags that carry 3D ground truth but no per-detection labels (any bag, not only synthetic ones).
+    Per camera, each ground-truth person is projected into the raw image (lens distortion included); the
+    cost of (detection, person) is the median, over the joints the detection has and the person projects
+    in front of the camera, of the pixel distance, divided by the size of the person's projection (the
+    diagonal of its bounding box, pixels). The left/right mirrored detection is tried too (a swapped
+    detection is still that person) and the smaller cost kept. Detections and people are then paired by
+    the Hungarian method; pairs above ``max_error`` stay unpaired (false detections, people the camera
+    does not see). Detections with fewer than ``min_keypoints`` keypoints are not labelled (the association
+    ignores them as well).
+
+    Args:
+        views: camera name -> detections of one set (pixels, confidence 0 = missing).
+        cameras: camera name -> calibrated camera; views without one are skipped.
+        gt: (G, 17, 3) ground-truth people of the set's instant, world metres (NaN = joint unknown).
+        min_keypoints: keypoints (confidence > 0) a detection needs to be labelled.
+        max_error: largest median keypoint error of a pairing, as a fraction of the projection size.
+
+    Returns:
+        One dict per ground-truth person (same order as ``gt``): camera -> detection index.
+    """
+    gt = _poses(gt, "gt")
+    out: list[dict[str, int]] = [{} for _ in range(gt.shape[0])]
+    if not gt.shape[0]:
+        return out
+    flip = np.asarray(COCO17_FLIP)
+    for name, det in views.items():
+        cam = cameras.get(name)
+        if cam is None or det.num_persons == 0:
+            continue
+        proj, depth = project_points_world(cam, gt)  # (G, 17, 2), (G, 17)
+        proj = np.where((depth > 0)[..., None], proj, np.nan)
+        with np.errstate(invalid="ignore"):
+            size = np.linalg.norm(np.nanmax(proj, axis=1) - np.nanmin(proj, axis=1), axis=-1)  # (G,)
+        has = det.confidence > 0  # (D, 17)
+        usable = has.sum(axis=1) >= min_keypoints
+        px = np.where(has[..., None], det.pixels, np.nan)
+        cost = np.full((det.num_persons, gt.shape[0]), np.inf)
+        for variant in (px, px[:, flip]):
+            d = np.linalg.norm(variant[:, None] - proj[None], axis=-1)  # (D, G, 17)
+            ok = np.isfinite(d)
+            with np.errstate(invalid="ignore"):
+                med = np.where(ok.sum(-1) >= min_keypoints, np.nanmedian(np.where(ok, d, np.nan), axis=-1), np.inf)
+                rel = med / size[None]
+            cost = np.fmin(cost, np.where(np.isfinite(rel), rel, np.inf))
+        cost[~usable] = np.inf
+        allowed = cost <= max_error
+        if not allowed.any():
+            continue
+        rows, cols = linear_sum_assignment(np.where(allowed, cost, 1e6))
+        for r, c in zip(rows, cols, strict=True):
+            if allowed[r, c]:
+                out[c][name] = int(r)
+    return out

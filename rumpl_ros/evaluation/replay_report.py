@@ -253,3 +253,237 @@ def dump_json(data: Mapping[str, Any], path: str | Path) -> Path:
     path = Path(path)
     path.write_text(json.dumps(json_safe(data), indent=1) + "\n", encoding="utf-8")
     return path
+
+
+# --------------------------------------------------------------------------- several people
+
+
+class MultiPersonFrame(NamedTuple):
+    """One evaluated ground-truth instant of a multi-person replay (P predicted, G true people).
+
+    Attributes:
+        stamp_ns: ground-truth stamp.
+        truth: (G, 17, 3) ground truth, world metres (NaN where unknown).
+        truth_ids: (G,) ground-truth person ids.
+        lifted: (P, 17, 3) lifted people of the nearest set (NaN = joint not returned).
+        triangulated: (P, 17, 3) robust triangulation of the same associated people.
+        scores: (P,) detection score of each person (``person_scores`` of the lifter's confidences).
+        track_ids: (P,) the pipeline's track ids of the lifted people (-1 untracked).
+        triangulated_track_ids: (P,) ids of the same tracker settings run on the triangulations.
+        predicted_groups: the association's people: camera -> detection index.
+        truth_groups: the true people's detections (``ground_truth_groups``); None without a set.
+    """
+
+    stamp_ns: int
+    truth: np.ndarray
+    truth_ids: tuple[int, ...]
+    lifted: np.ndarray
+    triangulated: np.ndarray
+    scores: np.ndarray
+    track_ids: np.ndarray
+    triangulated_track_ids: np.ndarray
+    predicted_groups: tuple[dict[str, int], ...]
+    truth_groups: tuple[dict[str, int], ...] | None
+
+
+def _stack(poses: Sequence[np.ndarray]) -> np.ndarray:
+    return np.asarray(poses, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+
+
+def match_multi_person(
+    frames: Sequence[SkeletonFrame],
+    sets: Sequence[Any],
+    truth: Sequence[SkeletonFrame],
+    cameras: Mapping[str, Any],
+    *,
+    slop_ns: int,
+    span_ns: tuple[int, int] | None = None,
+    tracker: Any = None,
+) -> list[MultiPersonFrame]:
+    """Pair every ground-truth instant with the nearest set (within ``slop_ns``) for multi-person scoring.
+
+    Args:
+        frames: lifted frames in processing order (``ReplayResult.frames``, empty ones included).
+        sets: the ``SetRecord`` of each frame (``ReplayResult.sets``).
+        truth: ground-truth frames (one skeleton per person, ``person_id`` = ground-truth id).
+        cameras: camera name -> calibration, to label the detections (``ground_truth_groups``).
+        slop_ns: largest stamp difference of a match.
+        span_ns: only ground truth within ``[first - slop, last + slop]`` counts.
+        tracker: ``TrackerConfig`` run on the triangulated people (default: ``TrackerConfig()``),
+            so triangulation gets track ids from the same tracker as the lifter.
+
+    Returns:
+        One ``MultiPersonFrame`` per ground-truth instant with at least one person; instants with no
+        set in reach have no predictions (they lower recall and AP) and ``truth_groups = None``.
+    """
+    from rumpl_ros.pipeline.tracking import Tracker, TrackerConfig
+    from rumpl_ros.types import Skeleton3D
+
+    from .multi_person import ground_truth_groups, person_scores
+
+    if len(sets) != len(frames):
+        raise ValueError(f"{len(frames)} frames but {len(sets)} set records")
+    track = Tracker(tracker if tracker is not None else TrackerConfig())
+    tri_ids: list[np.ndarray] = []
+    for f in frames:
+        tris = [np.asarray(s.triangulated_world_m if s.triangulated_world_m is not None
+                           else np.full((NUM_JOINTS, 3), np.nan), dtype=np.float64) for s in f.skeletons]
+        people = [Skeleton3D(np.nan_to_num(t), np.ones(NUM_JOINTS), np.all(np.isfinite(t), axis=-1)) for t in tris]
+        tri_ids.append(np.array([s.person_id for s in track.update(f.stamp_ns, people)], dtype=int))
+    stamps = np.array([f.stamp_ns for f in frames], dtype=np.int64)
+    order = np.argsort(stamps, kind="stable")
+    sorted_stamps = stamps[order]
+    out: list[MultiPersonFrame] = []
+    for gt in truth:
+        outside = span_ns is not None and not span_ns[0] - slop_ns <= gt.stamp_ns <= span_ns[1] + slop_ns
+        if not gt.skeletons or outside:
+            continue
+        k = None
+        if sorted_stamps.size:
+            pos = int(np.searchsorted(sorted_stamps, gt.stamp_ns))
+            near = [q for q in (pos - 1, pos) if 0 <= q < sorted_stamps.size]
+            best = min(near, key=lambda q: abs(int(sorted_stamps[q]) - gt.stamp_ns))
+            if abs(int(sorted_stamps[best]) - gt.stamp_ns) <= slop_ns:
+                k = int(order[best])
+        true = _stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in gt.skeletons])
+        ids = tuple(int(s.person_id) for s in gt.skeletons)
+        if k is None:
+            empty = np.zeros((0, NUM_JOINTS, 3))
+            out.append(MultiPersonFrame(gt.stamp_ns, true, ids, empty, empty, np.zeros(0), np.zeros(0, int),
+                                        np.zeros(0, int), (), None))
+            continue
+        frame, record = frames[k], sets[k]
+        sk = frame.skeletons
+        lifted = _stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in sk])
+        tri = _stack([s.triangulated_world_m if s.triangulated_world_m is not None
+                      else np.full((NUM_JOINTS, 3), np.nan) for s in sk])
+        scores = person_scores(np.array([s.confidence for s in sk]).reshape(-1, NUM_JOINTS),
+                               np.array([s.valid for s in sk]).reshape(-1, NUM_JOINTS))
+        labels = ground_truth_groups(record.views, cameras, true)
+        out.append(MultiPersonFrame(gt.stamp_ns, true, ids, lifted, tri, scores,
+                                    np.array([s.person_id for s in sk], dtype=int), tri_ids[k],
+                                    tuple(record.associations), tuple(labels)))
+    return out
+
+
+def _multi_method(rows: Sequence[MultiPersonFrame], poses: str, ids: str) -> dict[str, Any]:
+    from .multi_person import average_precision, id_switches, match_people, pcp
+
+    preds = [getattr(r, poses) for r in rows]
+    truth = [r.truth for r in rows]
+    per_person = [match_people(p, g) for p, g in zip(preds, truth, strict=True)]
+    mpjpe = np.concatenate([m.mpjpe_mm for m in per_person]) if per_person else np.zeros(0)
+    matched = int(mpjpe.size)
+    # joints of the matched people: how many true joints the method returned
+    have = want = 0
+    for p, g, m in zip(preds, truth, per_person, strict=True):
+        true_has = np.all(np.isfinite(g[m.gt_index]), axis=-1)
+        want += int(true_has.sum())
+        have += int((true_has & np.all(np.isfinite(p[m.pred_index]), axis=-1)).sum())
+    sw = id_switches(preds, [getattr(r, ids) for r in rows], truth, [r.truth_ids for r in rows])
+    people = sum(g.shape[0] for g in truth)
+    out: dict[str, Any] = {
+        "per_person_mpjpe_mm": float(np.mean(mpjpe)) if matched else float("nan"),
+        "matched_people": matched,
+        "recall": 100.0 * matched / people if people else float("nan"),
+        "joint_coverage": 100.0 * have / want if want else float("nan"),
+        "pcp": pcp(preds, truth),
+    }
+    scores = [r.scores for r in rows]
+    out.update(average_precision(preds, scores, truth, missing="fail"))
+    out.update({f"{k}_returned": v for k, v in average_precision(preds, scores, truth, missing="ignore").items()})
+    out.update(id_switches=sw.switches, id_switches_per_1000=sw.per_1000,
+               tracked_person_frames=sw.matched_person_frames)
+    return out
+
+
+def score_multi_person(rows: Sequence[MultiPersonFrame]) -> dict[str, Any]:
+    """Multi-person scores of the lifter and of triangulation of the same associations (NaN where none).
+
+    ``{"frames", "people", "association": {precision, recall, f1 (0-1), true_positive, predicted,
+    ground_truth}, "lifter": {...}, "triangulation": {...}}``; per method: ``per_person_mpjpe_mm``
+    (matched people, joints both have), ``matched_people``, ``recall`` (% of true people matched),
+    ``joint_coverage`` (% of the matched people's true joints returned), ``pcp``, ``ap25`` ... ``ap150``
+    (%), ``id_switches``, ``id_switches_per_1000`` (per tracked, matched person-frame),
+    ``tracked_person_frames``.
+    """
+    from .multi_person import AssociationCounts, association_counts
+
+    counts = AssociationCounts()
+    for r in rows:
+        if r.truth_groups is not None:
+            counts += association_counts(r.predicted_groups, r.truth_groups)
+    return {
+        "frames": len(rows),
+        "people": int(sum(r.truth.shape[0] for r in rows)),
+        "association": {"precision": counts.precision, "recall": counts.recall, "f1": counts.f1,
+                        "true_positive": counts.true_positive, "predicted": counts.predicted,
+                        "ground_truth": counts.ground_truth},
+        "lifter": _multi_method(rows, "lifted", "track_ids"),
+        "triangulation": _multi_method(rows, "triangulated", "triangulated_track_ids"),
+    }
+
+
+def format_multi_report(scores: Mapping[str, Any]) -> str:
+    """Markdown: association precision/recall/F1, then per-method multi-person metrics side by side."""
+    a = scores["association"]
+    lines = [f"association (same-person detection pairs): precision {_f(a['precision'], 3)}, "
+             f"recall {_f(a['recall'], 3)}, F1 {_f(a['f1'], 3)} ({a['true_positive']} of {a['predicted']} "
+             f"predicted pairs correct, {a['ground_truth']} true pairs); {scores['frames']} instants, "
+             f"{scores['people']} person-frames", "",
+             "| metric | lifter | triangulation |", "| --- | --- | --- |"]
+    for key, label, digits in (("per_person_mpjpe_mm", "per-person MPJPE mm (matched)", 1),
+                               ("recall", "people matched %", 1), ("joint_coverage", "joint coverage %", 1),
+                               ("pcp", "PCP %", 1), ("ap25", "AP@25 %", 1), ("ap50", "AP@50 %", 1),
+                               ("ap100", "AP@100 %", 1), ("ap150", "AP@150 %", 1),
+                               ("ap50_returned", "AP@50 %, returned joints only", 1),
+                               ("ap100_returned", "AP@100 %, returned joints only", 1),
+                               ("id_switches", "id switches", 0),
+                               ("id_switches_per_1000", "id switches / 1,000 person-frames", 2)):
+        lines.append(f"| {label} | " + " | ".join(_f(scores[m].get(key), digits)
+                                                 for m in ("lifter", "triangulation")) + " |")
+    return "\n".join(lines)
+
+
+def plot_multi_person(rows: Sequence[MultiPersonFrame], scores: Mapping[str, Any], out_dir: str | Path,
+                      title: str = "") -> Path:
+    """``multi_person.png``: AP / PCP of both methods (left) and each true person's MPJPE over time (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .multi_person import match_people
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4), gridspec_kw={"width_ratios": [1, 2]})
+    keys = ["ap25", "ap50", "ap100", "ap150", "pcp"]
+    x = np.arange(len(keys))
+    for i, (name, color) in enumerate((("lifter", "tab:blue"), ("triangulation", "tab:orange"))):
+        vals = np.nan_to_num(np.array([scores[name].get(k, np.nan) for k in keys], dtype=float))
+        left.bar(x + (i - 0.5) * 0.4, vals, 0.4, label=name, color=color)
+    left.set_xticks(x, ["AP25", "AP50", "AP100", "AP150", "PCP"])
+    left.set_ylim(0, 100)
+    left.set_ylabel("%")
+    left.legend(loc="lower right")
+    left.set_title(f"association F1 {_f(scores['association']['f1'], 3)}")
+    t0 = rows[0].stamp_ns if rows else 0
+    series: dict[int, list[tuple[float, float]]] = {}
+    for r in rows:
+        m = match_people(r.lifted, r.truth)
+        for g, err in zip(m.gt_index, m.mpjpe_mm, strict=True):
+            series.setdefault(r.truth_ids[g], []).append(((r.stamp_ns - t0) / 1e9, float(err)))
+    for who, pts in sorted(series.items()):
+        t, e = np.array(pts).T
+        right.plot(t, e, lw=1, label=f"person {who}")
+    right.set_xlabel("time (s)")
+    right.set_ylabel("lifter per-person MPJPE (mm)")
+    right.set_title(title or "multi-person")
+    if series:
+        right.legend(fontsize=8)
+    fig.tight_layout()
+    path = out_dir / "multi_person.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -22,6 +22,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,7 +36,7 @@ from .problems import count_problem
 from .smoothing import OneEuroConfig, SkeletonSmoother
 from .tracking import Tracker, TrackerConfig
 
-__all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig"]
+__all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig", "SetRecord"]
 
 log = logging.getLogger("rumpl.pipeline")
 
@@ -76,6 +77,24 @@ class PipelineConfig:
             raise ValueError(f"min_views must be >= 1, got {self.min_views}")
         if not 0.0 <= self.min_joint_confidence < 1.0:
             raise ValueError(f"min_joint_confidence must be in [0, 1), got {self.min_joint_confidence}")
+
+
+class SetRecord(NamedTuple):
+    """What one processed set was made of, for evaluation (``LiftingPipeline.observer``).
+
+    Attributes:
+        stamp_ns: reference stamp of the set, integer nanoseconds.
+        views: camera name -> the cleaned detections of every calibrated camera (pixels).
+        associations: camera -> detection index of every person the association returned
+            with at least ``min_views`` cameras (lifted or not).
+        members: camera -> detection index of each output skeleton, in the order of the
+            frame's ``skeletons``.
+    """
+
+    stamp_ns: int
+    views: Mapping[str, Detections2D]
+    associations: tuple[dict[str, int], ...]
+    members: tuple[dict[str, int], ...]
 
 
 @dataclass
@@ -125,6 +144,8 @@ class LiftingPipeline:
         self.smoother = SkeletonSmoother(cfg.smoothing) if cfg.smoothing is not None else None
         self.counters: Counter[str] = Counter()
         self.latency = LatencyStats()
+        #: Called with a ``SetRecord`` after every ``process`` (evaluation hooks in; ``None``: off).
+        self.observer: Callable[[SetRecord], None] | None = None
 
     def set_camera(self, name: str, camera: Camera | None) -> None:
         """Install or remove (``None``) the calibration of a camera."""
@@ -173,11 +194,13 @@ class LiftingPipeline:
                 continue
             usable[name] = self.clean(cam, det)
         persons: list[PersonViews] = []
+        groups: list[dict[str, int]] = []
         for assoc in self._associate(usable):
             members = {c: i for c, i in assoc.members.items() if c in usable}
             if len(members) < self.config.min_views:
                 self.counters["persons_below_min_views"] += 1
                 continue
+            groups.append(members)
             names = sorted(members)
             persons.append(PersonViews(
                 cameras=[self.cameras[c] for c in names],
@@ -185,6 +208,7 @@ class LiftingPipeline:
                 confidence=np.stack([usable[c].confidence[members[c]] for c in names]),
             ))
         skeletons: list[Skeleton3D] = []
+        lifted: list[dict[str, int]] = []
         if persons:
             t0 = time.perf_counter()
             res = self.lifter.lift(persons)
@@ -197,6 +221,7 @@ class LiftingPipeline:
                 joints = np.where(valid[:, None], res.joints_world_m[k], np.nan)
                 skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, -1,
                                             res.triangulated_world_m[k]))
+                lifted.append(groups[k])
         if self.tracker is not None:  # every set, also empty ones: misses age the tracks
             skeletons = list(self.tracker.update(stamp_ns, skeletons))
             self.counters["tracks_born"] = self.tracker.counters["births"]
@@ -205,4 +230,6 @@ class LiftingPipeline:
         self.counters["sets_processed"] += 1
         if skeletons:
             self.counters["sets_with_skeletons"] += 1
+        if self.observer is not None:
+            self.observer(SetRecord(int(stamp_ns), usable, tuple(groups), tuple(lifted)))
         return SkeletonFrame(int(stamp_ns), self.config.world_frame, tuple(skeletons), tuple(sorted(usable)))
