@@ -7,6 +7,7 @@ Reported errors and thresholds are millimetres; percentages are 0-100.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -406,7 +407,8 @@ def ground_truth_groups(
             continue
         proj, depth = project_points_world(cam, gt)  # (G, 17, 2), (G, 17)
         proj = np.where((depth > 0)[..., None], proj, np.nan)
-        with np.errstate(invalid="ignore"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a person wholly behind the camera: NaN size
             size = np.linalg.norm(np.nanmax(proj, axis=1) - np.nanmin(proj, axis=1), axis=-1)  # (G,)
         has = det.confidence > 0  # (D, 17)
         usable = has.sum(axis=1) >= min_keypoints
@@ -415,8 +417,13 @@ def ground_truth_groups(
         for variant in (px, px[:, flip]):
             d = np.linalg.norm(variant[:, None] - proj[None], axis=-1)  # (D, G, 17)
             ok = np.isfinite(d)
+            # median over the usable joints: sort with the unusable ones (inf) last, take the middle of the rest
+            n_ok = ok.sum(-1)
+            srt = np.sort(np.where(ok, d, np.inf), axis=-1)
+            lo = np.take_along_axis(srt, np.maximum((n_ok - 1) // 2, 0)[..., None], -1)[..., 0]
+            hi = np.take_along_axis(srt, np.maximum(n_ok // 2, 0)[..., None], -1)[..., 0]
             with np.errstate(invalid="ignore"):
-                med = np.where(ok.sum(-1) >= min_keypoints, np.nanmedian(np.where(ok, d, np.nan), axis=-1), np.inf)
+                med = np.where(n_ok >= min_keypoints, 0.5 * (lo + hi), np.inf)
                 rel = med / size[None]
             cost = np.fmin(cost, np.where(np.isfinite(rel), rel, np.inf))
         cost[~usable] = np.inf

@@ -464,9 +464,10 @@ def plot_multi_person(rows: Sequence[MultiPersonFrame], scores: Mapping[str, Any
         vals = np.nan_to_num(np.array([scores[name].get(k, np.nan) for k in keys], dtype=float))
         left.bar(x + (i - 0.5) * 0.4, vals, 0.4, label=name, color=color)
     left.set_xticks(x, ["AP25", "AP50", "AP100", "AP150", "PCP"])
-    left.set_ylim(0, 100)
+    left.set_ylim(0, 118)
+    left.set_yticks(range(0, 101, 20))
     left.set_ylabel("%")
-    left.legend(loc="lower right")
+    left.legend(loc="upper left", ncol=2, fontsize=8)
     left.set_title(f"association F1 {_f(scores['association']['f1'], 3)}")
     t0 = rows[0].stamp_ns if rows else 0
     series: dict[int, list[tuple[float, float]]] = {}

@@ -149,3 +149,48 @@ def test_one_persons_id_change_is_one_switch_and_gaps_do_not_count() -> None:
     assert sw.per_1000 == pytest.approx(125.0)
     # untracked (-1) predictions are ignored: no switch, no match
     assert id_switches([gt, gt], [[0, 1], [-1, 1]], [gt, gt], [["A", "B"]] * 2) == (0, 3)
+
+
+def test_missing_fail_makes_a_pose_without_a_true_joint_no_hit() -> None:
+    gt = _people(0.0, 3.0)
+    pred = gt + np.array([0.02, 0.0, 0.0])  # 20 mm off everywhere
+    pred[1, 9] = np.nan  # the second prediction lacks a true joint
+    d_ignore = pairwise_mpjpe_m(pred, gt)
+    d_fail = pairwise_mpjpe_m(pred, gt, missing="fail")
+    assert d_ignore[1, 1] == pytest.approx(0.02) and d_fail[0, 0] == pytest.approx(0.02)
+    assert d_fail[1, 1] == np.inf and np.isinf(d_fail[1]).all()
+    gt_partial = gt.copy()
+    gt_partial[1, 9] = np.nan  # the truth lacks the joint too: nothing is missing
+    assert pairwise_mpjpe_m(pred, gt_partial, missing="fail")[1, 1] == pytest.approx(0.02)
+    scores = np.array([0.9, 0.8])
+    assert average_precision([pred], [scores], [gt], (50,))["ap50"] == pytest.approx(100.0)
+    assert average_precision([pred], [scores], [gt], (50,), missing="fail")["ap50"] == pytest.approx(50.0)
+    with pytest.raises(ValueError, match="missing"):
+        pairwise_mpjpe_m(pred, gt, missing="zero")
+
+
+def test_ground_truth_groups_label_by_projection() -> None:
+    from rumpl_ros.evaluation.multi_person import ground_truth_groups
+    from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
+    from rumpl_ros.skeleton import COCO17_FLIP
+    from rumpl_ros.types import Detections2D
+
+    eye = np.array([5.0, 0.0, 2.0])
+    R = look_at_rotation(eye, np.array([0.0, 0.0, 1.0]))
+    cam = Camera("cam0", [[900, 0, 640], [0, 900, 360], [0, 0, 1]], [-0.1, 0.01, 0, 0, 0], (1280, 720),
+                 R=R, t=-R @ eye)
+    gt = np.stack([_person(0.0, -1.0), _person(0.0, 0.0), _person(0.0, 1.0)])  # side by side, facing the camera
+    px = project_points_world(cam, gt)[0]
+    rng = np.random.default_rng(1)
+    dets = np.stack([
+        px[2] + rng.normal(0, 3, (17, 2)),  # person 2, noisy
+        px[0][COCO17_FLIP],  # person 0 with left and right swapped
+        px[1] + np.array([400.0, 0.0]),  # a false detection off to the side
+    ])
+    conf = np.ones((3, 17))
+    labels = ground_truth_groups({"cam0": Detections2D(0, "", dets, conf), "cam1": Detections2D(0, "", dets, conf)},
+                                 {"cam0": cam}, gt)  # cam1 has no calibration: skipped
+    assert labels == [{"cam0": 1}, {}, {"cam0": 0}]
+    few = conf.copy()
+    few[0, 2:] = 0.0  # two keypoints: not labelled
+    assert ground_truth_groups({"cam0": Detections2D(0, "", dets, few)}, {"cam0": cam}, gt)[2] == {}

@@ -7,6 +7,7 @@ import pytest
 import torch
 from test_multi_association import _scene  # test/pipeline is on sys.path (plain module, like synth_helpers)
 
+from rumpl_ros.geometry import project_points_world
 from rumpl_ros.model.config import LifterConfig
 from rumpl_ros.model.export import export_model
 from rumpl_ros.model.network import RumplLifter
@@ -56,3 +57,24 @@ def test_single_person_default_is_unchanged(zero_lifter: Lifter) -> None:
     frame = LiftingPipeline(zero_lifter, scene.cameras).process(0, scene.views)
     assert len(frame.skeletons) <= 1
     assert all(s.person_id == -1 for s in frame.skeletons)
+
+
+def test_observer_sees_each_sets_detections_and_which_people_became_which_skeleton(zero_lifter: Lifter) -> None:
+    scene = _scene(3, 4, np.random.default_rng(23))
+    pipe = LiftingPipeline(zero_lifter, scene.cameras, PipelineConfig(multi_person=True, tracking=TrackerConfig()))
+    records = []
+    pipe.observer = records.append
+    views = dict(scene.views)
+    views["ghost_cam"] = scene.views["cam0"]  # uncalibrated: not in the record
+    frame = pipe.process(5, views)
+    (rec,) = records
+    assert rec.stamp_ns == 5 and set(rec.views) == set(scene.cameras)
+    assert len(rec.members) == len(frame.skeletons) == 3 and set(map(frozenset, map(dict.items, rec.associations))) \
+        == set(map(frozenset, map(dict.items, rec.members)))
+    for members, skeleton in zip(rec.members, frame.skeletons, strict=True):
+        people = {scene.truth[(c, i)] for c, i in members.items()}
+        assert len(people) == 1 and -1 not in people  # each skeleton's members are one true person
+        for cam, i in members.items():  # ... and that person is the skeleton: it reprojects onto its detections
+            px = project_points_world(scene.cameras[cam], skeleton.joints_world_m)[0]
+            err = np.nanmedian(np.linalg.norm(rec.views[cam].pixels - px[None], axis=-1), axis=-1)
+            assert int(np.nanargmin(err)) == i and err[i] < 20.0
