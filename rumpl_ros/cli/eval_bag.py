@@ -59,6 +59,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "auto (default): on when the ground truth has 2+ people at some instant")
     p.add_argument("--max-ray-distance-m", type=float, default=0.15,
                    help="multi-person association gate, metres (node parameter multi_person.max_ray_distance_m)")
+    p.add_argument("--floor-z-m", type=float, default=None,
+                   help="multi-person: reject two-view people whose ankles are not near this floor height "
+                        "(world z up), metres (default: no floor test; synthetic bags have the floor at 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -68,12 +71,13 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                  calibration: str | None = None, slop_ms: float = 15.0, deadline_ms: float = 100.0,
                  min_views: int = 2, world_frame: str = "world", ground_truth_topic: str = "/ground_truth/skeletons",
                  plots: bool = True, progress: bool = False, model_note: str = "", multi_person: str = "auto",
-                 max_ray_distance_m: float = 0.15) -> dict[str, Any]:
+                 max_ray_distance_m: float = 0.15, floor_z_m: float | None = None) -> dict[str, Any]:
     """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary.
 
     ``multi_person``: ``"on"``, ``"off"`` or ``"auto"`` (on when the ground truth has 2+ people at an
     instant); on, the pipeline associates every person (gate ``max_ray_distance_m``, metres) and
-    tracks them, and the summary gains ``multi_person`` (``score_multi_person``).
+    tracks them, and the summary gains ``multi_person`` (``score_multi_person``); ``floor_z_m``
+    adds the floor test to the two-view ghost check (``GhostCheck``).
     """
     from rumpl_ros.bag.replay import ground_truth_people, replay_bag, write_replay_bag
     from rumpl_ros.evaluation.replay_report import (
@@ -90,6 +94,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     )
     from rumpl_ros.geometry import load_cameras
     from rumpl_ros.pipeline.lifting import PipelineConfig
+    from rumpl_ros.pipeline.multi_association import GhostCheck
     from rumpl_ros.pipeline.session import SessionConfig
     from rumpl_ros.pipeline.tracking import TrackerConfig
 
@@ -100,7 +105,8 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     slop_ns, deadline_ns = round(slop_ms * 1e6), round(deadline_ms * 1e6)
     config = SessionConfig(slop_ns=slop_ns, deadline_ns=deadline_ns, min_views=min_views,
                            pipeline=PipelineConfig(world_frame=world_frame, min_views=min_views, multi_person=many,
-                                                   max_ray_distance_m=max_ray_distance_m, tracking=tracker))
+                                                   max_ray_distance_m=max_ray_distance_m, tracking=tracker,
+                                                   ghost_check=GhostCheck(floor_z_m=floor_z_m)))
     rig = load_cameras(calibration) if calibration else None
     result = replay_bag(bag, lifter, cameras=cameras, config=config, calibration=rig,
                         ground_truth_topic=ground_truth_topic, progress=progress)
@@ -197,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
             deadline_ms=args.deadline_ms, min_views=args.min_views, world_frame=args.world_frame,
             ground_truth_topic=args.ground_truth_topic, plots=not args.no_plots,
             progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note,
-            multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m)
+            multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m, floor_z_m=args.floor_z_m)
     except (BagError, CalibrationError, ModelError, ValueError) as exc:
         print(f"rumpl eval: error: {exc}", file=sys.stderr)
         return 2

@@ -31,7 +31,7 @@ from rumpl_ros.model.runtime import Lifter, PersonViews
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 
 from .association import Association, associate_single
-from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, MultiViewAssociator
+from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator
 from .problems import count_problem
 from .smoothing import OneEuroConfig, SkeletonSmoother
 from .tracking import Tracker, TrackerConfig
@@ -57,6 +57,8 @@ class PipelineConfig:
             False keeps the single-person policy (``associate_single``).
         max_ray_distance_m: multi-person association gate, metres.
         track_hint_bonus_m: multi-person ranking bonus of detector track-id hints, metres.
+        ghost_check: multi-person rejection of implausible two-view people (``GhostCheck``:
+            size, and the floor when ``floor_z_m`` is set); ``None`` is off.
         tracking: 3D track settings; ``None`` leaves ``person_id`` at -1.
         smoothing: One-Euro settings for tracked people; ``None`` is off.
     """
@@ -69,6 +71,7 @@ class PipelineConfig:
     multi_person: bool = False
     max_ray_distance_m: float = DEFAULT_MAX_RAY_DISTANCE_M
     track_hint_bonus_m: float = 0.02
+    ghost_check: GhostCheck | None = field(default_factory=GhostCheck)
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
 
@@ -136,7 +139,8 @@ class LiftingPipeline:
             associate = MultiViewAssociator(
                 self.cameras, min_views=cfg.min_views, min_keypoints=cfg.min_keypoints_per_view,
                 min_confidence=cfg.min_joint_confidence, max_ray_distance_m=cfg.max_ray_distance_m,
-                track_hint_bonus_m=cfg.track_hint_bonus_m)  # reads self.cameras, kept current by set_camera
+                track_hint_bonus_m=cfg.track_hint_bonus_m,
+                ghost_check=cfg.ghost_check)  # reads self.cameras, kept current by set_camera
         self._associate = associate or (
             lambda views: associate_single(views, min_keypoints=self.config.min_keypoints_per_view)
         )

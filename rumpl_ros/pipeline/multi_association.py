@@ -28,7 +28,18 @@ Method, parameters and measured numbers: ``docs/multi-person.md``.
    label have their pair cost lowered by ``track_hint_bonus_m`` for the ranking
    only; the gate always uses the geometric cost, so a hint never groups
    inconsistent detections.
-5. Clusters seen by fewer than ``min_views`` cameras (false detections, persons
+5. **Two-view ghosts.** With ``ghost_check`` every person the grouping returns with
+   exactly two views is triangulated from them (midpoints of the closest approach of
+   each joint's rays) and rejected when that skeleton is not a person: its size (median
+   bone length over a reference adult's) outside ``bone_scale_range``, or, with
+   ``floor_z_m`` set (world z up), every ankle it has off the floor by more than
+   ``floor_band_m``. Two views of different people whose rays nearly meet triangulate
+   to a scaled copy of a person, floating above or sunk below the floor. The rejected
+   pair is vetoed and the grouping redone (up to ``max_ghost_rounds`` times), so its
+   two detections can join their real people; a pair still rejected then is dropped.
+   People with three or more views are not judged (the third view confirms them);
+   pairs whose rays are nearly parallel (cameras side by side) are not judged either.
+6. Clusters seen by fewer than ``min_views`` cameras (false detections, persons
    seen by one camera) are left unassigned.
 """
 
@@ -36,6 +47,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Hashable, Mapping
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -49,11 +61,13 @@ from .errors import PipelineError
 
 __all__ = [
     "DEFAULT_MAX_RAY_DISTANCE_M",
+    "GhostCheck",
     "MultiViewAssociator",
     "PairCosts",
     "associate_multi",
     "pair_costs",
     "ray_distances",
+    "two_view_implausible",
 ]
 
 #: Default gate on the pair cost (median closest-approach distance of corresponding rays), metres.
@@ -62,6 +76,81 @@ __all__ = [
 DEFAULT_MAX_RAY_DISTANCE_M = 0.15
 
 _PARALLEL_EPS = 1e-9
+
+#: Bones judged by the ghost check and their length for a 1.75 m adult, metres: upper arms, forearms,
+#: thighs, shins, shoulder and hip width, torso sides.
+_GHOST_BONES = np.array([(5, 7), (6, 8), (7, 9), (8, 10), (11, 13), (12, 14), (13, 15), (14, 16), (5, 6), (11, 12),
+                         (5, 11), (6, 12)])
+_GHOST_BONE_LENGTHS_M = np.array([0.29, 0.29, 0.26, 0.26, 0.43, 0.43, 0.43, 0.43, 0.37, 0.22, 0.50, 0.50])
+_ANKLES = np.array([15, 16])
+#: A pair cost for vetoed pairs: known and far above any gate, but finite (sums stay finite), metres.
+_VETO_COST_M = 1e3
+
+
+@dataclass(frozen=True)
+class GhostCheck:
+    """Plausibility of the skeleton a pair of views triangulates to (step 5 of the module docstring).
+
+    Attributes:
+        bone_scale_range: (low, high) allowed median ratio of the pair's bone lengths to a 1.75 m
+            adult's; (0.65, 1.45) is about 1.15 m to 2.5 m tall.
+        floor_z_m: world height of the floor (world z up), or ``None`` to skip the floor test.
+        floor_band_m: (below, above) band around the floor, metres: a skeleton none of whose
+            triangulated ankles is in it is rejected (one without ankles is not judged by the floor).
+        min_bones: bones the pair must measure to be judged (else it passes).
+        max_parallel_cos: pairs whose median ray-angle cosine exceeds this (rays within about 10
+            degrees) are not judged: their depth, so their size, is too uncertain.
+    """
+
+    bone_scale_range: tuple[float, float] = (0.65, 1.45)
+    floor_z_m: float | None = None
+    floor_band_m: tuple[float, float] = (-0.25, 0.3)
+    min_bones: int = 3
+    max_parallel_cos: float = 0.985
+
+    def __post_init__(self) -> None:
+        lo, hi = self.bone_scale_range
+        if not 0 < lo < hi:
+            raise PipelineError(f"GhostCheck.bone_scale_range: expected 0 < low < high, got {self.bone_scale_range}")
+        if not self.floor_band_m[0] < self.floor_band_m[1]:
+            raise PipelineError(f"GhostCheck.floor_band_m: expected below < above, got {self.floor_band_m}")
+
+
+def two_view_implausible(points_m: np.ndarray, cos_angle: np.ndarray, check: GhostCheck) -> np.ndarray:
+    """Which two-view triangulated skeletons are not a person (see ``GhostCheck``).
+
+    Args:
+        points_m: (M, 17, 3) triangulated joints of M pairs, world metres (NaN where not both views have it).
+        cos_angle: (M, 17) cosine of the angle between the two rays of each joint (NaN where missing).
+        check: thresholds.
+
+    Returns:
+        (M,) True where the pair's skeleton is implausible.
+    """
+    pts = np.asarray(points_m, dtype=np.float64)
+    length = np.linalg.norm(pts[:, _GHOST_BONES[:, 0]] - pts[:, _GHOST_BONES[:, 1]], axis=-1)  # (M, B)
+    ratio = length / _GHOST_BONE_LENGTHS_M
+    ok = np.isfinite(ratio)
+    n = ok.sum(axis=1)
+    srt = np.sort(np.where(ok, ratio, np.inf), axis=1)
+    rows = np.arange(len(pts))
+    lo_i, hi_i = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
+    with np.errstate(invalid="ignore"):
+        scale = 0.5 * (srt[rows, np.minimum(lo_i, srt.shape[1] - 1)] + srt[rows, np.minimum(hi_i, srt.shape[1] - 1)])
+        cos = np.where(np.isfinite(cos_angle), np.abs(cos_angle), np.inf)
+    srt_c = np.sort(cos, axis=1)
+    n_c = np.isfinite(cos).sum(axis=1)
+    median_cos = srt_c[rows, np.minimum(np.maximum((n_c - 1) // 2, 0), srt_c.shape[1] - 1)]
+    judged = (n >= check.min_bones) & (median_cos <= check.max_parallel_cos)
+    low, high = check.bone_scale_range
+    bad = judged & ((scale < low) | (scale > high))
+    if check.floor_z_m is not None:
+        height = pts[:, _ANKLES, 2] - check.floor_z_m  # (M, 2), NaN where missing
+        below, above = check.floor_band_m
+        with np.errstate(invalid="ignore"):
+            on_floor = ((height >= below) & (height <= above)).any(axis=1)
+        bad |= judged & np.isfinite(height).any(axis=1) & ~on_floor
+    return bad
 
 
 def ray_distances(
@@ -129,6 +218,16 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.where(total > 0, v[rows[:, 0], order[rows[:, 0], idx]], np.nan)
 
 
+class _Rays(NamedTuple):
+    """Rays of the N detections of a set (world frame)."""
+
+    centres: np.ndarray  # (K, 3) camera centres, metres
+    cam_of: np.ndarray  # (N,) camera index of each detection
+    dirs: np.ndarray  # (N, J, 3) unit directions (0 where missing)
+    weights: np.ndarray  # (N, J) keypoint weights, 0 where missing
+    flip: np.ndarray | None  # (J,) mirror permutation when flips are allowed
+
+
 class PairCosts(NamedTuple):
     """Detections of one set and their pairwise costs.
 
@@ -138,12 +237,14 @@ class PairCosts(NamedTuple):
         track_ids: (N,) detector track id of each detection (``""`` when none).
         cost_m: (N, N) symmetric pair cost, metres; NaN where unknown (too few
             common joints, same detection); ``inf`` for two detections of one camera.
+        rays: the detections' rays (for two-view triangulation); None without detections.
     """
 
     cameras: tuple[str, ...]
     indices: tuple[int, ...]
     track_ids: tuple[str, ...]
     cost_m: np.ndarray
+    rays: _Rays | None = None
 
 
 def pair_costs(
@@ -196,18 +297,65 @@ def pair_costs(
         weights.append(np.where(ok[keep], conf[keep], 0.0))
     n = len(names)
     cost = np.full((n, n), np.nan)
+    rays = None
+    if n >= 1:
+        flip = COCO17_FLIP if allow_flip else None
+        rays = _Rays(np.stack(centres), np.concatenate(cam_idx), np.concatenate(dirs), np.concatenate(weights), flip)
     if n >= 2:
-        cam_of = np.concatenate(cam_idx)
+        cam_of = rays.cam_of
         cost[:] = np.inf
         cost[np.diag_indices(n)] = np.nan
         ia, ib = np.nonzero(np.triu(cam_of[:, None] != cam_of[None, :], k=1))
         if ia.size:
-            flip = COCO17_FLIP if allow_flip else None
-            c = _pair_list_costs(np.stack(centres), cam_of, np.concatenate(dirs), np.concatenate(weights), ia, ib,
-                                 min_common_joints, flip)
+            c = _pair_list_costs(rays.centres, cam_of, rays.dirs, rays.weights, ia, ib, min_common_joints, flip)
             cost[ia, ib] = c
             cost[ib, ia] = c
-    return PairCosts(tuple(names), tuple(indices), tuple(tids), cost)
+    return PairCosts(tuple(names), tuple(indices), tuple(tids), cost, rays)
+
+
+def _implausible_pairs(rays: _Rays, ia: np.ndarray, ib: np.ndarray, min_common: int, check: GhostCheck
+                       ) -> np.ndarray:
+    """(M,) True where the two-view skeleton of the pair ``(ia[m], ib[m])`` fails ``check``."""
+    _, mirrored = _pair_list_costs(rays.centres, rays.cam_of, rays.dirs, rays.weights, ia, ib, min_common,
+                                   rays.flip, with_variant=True)
+    pts, cos = _pair_points(rays.centres, rays.cam_of, rays.dirs, rays.weights, ia, ib, rays.flip, mirrored)
+    return two_view_implausible(pts, cos, check)
+
+
+def _pair_points(
+    centres: np.ndarray,
+    cam_of: np.ndarray,
+    dirs: np.ndarray,
+    weights: np.ndarray,
+    ia: np.ndarray,
+    ib: np.ndarray,
+    flip: np.ndarray | None,
+    mirrored: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two-view triangulation of the pairs ``(ia[m], ib[m])``: ((M, J, 3) midpoints, (M, J) ray-angle cosines).
+
+    The midpoint of each joint's closest approach (ray parameters clamped at the camera), world metres,
+    NaN where either view lacks the joint; the second detection is taken mirrored (``flip``) where
+    ``mirrored`` (the mirrored match gave the pair's cost).
+    """
+    oa, ob = centres[cam_of[ia]], centres[cam_of[ib]]  # (M, 3)
+    da = dirs[ia]  # (M, J, 3)
+    db = dirs[ib]
+    wa, wb = weights[ia], weights[ib]
+    if flip is not None:
+        db = np.where(mirrored[:, None, None], db[:, flip], db)
+        wb = np.where(mirrored[:, None], wb[:, flip], wb)
+    w = (oa - ob)[:, None, :]
+    c = np.sum(da * db, axis=-1)
+    p = np.sum(da * w, axis=-1)
+    q = np.sum(db * w, axis=-1)
+    denom = 1.0 - c * c
+    safe = np.where(denom < _PARALLEL_EPS, 1.0, denom)
+    s = np.maximum(np.where(denom < _PARALLEL_EPS, 0.0, (c * q - p) / safe), 0.0)
+    t = np.maximum(np.where(denom < _PARALLEL_EPS, q, (q - c * p) / safe), 0.0)
+    pts = 0.5 * (oa[:, None] + s[..., None] * da + ob[:, None] + t[..., None] * db)
+    both = (wa > 0) & (wb > 0)
+    return np.where(both[..., None], pts, np.nan), np.where(both, c, np.nan)
 
 
 def _pair_list_costs(
@@ -219,7 +367,8 @@ def _pair_list_costs(
     ib: np.ndarray,
     min_common: int,
     flip: np.ndarray | None,
-) -> np.ndarray:
+    with_variant: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """(M,) weighted-median ray distance of the detection pairs ``(ia[m], ib[m])``.
 
     Args:
@@ -231,6 +380,7 @@ def _pair_list_costs(
         min_common: joints both detections must have, else the cost is NaN.
         flip: (J,) left/right joint permutation; when given, the second detection is
             also matched mirrored and the smaller cost kept.
+        with_variant: also return (M,) bool, True where the mirrored match gave the cost.
 
     The ray-ray distance of ``ray_distances`` in dot products only
     (``|w + s d_a - t d_b|^2 = |w|^2 + s^2 + t^2 + 2 s p - 2 t q - 2 s t c``), all pairs,
@@ -262,6 +412,9 @@ def _pair_list_costs(
     dist = np.sqrt(np.maximum(np.where((s >= 0) & (t >= 0), inside, edge), 0.0))
     med = _weighted_median(dist.reshape(-1, j), w.reshape(-1, j)).reshape(len(variants), -1)
     med = np.where((w > 0).sum(axis=-1) >= max(min_common, 1), med, np.nan)
+    if with_variant:
+        mirrored = (np.isnan(med[0]) | (med[-1] < med[0])) if len(variants) > 1 else np.zeros(med.shape[1], bool)
+        return np.fmin.reduce(med, axis=0), mirrored
     return np.fmin.reduce(med, axis=0)
 
 
@@ -286,6 +439,8 @@ def associate_multi(
     allow_flip: bool = True,
     track_hint_bonus_m: float = 0.02,
     hint_groups: Mapping[tuple[str, str], Hashable] | None = None,
+    ghost_check: GhostCheck | None = GhostCheck(),
+    max_ghost_rounds: int = 3,
 ) -> list[Association]:
     """Group the 2D persons of all views into people (the module docstring has the method).
 
@@ -301,6 +456,8 @@ def associate_multi(
         track_hint_bonus_m: ranking bonus for detections with the same hint label, metres.
         hint_groups: ``(camera, detector track id) -> label``; detections whose labels
             are equal are hinted to be one person. ``None``: no hints.
+        ghost_check: reject two-view people whose skeleton is not a person (step 5); ``None``: off.
+        max_ghost_rounds: regroupings after rejected two-view people (step 5).
 
     Returns:
         One ``Association`` per person, most cameras first; ``track_hint`` is the most
@@ -319,16 +476,45 @@ def associate_multi(
                         for c, t in zip(pc.cameras, pc.track_ids, strict=True)], dtype=np.int64)
         same = (lab[:, None] >= 0) & (lab[:, None] == lab[None, :])
         rank = np.where(same, np.maximum(rank - track_hint_bonus_m, 0.0), rank)
-    clusters = _cluster(pc.cameras, pc.cost_m, rank, max_ray_distance_m)
+    clusters, ghosts = _group(pc, rank, max_ray_distance_m, ghost_check, max_ghost_rounds, min_common_joints)
     out: list[Association] = []
     for members in clusters:
-        if len(members) < min_views:
+        if len(members) < min_views or tuple(members) in ghosts:
             continue
         ids = Counter(pc.track_ids[m] for m in members if pc.track_ids[m])
         hint = min(ids, key=lambda t: (-ids[t], t)) if ids else ""
         out.append(Association({pc.cameras[m]: pc.indices[m] for m in members}, hint))
     out.sort(key=lambda a: (-len(a.members), sorted(a.members.items())))
     return out
+
+
+def _group(pc: PairCosts, rank: np.ndarray, gate_m: float, check: GhostCheck | None, rounds: int,
+           min_common: int) -> tuple[list[list[int]], set[tuple[int, ...]]]:
+    """``_cluster``, then step 5: reject implausible two-view clusters, veto their pair and cluster again.
+
+    Returns:
+        The clusters and the two-view clusters still rejected after ``rounds`` regroupings.
+    """
+    gate = pc.cost_m
+    clusters = _cluster(pc.cameras, gate, rank, gate_m)
+    if check is None or pc.rays is None:
+        return clusters, set()
+    judged: dict[tuple[int, int], bool] = {}
+    for round_ in range(rounds + 1):
+        pairs = [(c[0], c[1]) for c in clusters if len(c) == 2 and (c[0], c[1]) not in judged]
+        if pairs:
+            ia, ib = np.array(pairs).T
+            judged.update(zip(pairs, _implausible_pairs(pc.rays, ia, ib, min_common, check).tolist(), strict=True))
+        ghosts = {(c[0], c[1]) for c in clusters if len(c) == 2 and judged[(c[0], c[1])]}
+        if not ghosts or round_ == rounds:
+            return clusters, ghosts
+        veto = np.array([p for p, bad in judged.items() if bad])
+        gate = pc.cost_m.copy()
+        gate[veto[:, 0], veto[:, 1]] = gate[veto[:, 1], veto[:, 0]] = _VETO_COST_M
+        rank = rank.copy()
+        rank[veto[:, 0], veto[:, 1]] = rank[veto[:, 1], veto[:, 0]] = _VETO_COST_M
+        clusters = _cluster(pc.cameras, gate, rank, gate_m)
+    return clusters, set()
 
 
 def _cluster(names: tuple[str, ...], gate_cost: np.ndarray, rank_cost: np.ndarray, gate_m: float) -> list[list[int]]:

@@ -12,11 +12,13 @@ from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
 from rumpl_ros.pipeline.association import Association
 from rumpl_ros.pipeline.errors import PipelineError
 from rumpl_ros.pipeline.multi_association import (
+    GhostCheck,
     MultiViewAssociator,
     _pair_list_costs,
     associate_multi,
     pair_costs,
     ray_distances,
+    two_view_implausible,
 )
 from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
 from rumpl_ros.synth.scene import Rig, place_person
@@ -255,3 +257,89 @@ def test_invalid_parameters_are_rejected() -> None:
         MultiViewAssociator({}, max_ray_distance_m=0.0)
     with pytest.raises(PipelineError, match="hint_groups is managed"):
         MultiViewAssociator({}, hint_groups={})
+
+
+# ----------------------------------------------------------------------------------------------- two-view ghosts
+
+
+def _two_camera_rig() -> dict[str, Camera]:
+    """Two cameras 2.5 m high, 90 degrees apart around the room centre, without lens distortion."""
+    cams = {}
+    for i, az in enumerate((0.0, np.pi / 2)):
+        eye = np.array([5.0 * np.cos(az), 5.0 * np.sin(az), 2.5])
+        R = look_at_rotation(eye, np.array([0.0, 0.0, 1.0]))
+        cams[f"cam{i}"] = Camera(f"cam{i}", [[900, 0, 640], [0, 900, 360], [0, 0, 1]], np.zeros(5), (1280, 720),
+                                 R=R, t=-R @ eye)
+    return cams
+
+
+def _ghost_scene(k: float, with_real_people: bool) -> tuple[dict[str, Camera], dict[str, Detections2D], dict]:
+    """Person A seen by cam0 and person B seen by cam1 whose rays meet exactly, in a scaled copy G of A.
+
+    G = c0 + (A - c0) / k projects in cam0 onto A; B = c1 + k (G - c1) projects in cam1 onto G. With both
+    cameras at one height, B is an ordinary person standing on the floor like A, and the ghost G is A
+    shrunk by 1 / k, floating above the floor. With ``with_real_people`` both cameras also see A and B
+    (each 2D person 1.5 px off, so the exact ghost pair has the lowest cost and is merged first).
+    """
+    cams = _two_camera_rig()
+    c0, c1 = cams["cam0"].centre_world, cams["cam1"].centre_world
+    a = place_person(BODY_FRACTIONS[None] * 1.75, np.array([0.3]), np.array([[-1.2, -0.8]]))[0]
+    ghost = c0 + (a - c0) / k
+    b = c1 + k * (ghost - c1)
+    px = {n: {who: project_points_world(cam, x)[0] for who, x in (("a", a), ("b", b))} for n, cam in cams.items()}
+    rng = np.random.default_rng(0)
+    shown = {"cam0": ["a", "b"], "cam1": ["b", "a"]} if with_real_people else {"cam0": ["a"], "cam1": ["b"]}
+    views, which = {}, {}
+    for name, people in shown.items():
+        pix = np.stack([px[name][w] + (rng.normal(0, 1.5, (17, 2)) if with_real_people and (name, w) not in
+                                       (("cam0", "a"), ("cam1", "b")) else 0.0) for w in people])
+        views[name] = Detections2D(0, "", pix, np.full((len(people), 17), 0.9), camera=name)
+        which.update({(name, i): w for i, w in enumerate(people)})
+    assert np.all(np.isfinite(np.stack([px[n][w] for n in cams for w in "ab"])))  # everyone in front of both
+    return cams, views, which
+
+
+def test_ghost_check_rejects_a_ghost_of_implausible_size() -> None:
+    cams, views, _ = _ghost_scene(1.8, with_real_people=False)  # G is a 0.97 m person 0.4 m off the floor
+    pc = pair_costs(views, cams)
+    assert pc.cost_m[0, 1] < 1e-6  # the rays meet: geometrically a person
+    assert len(associate_multi(views, cams, ghost_check=None)) == 1
+    assert associate_multi(views, cams) == []  # default GhostCheck: too small
+
+
+def test_floor_check_rejects_a_ghost_of_plausible_size() -> None:
+    cams, views, _ = _ghost_scene(1.25, with_real_people=False)  # G: 1.4 m tall, ankles 0.5 m up
+    assert len(associate_multi(views, cams)) == 1  # the size alone passes it
+    assert associate_multi(views, cams, ghost_check=GhostCheck(floor_z_m=0.0)) == []
+    assert len(associate_multi(views, cams, ghost_check=GhostCheck(floor_z_m=0.5))) == 1  # its own "floor"
+
+
+def test_rejected_ghost_gives_its_views_back_to_the_real_people() -> None:
+    cams, views, which = _ghost_scene(1.8, with_real_people=True)
+    without = associate_multi(views, cams, ghost_check=None)
+    assert without and all({which[m] for m in a.members.items()} == {"a", "b"} for a in without)  # ghosts only
+    got = associate_multi(views, cams)
+    assert sorted(sorted(which[m] for m in a.members.items()) for a in got) == [["a", "a"], ["b", "b"]]
+
+
+def test_ghost_check_keeps_real_two_view_people() -> None:
+    rng = np.random.default_rng(13)
+    counts = np.zeros(3, dtype=int)
+    for _ in range(20):
+        scene = _scene(3, 2, rng)
+        plain = associate_multi(scene.views, scene.cameras, ghost_check=None)
+        checked = associate_multi(scene.views, scene.cameras, ghost_check=GhostCheck(floor_z_m=0.0))
+        counts += _pair_counts(checked, scene.truth)
+        assert _pair_counts(checked, scene.truth)[0] >= _pair_counts(plain, scene.truth)[0]
+    assert _f1(*counts) >= 0.97
+
+
+def test_two_view_implausible_judges_size_floor_and_skips_parallel_rays() -> None:
+    person = place_person(BODY_FRACTIONS[None] * 1.75, np.zeros(1), np.zeros((1, 2)))[0]
+    pts = np.stack([person, 0.5 * person, person + np.array([0.0, 0.0, 0.8]), person])
+    cos = np.full((4, 17), 0.2)
+    cos[3] = 0.999  # rays within 3 degrees: not judged
+    assert two_view_implausible(pts, cos, GhostCheck()).tolist() == [False, True, False, False]
+    assert two_view_implausible(pts, cos, GhostCheck(floor_z_m=0.0)).tolist() == [False, True, True, False]
+    with pytest.raises(PipelineError, match="bone_scale_range"):
+        GhostCheck(bone_scale_range=(1.2, 0.8))
