@@ -26,6 +26,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "play",
     "record",
     "convert",
+    "mhp",
 )
 
 
