@@ -47,19 +47,29 @@ def zero_correction_model(path: str | Path) -> Path:
         return export_model(model, path, meta={"note": "zero-correction stand-in: output == robust triangulation"})
 
 
-def resolve_model(model: str | Path | None, *, fallback_dir: str | Path | None = None) -> ModelChoice:
+def resolve_model(model: str | Path | None, *, fallback_dir: str | Path | None = None,
+                  zero_correction: bool = False) -> ModelChoice:
     """The model to use.
 
     Args:
         model: a TorchScript file, or None for the shipped default.
         fallback_dir: where to export a zero-correction model when there is no
             default; None raises instead.
+        zero_correction: the zero-correction model even when a default ships (``--no-model``);
+            it is exported to ``fallback_dir``, which is then required.
 
     Raises:
         BagError: ``model`` does not exist, or no default model and no fallback.
     """
     from rumpl_ros import resources
 
+    if zero_correction:
+        if fallback_dir is None:
+            raise BagError("a zero-correction model needs a folder to be exported to")
+        return ModelChoice(zero_correction_model(Path(fallback_dir) / "zero_correction.ts"), False,
+                           "zero-correction export of the network (no trained weights), whose output is its "
+                           "starting estimate: the robust triangulation where two or more cameras see a joint, "
+                           "a single-ray guess where one does")
     if model is not None:
         path = Path(model)
         if not path.is_file():

@@ -194,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
         if args.model and args.no_model:
             raise BagError("--model and --no-model exclude each other")
         with tempfile.TemporaryDirectory(prefix="rumpl_model_") as tmp:
-            choice = resolve_model(args.model, fallback_dir=tmp if args.no_model else None)
+            choice = resolve_model(args.model, fallback_dir=tmp if args.no_model else None,
+                                   zero_correction=args.no_model)
             lifter = Lifter(choice.path, threads=1)  # loaded into memory: the temporary file may go
         if not choice.trained:
             lifter.path = Path("zero-correction export (no trained model)")

@@ -130,3 +130,11 @@ def test_demo_runs_the_node_on_a_bag(builtin_bag: Path, lifter_model_path: Path,
     assert (tmp_path / "lifted.mcap").is_file() and (tmp_path / "offline" / "report.json").is_file()
     with BagReader(tmp_path / "lifted.mcap") as reader:
         assert reader.topics["/lifter_node/skeletons"].count >= 20
+
+
+def test_no_model_means_the_zero_correction_stand_in_even_when_a_model_ships(builtin_bag: Path, tmp_path: Path,
+                                                                             capsys: Any) -> None:
+    summary = _eval_json(capsys, str(builtin_bag), "--no-model", "--out", str(tmp_path), "--no-plots")
+    assert "zero-correction" in summary["model"] and "zero-correction" in summary["model_note"]
+    # its output is the starting estimate: the triangulation, wherever triangulation has a joint
+    assert summary["lifter"]["mpjpe_common_mm"] == pytest.approx(summary["triangulation"]["mpjpe_common_mm"], abs=0.05)
