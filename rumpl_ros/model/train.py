@@ -58,6 +58,12 @@ class TrainConfig:
         cache_dir: motion cache folder.
         data_workers: background processes that generate batches and their inputs
             while the network trains (0: generate in the training process).
+        noise_model: 2D error model of the training batches: ``handmade`` (the
+            calibrated ``synth.noise`` model) or ``bank`` (the MHP error bank,
+            ``synth.error_bank``); validation always uses the hand-made model, so
+            validation numbers stay comparable between runs.
+        noise_bank: bank file for ``noise_model: bank`` (None: the shipped
+            ``resource/error_bank/mhp_bank.npz``).
     """
 
     model: Any = "default"
@@ -79,6 +85,8 @@ class TrainConfig:
     data_root: str | None = None
     cache_dir: str | None = ".cache/motion"
     data_workers: int = 1
+    noise_model: str = "handmade"
+    noise_bank: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def lifter_config(self) -> LifterConfig:
@@ -217,7 +225,14 @@ def _make_data(cfg: TrainConfig):
         def augment(poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
             return aug_mod.augment_poses(poses, rng, acfg)
 
-    train_gen = dataset.SyntheticBatchGenerator(train_poses, augment=augment)
+    noise = None
+    if cfg.noise_model == "bank":
+        from rumpl_ros.synth.error_bank import BankErrorModel, default_bank_path
+
+        noise = BankErrorModel(cfg.noise_bank or default_bank_path())
+    elif cfg.noise_model != "handmade":
+        raise ValueError(f"noise_model: expected 'handmade' or 'bank', got {cfg.noise_model!r}")
+    train_gen = dataset.SyntheticBatchGenerator(train_poses, noise_cfg=noise, augment=augment)
     val_gen = dataset.SyntheticBatchGenerator(val_poses)
     return train_gen, val_gen, len(train_poses), len(val_poses)
 

@@ -15,7 +15,7 @@ fixes a batch exactly. Units: metres, pixels; world frame REP-103 (z up).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -23,10 +23,29 @@ from ..skeleton import NUM_JOINTS
 from .noise import ErrorModelConfig, corrupt_keypoints
 from .scene import SceneConfig, camera_centres, place_person, project_batch, sample_placement, sample_rig
 
-__all__ = ["Batch", "SyntheticBatchGenerator", "iterate_eval_set"]
+__all__ = ["Batch", "NoiseModel", "SyntheticBatchGenerator", "iterate_eval_set"]
 
 #: ``augment(poses (B, 17, 3), rng) -> poses (B, 17, 3)``.
 AugmentFn = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+
+
+class NoiseModel(Protocol):
+    """A 2D error model other than the hand-made one, e.g. ``synth.error_bank.BankErrorModel``.
+
+    ``corrupt`` takes the arguments of :func:`~rumpl_ros.synth.noise.corrupt_keypoints`
+    less ``cfg`` and returns ``(pixels (B, V, 17, 2), confidence (B, V, 17))``.
+    """
+
+    def corrupt(
+        self,
+        rng: np.random.Generator,
+        pixels_true: np.ndarray,
+        depth: np.ndarray,
+        image_wh: np.ndarray,
+        view_mask: np.ndarray,
+        joints_world: np.ndarray,
+        rig: object,
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class Batch(NamedTuple):
@@ -74,7 +93,8 @@ class SyntheticBatchGenerator:
     Args:
         poses: (N, 17, 3) poses, world metres, z up (COCO-17 order).
         scene_cfg: scene ranges (default :class:`SceneConfig`).
-        noise_cfg: detector error model (default :class:`ErrorModelConfig`).
+        noise_cfg: detector error model: an :class:`ErrorModelConfig` (the hand-made
+            model, default) or a :class:`NoiseModel` (e.g. the MHP error bank).
         min_views: smallest view count drawn when ``sample(num_views=None)``.
         max_views: largest view count drawn when ``sample(num_views=None)``.
         augment: optional ``augment(poses, rng) -> poses`` applied to the drawn
@@ -88,7 +108,7 @@ class SyntheticBatchGenerator:
         self,
         poses: np.ndarray,
         scene_cfg: SceneConfig | None = None,
-        noise_cfg: ErrorModelConfig | None = None,
+        noise_cfg: ErrorModelConfig | NoiseModel | None = None,
         *,
         min_views: int = 1,
         max_views: int = 8,
@@ -153,7 +173,12 @@ class SyntheticBatchGenerator:
         joints = place_person(poses, yaw, offset)
         rig = sample_rig(rng, self.scene_cfg, counts, joints.mean(axis=1))
         px_true, depth = project_batch(rig, joints)
-        pixels, conf = corrupt_keypoints(rng, px_true, depth, rig.image_wh, rig.view_mask, joints, rig, self.noise_cfg)
+        if isinstance(self.noise_cfg, ErrorModelConfig):
+            pixels, conf = corrupt_keypoints(
+                rng, px_true, depth, rig.image_wh, rig.view_mask, joints, rig, self.noise_cfg
+            )
+        else:
+            pixels, conf = self.noise_cfg.corrupt(rng, px_true, depth, rig.image_wh, rig.view_mask, joints, rig)
         return _assemble(joints, rig, pixels, conf)
 
 

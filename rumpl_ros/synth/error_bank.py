@@ -33,6 +33,7 @@ rate; keypoints whose true position is outside the image by more than
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections.abc import Iterable
@@ -52,6 +53,7 @@ __all__ = [
     "BankErrorModel",
     "ErrorBank",
     "bank_statistics",
+    "default_bank_path",
     "fit_error_bank",
     "load_error_bank",
     "save_error_bank",
@@ -68,6 +70,26 @@ _PAIRS = np.asarray(COCO17_LEFT_RIGHT_PAIRS, dtype=np.intp)  # (8, 2)
 _LIMB_PAIRS = tuple(k for k, (a, _b) in enumerate(COCO17_LEFT_RIGHT_PAIRS) if a in (7, 9, 13, 15))
 _BODY = np.arange(5, NUM_JOINTS)
 _BANK_VERSION = 1
+#: The shipped bank, relative to the package's share directory (or the source checkout).
+DEFAULT_BANK_RELATIVE = "resource/error_bank/mhp_bank.npz"
+
+
+def default_bank_path() -> Path:
+    """The shipped bank (``resource/error_bank/mhp_bank.npz``) of the install or the source checkout.
+
+    Raises:
+        FileNotFoundError: no shipped bank found.
+    """
+    from .. import resources
+
+    candidates = []
+    with contextlib.suppress(resources.ResourceNotFoundError):
+        candidates.append(resources.share_directory() / DEFAULT_BANK_RELATIVE)
+    candidates.append(Path(__file__).resolve().parents[2] / DEFAULT_BANK_RELATIVE)
+    for path in dict.fromkeys(candidates):
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f"error bank not found; searched: {', '.join(str(c) for c in candidates)}")
 
 
 class ErrorBank(NamedTuple):
