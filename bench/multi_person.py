@@ -6,15 +6,17 @@ their paths cross; the calibrated detector error model of ``rumpl_ros.synth.nois
 cameras; detections shuffled per view) is generated first, then every frame goes through
 ``LiftingPipeline`` with ``multi_person=True`` and tracking on. Per frame it times:
 
-  * ``association``: ``MultiViewAssociator`` on the cleaned detections;
-  * ``lifting``: the one batched ``Lifter.lift`` call (all people of the frame);
+  * ``association``: undistorting every view's keypoints into rays (``view_rays``, done once per view
+    and shared with the lifter) and ``MultiViewAssociator.associate`` on the cleaned detections;
+  * ``lifting``: the one batched ``Lifter.lift_arrays`` call (all people of the frame);
   * ``tracking``: ``Tracker.update``;
   * ``total``: the whole ``LiftingPipeline.process`` call (cleaning included);
   * baseline ``triangulation``: the robust triangulation (undistort + rays + triangulate) of the same
     associated people, measured in the same run; ratios are against its percentile.
 
 It also scores the run with ``rumpl_ros.evaluation.multi_person``: association F1, id switches,
-AP / PCP / MPJPE of the lifter and of the triangulation of the same associations.
+AP / PCP / MPJPE of the lifter and of the triangulation of the same associations (AP with a person
+that lacks a true joint counted as no hit, ``missing="fail"``; everyone is seen here, so it rarely matters).
 
     python bench/multi_person.py [--frames 200] [--threads 2] [--model resource/models/rumpl_default.ts]
 """
@@ -38,9 +40,9 @@ from rumpl_ros.evaluation.multi_person import (
 )
 from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
 from rumpl_ros.model.features import build_inputs
-from rumpl_ros.model.runtime import Lifter, views_to_arrays
-from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig
-from rumpl_ros.pipeline.multi_association import MultiViewAssociator
+from rumpl_ros.model.runtime import Lifter, PersonViews, views_to_arrays
+from rumpl_ros.pipeline import lifting as lifting_module
+from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig, SetRecord
 from rumpl_ros.pipeline.tracking import TrackerConfig
 from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
 from rumpl_ros.synth.scene import Rig, place_person
@@ -152,28 +154,31 @@ def main() -> int:
     lifter.warmup()
     config = PipelineConfig(multi_person=True, tracking=TrackerConfig())
     cameras = {c.name: c for c in cams}
-    associator = MultiViewAssociator(
-        cameras, min_views=config.min_views, min_keypoints=config.min_keypoints_per_view,
-        min_confidence=config.min_joint_confidence, max_ray_distance_m=config.max_ray_distance_m,
-        track_hint_bonus_m=config.track_hint_bonus_m)
+    pipe = LiftingPipeline(lifter, cameras, config)
+    assert pipe.associator is not None and pipe.tracker is not None
     times: dict[str, list[float]] = {"association": [], "lifting": [], "tracking": [], "total": []}
-    seen: dict[str, list] = {"assocs": [], "persons": []}
+    clock = {"rays": 0.0, "lift": 0.0}
+    seen: dict[str, list] = {"assocs": [], "records": []}
+    rays_fn, associate, lift, update = (lifting_module.view_rays, pipe.associator.associate, lifter.lift_arrays,
+                                        pipe.tracker.update)
 
-    def timed_associate(views):
+    def timed_rays(camera, det):
         t0 = time.perf_counter()
-        out = associator(views)
-        times["association"].append(time.perf_counter() - t0)
+        out = rays_fn(camera, det)
+        clock["rays"] += time.perf_counter() - t0
+        return out
+
+    def timed_associate(views, rays=None):
+        t0 = time.perf_counter()
+        out = associate(views, rays)
+        times["association"].append(clock["rays"] + time.perf_counter() - t0)
         seen["assocs"].append(out)
         return out
 
-    pipe = LiftingPipeline(lifter, cameras, config, associate=timed_associate)
-    lift, update = lifter.lift, pipe.tracker.update
-
-    def timed_lift(persons):
-        seen["persons"][-1] = list(persons)
+    def timed_lift(arrays):
         t0 = time.perf_counter()
-        out = lift(persons)
-        times["lifting"].append(time.perf_counter() - t0)
+        out = lift(arrays)
+        clock["lift"] = time.perf_counter() - t0
         return out
 
     def timed_update(stamp_ns, skeletons):
@@ -182,18 +187,25 @@ def main() -> int:
         times["tracking"].append(time.perf_counter() - t0)
         return out
 
-    lifter.lift = timed_lift
+    lifting_module.view_rays = timed_rays
+    pipe.associator.associate = timed_associate
+    lifter.lift_arrays = timed_lift
     pipe.tracker.update = timed_update
+    pipe.observer = seen["records"].append
     results = []
     for k, (views, _) in enumerate(data):
-        seen["persons"].append([])
+        clock["rays"] = clock["lift"] = 0.0
         t0 = time.perf_counter()
         results.append(pipe.process(int(k * 1e9 / FPS), views))
         times["total"].append(time.perf_counter() - t0)
-        if not seen["persons"][-1]:
-            times["lifting"].append(0.0)  # keep one sample per frame
+        times["lifting"].append(clock["lift"])  # 0 in a frame without people: one sample per frame
+    lifting_module.view_rays = rays_fn
     tri_times = []
-    for persons in seen["persons"]:
+    for rec in seen["records"]:
+        rec: SetRecord
+        persons = [PersonViews([cameras[c] for c in sorted(g)],
+                               np.stack([rec.views[c].pixels[g[c]] for c in sorted(g)]),
+                               np.stack([rec.views[c].confidence[g[c]] for c in sorted(g)])) for g in rec.members]
         t0 = time.perf_counter()
         if persons:
             build_inputs(*views_to_arrays(persons))
@@ -223,7 +235,7 @@ def main() -> int:
     print(f"id switches: {sw.switches} over {sw.matched_person_frames} matched person-frames "
           f"({sw.per_1000:.2f} per 1,000)")
     for name, poses in (("lifter", preds), ("triangulation", tris)):
-        apv = average_precision(poses, scores, gt)
+        apv = average_precision(poses, scores, gt, missing="fail")
         mp = np.concatenate([match_people(p, g).mpjpe_mm for p, g in zip(poses, gt, strict=True)])
         print(f"{name}: " + ", ".join(f"{k.upper()} {v:.1f}" for k, v in apv.items())
               + f", PCP {pcp(poses, gt):.1f}, per-person MPJPE {np.mean(mp):.1f} mm")

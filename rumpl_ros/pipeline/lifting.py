@@ -9,7 +9,8 @@ drivers reject the same bad data with the same diagnostics:
 * detections from a camera with no valid calibration are skipped and counted;
 * persons seen by fewer than ``min_views`` cameras are not lifted;
 * with ``multi_person`` every person is found by cross-view association
-  (``multi_association``), all are lifted in one batched ``Lifter.lift`` call,
+  (``multi_association``), all are lifted in one batched ``Lifter`` call (the
+  keypoints of each view are undistorted once, for both: ``ViewRays``),
   and, with ``tracking``, get stable ``person_id``s (``tracking``), optionally
   smoothed over time (``smoothing``); see ``docs/multi-person.md``;
 * no NaN ever leaves: invalid joints are flagged and left out by the adapters.
@@ -27,11 +28,12 @@ from typing import NamedTuple
 import numpy as np
 
 from rumpl_ros.geometry import Camera
-from rumpl_ros.model.runtime import Lifter, PersonViews
+from rumpl_ros.model.runtime import Lifter, PersonViews, RayArrays
+from rumpl_ros.skeleton import NUM_JOINTS
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 
 from .association import Association, associate_single
-from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator
+from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator, ViewRays, view_rays
 from .problems import count_problem
 from .smoothing import OneEuroConfig, SkeletonSmoother
 from .tracking import Tracker, TrackerConfig
@@ -135,8 +137,10 @@ class LiftingPipeline:
         self.config = config or PipelineConfig()
         self.cameras: dict[str, Camera] = dict(cameras or {})
         cfg = self.config
+        #: The built-in multi-person associator (``None`` with a custom ``associate`` or single-person).
+        self.associator: MultiViewAssociator | None = None
         if associate is None and cfg.multi_person:
-            associate = MultiViewAssociator(
+            associate = self.associator = MultiViewAssociator(
                 self.cameras, min_views=cfg.min_views, min_keypoints=cfg.min_keypoints_per_view,
                 min_confidence=cfg.min_joint_confidence, max_ray_distance_m=cfg.max_ray_distance_m,
                 track_hint_bonus_m=cfg.track_hint_bonus_m,
@@ -178,6 +182,41 @@ class LiftingPipeline:
         conf[drop] = 0.0
         return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
 
+    def _ray_arrays(self, groups: list[dict[str, int]], usable: Mapping[str, Detections2D],
+                    rays: Mapping[str, ViewRays]) -> RayArrays:
+        """The lifter's padded inputs of the associated people from the views' ``ViewRays``.
+
+        The same arrays as ``runtime.views_to_arrays`` (cameras of a person in name order, padded
+        to the most views), without undistorting the keypoints again.
+        """
+        p, v, j = len(groups), max(len(g) for g in groups), NUM_JOINTS
+        centres = np.zeros((p, v, 3))
+        proj = np.zeros((p, v, 3, 4))
+        proj[..., :3, :3] = np.eye(3)
+        focal = np.ones((p, v))
+        conf = np.zeros((p, v, j))
+        norm = np.full((p, v, j, 2), np.nan)
+        dirs = np.zeros((p, v, j, 3))
+        for i, members in enumerate(groups):
+            for k, name in enumerate(sorted(members)):
+                cam, d = self.cameras[name], members[name]
+                centres[i, k] = cam.centre_world
+                proj[i, k] = cam.projection_matrix
+                focal[i, k] = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
+                conf[i, k] = usable[name].confidence[d]
+                norm[i, k] = rays[name].points_norm[d]
+                dirs[i, k] = rays[name].dirs_world[d]
+        mask = np.all(np.isfinite(norm), axis=-1) & np.isfinite(conf) & (conf > 0)
+        return RayArrays(
+            ray_dirs=np.where(mask[..., None], np.nan_to_num(dirs), 0.0),
+            cam_centres=centres,
+            confidence=np.where(mask, np.clip(np.nan_to_num(conf), 0.0, 1.0), 0.0),
+            joint_mask=mask,
+            points_norm=np.where(mask[..., None], norm, np.nan),
+            projections=proj,
+            focal_px=focal,
+        )
+
     def process(self, stamp_ns: int, views: Mapping[str, Detections2D]) -> SkeletonFrame:
         """Lift one synchronised set.
 
@@ -197,9 +236,15 @@ class LiftingPipeline:
                               "camera_info / the calibration file provides one", log)
                 continue
             usable[name] = self.clean(cam, det)
+        rays: dict[str, ViewRays] | None = None
+        if self.associator is not None:  # undistort once, for the association and the lifter
+            rays = {name: view_rays(self.cameras[name], det) for name, det in usable.items()}
+            associations = self.associator.associate(usable, rays)
+        else:
+            associations = self._associate(usable)
         persons: list[PersonViews] = []
         groups: list[dict[str, int]] = []
-        for assoc in self._associate(usable):
+        for assoc in associations:
             members = {c: i for c, i in assoc.members.items() if c in usable}
             if len(members) < self.config.min_views:
                 self.counters["persons_below_min_views"] += 1
@@ -215,7 +260,10 @@ class LiftingPipeline:
         lifted: list[dict[str, int]] = []
         if persons:
             t0 = time.perf_counter()
-            res = self.lifter.lift(persons)
+            if rays is None:
+                res = self.lifter.lift(persons)
+            else:
+                res = self.lifter.lift_arrays(self._ray_arrays(groups, usable, rays))
             self.latency.add(time.perf_counter() - t0)
             for k in range(len(persons)):
                 valid = res.valid[k] & np.all(np.isfinite(res.joints_world_m[k]), axis=-1)

@@ -52,7 +52,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rumpl_ros.geometry import Camera, pixels_to_rays_world
+from rumpl_ros.geometry import Camera, normalized_to_directions_world, pixels_to_normalized
 from rumpl_ros.skeleton import COCO17_FLIP
 from rumpl_ros.types import Detections2D
 
@@ -64,10 +64,12 @@ __all__ = [
     "GhostCheck",
     "MultiViewAssociator",
     "PairCosts",
+    "ViewRays",
     "associate_multi",
     "pair_costs",
     "ray_distances",
     "two_view_implausible",
+    "view_rays",
 ]
 
 #: Default gate on the pair cost (median closest-approach distance of corresponding rays), metres.
@@ -218,6 +220,27 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.where(total > 0, v[rows[:, 0], order[rows[:, 0], idx]], np.nan)
 
 
+class ViewRays(NamedTuple):
+    """The undistorted keypoints of every 2D person of one view and their world rays.
+
+    Computed once per view and set (``view_rays``) and shared by the association and
+    the lifter's inputs (``LiftingPipeline``), so keypoints are undistorted once.
+
+    Attributes:
+        points_norm: (P, 17, 2) undistorted normalised optical coordinates (NaN where missing).
+        dirs_world: (P, 17, 3) unit world ray directions, camera -> point (NaN where missing).
+    """
+
+    points_norm: np.ndarray
+    dirs_world: np.ndarray
+
+
+def view_rays(camera: Camera, det: Detections2D) -> ViewRays:
+    """``ViewRays`` of a view's detections (``geometry.pixels_to_normalized`` + ``normalized_to_directions_world``)."""
+    xy = pixels_to_normalized(camera, det.pixels)
+    return ViewRays(xy, normalized_to_directions_world(camera, xy))
+
+
 class _Rays(NamedTuple):
     """Rays of the N detections of a set (world frame)."""
 
@@ -255,6 +278,7 @@ def pair_costs(
     min_confidence: float = 0.1,
     min_common_joints: int = 3,
     allow_flip: bool = True,
+    rays: Mapping[str, ViewRays] | None = None,
 ) -> PairCosts:
     """Detections and their ray-distance pair costs (step 1 and 2 of the module docstring).
 
@@ -267,6 +291,7 @@ def pair_costs(
         min_confidence: keypoints below this confidence are ignored.
         min_common_joints: joints two detections must share for their cost to be known.
         allow_flip: also match against left/right-mirrored joints, keep the smaller cost.
+        rays: camera name -> the view's ``ViewRays`` when already computed (else computed here).
 
     Returns:
         ``PairCosts`` (N detections, ordered by camera name, then person index).
@@ -283,7 +308,7 @@ def pair_costs(
         if cam is None or det.num_persons == 0:
             continue
         conf = np.where(det.confidence >= min_confidence, det.confidence, 0.0)  # (P, J)
-        _, d = pixels_to_rays_world(cam, det.pixels)  # (P, J, 3)
+        d = (rays[name] if rays is not None and name in rays else view_rays(cam, det)).dirs_world  # (P, J, 3)
         ok = np.all(np.isfinite(d), axis=-1) & (conf > 0)
         keep = np.flatnonzero(ok.sum(axis=1) >= max(min_keypoints, 1))
         if keep.size == 0:
@@ -441,6 +466,7 @@ def associate_multi(
     hint_groups: Mapping[tuple[str, str], Hashable] | None = None,
     ghost_check: GhostCheck | None = GhostCheck(),
     max_ghost_rounds: int = 3,
+    rays: Mapping[str, ViewRays] | None = None,
 ) -> list[Association]:
     """Group the 2D persons of all views into people (the module docstring has the method).
 
@@ -458,6 +484,7 @@ def associate_multi(
             are equal are hinted to be one person. ``None``: no hints.
         ghost_check: reject two-view people whose skeleton is not a person (step 5); ``None``: off.
         max_ghost_rounds: regroupings after rejected two-view people (step 5).
+        rays: camera name -> ``ViewRays`` of the view when already computed.
 
     Returns:
         One ``Association`` per person, most cameras first; ``track_hint`` is the most
@@ -468,7 +495,7 @@ def associate_multi(
     """
     _check(min_views, max_ray_distance_m, track_hint_bonus_m)
     pc = pair_costs(views, cameras, min_keypoints=min_keypoints, min_confidence=min_confidence,
-                    min_common_joints=min_common_joints, allow_flip=allow_flip)
+                    min_common_joints=min_common_joints, allow_flip=allow_flip, rays=rays)
     rank = pc.cost_m
     if hint_groups and track_hint_bonus_m > 0:
         codes: dict[Hashable, int] = {}
@@ -642,11 +669,17 @@ class MultiViewAssociator:
         self._previous = {}
 
     def __call__(self, views: Mapping[str, Detections2D]) -> list[Association]:
+        return self.associate(views)
+
+    def associate(self, views: Mapping[str, Detections2D], rays: Mapping[str, ViewRays] | None = None
+                  ) -> list[Association]:
+        """Group one set's detections (``rays``: their ``ViewRays`` per camera when already computed)."""
         hints: dict[tuple[str, str], Hashable] = {}
         if self.shared_track_ids:
             hints.update({(c, t): ("id", t) for c, det in views.items() for t in det.track_ids if t})
         hints.update(self._previous)
-        out = associate_multi(views, self.cameras, hint_groups=hints, **self.options)  # type: ignore[arg-type]
+        out = associate_multi(views, self.cameras, hint_groups=hints, rays=rays,  # type: ignore[arg-type]
+                              **self.options)
         self._previous = {
             (c, views[c].track_ids[i]): ("group", k)
             for k, a in enumerate(out)

@@ -40,8 +40,8 @@ def test_everyone_is_lifted_in_one_call_and_keeps_an_id(zero_lifter: Lifter, mon
     config = PipelineConfig(multi_person=True, tracking=TrackerConfig(min_hits=2), smoothing=OneEuroConfig())
     pipe = LiftingPipeline(zero_lifter, scene.cameras, config)
     calls = []
-    lift = zero_lifter.lift
-    monkeypatch.setattr(zero_lifter, "lift", lambda persons: calls.append(len(persons)) or lift(persons))
+    lift = zero_lifter.lift_arrays
+    monkeypatch.setattr(zero_lifter, "lift_arrays", lambda arrays: calls.append(len(arrays.ray_dirs)) or lift(arrays))
     frames = [pipe.process(k * 33_333_333, _with_fresh_noise(scene, rng)) for k in range(6)]
     assert calls == [3] * 6
     assert [s.person_id for s in frames[0].skeletons] == [-1, -1, -1]
@@ -78,3 +78,29 @@ def test_observer_sees_each_sets_detections_and_which_people_became_which_skelet
             px = project_points_world(scene.cameras[cam], skeleton.joints_world_m)[0]
             err = np.nanmedian(np.linalg.norm(rec.views[cam].pixels - px[None], axis=-1), axis=-1)
             assert int(np.nanargmin(err)) == i and err[i] < 20.0
+
+
+def test_shared_rays_give_the_lifter_the_arrays_it_would_build_itself(zero_lifter: Lifter) -> None:
+    """The pipeline undistorts each view once; the lifter's inputs equal ``views_to_arrays`` of the same people."""
+    from rumpl_ros.model.runtime import PersonViews, views_to_arrays
+    from rumpl_ros.pipeline.multi_association import view_rays
+
+    scene = _scene(4, 5, np.random.default_rng(24), seen_by={1: [0, 3]})
+    pipe = LiftingPipeline(zero_lifter, scene.cameras, PipelineConfig(multi_person=True))
+    records = []
+    pipe.observer = records.append
+    frame = pipe.process(0, scene.views)
+    (rec,) = records
+    groups = list(rec.members)
+    assert len(groups) == 4 and sorted(len(g) for g in groups)[0] == 2  # padded: 2 to 5 views
+    rays = {c: view_rays(scene.cameras[c], d) for c, d in rec.views.items()}
+    mine = pipe._ray_arrays(groups, rec.views, rays)
+    persons = [PersonViews([scene.cameras[c] for c in sorted(g)],
+                           np.stack([rec.views[c].pixels[g[c]] for c in sorted(g)]),
+                           np.stack([rec.views[c].confidence[g[c]] for c in sorted(g)])) for g in groups]
+    theirs = views_to_arrays(persons)
+    for name in theirs._fields:
+        np.testing.assert_array_equal(getattr(mine, name), getattr(theirs, name), err_msg=name)
+    direct = zero_lifter.lift(persons)
+    for k, skeleton in enumerate(frame.skeletons):
+        np.testing.assert_allclose(skeleton.joints_world_m, direct.joints_world_m[k], atol=1e-9)
