@@ -52,6 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--out", default=DEFAULT_BANK, help=f"bank file (default {DEFAULT_BANK})")
     b.add_argument("--seed", type=int, default=0, help="seed of the bank's subsampling (default 0)")
     b.add_argument("--max-views", type=int, default=20000, help="views kept in the bank at most (default 20000)")
+    b.add_argument("--json", action="store_true", help="also print every statistic of the bank as JSON")
     b.set_defaults(func=run_bank)
     p.set_defaults(func=lambda _args: (p.print_help(), 2)[1])
 
@@ -84,11 +85,57 @@ def run_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _row(name: str, bank: dict, hand: dict, key: str, pct: bool = True) -> str:
+    def fmt(d: dict) -> str:
+        v = d[key]
+        return f"{100 * v:.2f} %" if pct else f"{v:.3f}"
+
+    return f"| {name} | {fmt(bank)} | {fmt(hand)} |"
+
+
+def comparison_table(bank: dict, hand: dict) -> str:
+    """Markdown table: bank statistics next to the hand-made model's on the same views."""
+    lines = [
+        "| statistic (errors: % of person height, vs ground truth) | MHP bank (MediaPipe) "
+        "| hand-made model, same views |",
+        "|---|---|---|",
+        _row("person detected (in-image views)", bank, hand, "detection_rate"),
+        _row("in-image keypoints reported", bank, hand, "reported_rate"),
+        _row("all keypoints: median", bank, hand, "all_median"),
+        _row("all keypoints: p90", bank, hand, "all_p90"),
+        _row("all keypoints: > 10 %", bank, hand, "all_gt10"),
+        _row("body: median", bank, hand, "body_median"),
+        _row("body: p90", bank, hand, "body_p90"),
+        _row("body: p99", bank, hand, "body_p99"),
+        _row("body: > 10 %", bank, hand, "body_gt10"),
+        _row("body occluded: median", bank, hand, "occluded_median"),
+        _row("body visible: median", bank, hand, "visible_median"),
+        _row("views with a limb pair swapped", bank, hand, "limb_swap_view_rate"),
+        _row("views with any pair swapped", bank, hand, "any_swap_view_rate"),
+        _row("Spearman(confidence, error), body", bank, hand, "spearman_conf_error", pct=False),
+    ]
+    for name in ("left_wrist", "left_elbow", "left_hip", "left_knee", "left_ankle", "left_ear", "nose"):
+        b, h = 100 * bank["joint_median"][name], 100 * hand["joint_median"][name]
+        lines.append(f"| median {name} | {b:.2f} % | {h:.2f} % |")
+    q = " / ".join
+    lines.append(
+        "| body confidence q01 q05 q10 q25 q50 q75 q90 q99 | "
+        f"{q(f'{x:.2f}' for x in bank['confidence_quantiles'])} | "
+        f"{q(f'{x:.2f}' for x in hand['confidence_quantiles'])} |"
+    )
+    lines.append(
+        "| body median by azimuth (front, front-left, left, ..., front-right) | "
+        f"{q(f'{100 * x:.2f}' for x in bank['median_by_azimuth_bin'])} | "
+        f"{q(f'{100 * x:.2f}' for x in hand['median_by_azimuth_bin'])} |"
+    )
+    return "\n".join(lines)
+
+
 def run_bank(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from rumpl_ros.mhp.shards import SHARD_GLOB
-    from rumpl_ros.synth.error_bank import fit_error_bank, save_error_bank
+    from rumpl_ros.synth.error_bank import fit_error_bank, handmade_statistics, save_error_bank
 
     paths = sorted(Path(args.shards).glob(SHARD_GLOB))
     if not paths:
@@ -96,6 +143,8 @@ def run_bank(args: argparse.Namespace) -> int:
         return 2
     bank = fit_error_bank(paths, seed=args.seed, max_views=args.max_views)
     out = save_error_bank(bank, args.out)
-    print(json.dumps(bank.stats, indent=1, sort_keys=True))
-    print(f"bank: {out} ({out.stat().st_size / 1e6:.2f} MB, {bank.num_views} views)")
+    if args.json:
+        print(json.dumps(bank.stats, indent=1, sort_keys=True))
+    print(comparison_table(bank.stats, handmade_statistics(paths, seed=args.seed)))
+    print(f"bank: {out} ({out.stat().st_size / 1e6:.2f} MB, {bank.num_views} views from {len(paths)} shards)")
     return 0

@@ -50,11 +50,14 @@ from .scene import Rig, camera_centres
 __all__ = [
     "AZIMUTH_BINS",
     "ELEVATION_EDGE_DEG",
+    "OPENPOSE_BODY_CONF_QUANTILES",
     "BankErrorModel",
+    "BankSamplerConfig",
     "ErrorBank",
     "bank_statistics",
     "default_bank_path",
     "fit_error_bank",
+    "handmade_statistics",
     "load_error_bank",
     "save_error_bank",
     "view_bins",
@@ -173,8 +176,23 @@ def _swap_flags(det: np.ndarray, gt: np.ndarray, h: np.ndarray) -> np.ndarray:
     return (crossed < 0.5 * straight) & apart
 
 
-def _measure(pairs: Any, height_per_chain: float = 1.10) -> dict[str, np.ndarray]:
-    """Per-view quantities of the in-image views of a :class:`~rumpl_ros.mhp.shards.ViewPairs`."""
+class _Views(NamedTuple):
+    """Geometry of the in-image views of some shards (``n`` views)."""
+
+    pairs: Any  # ViewPairs restricted to these views
+    joints: np.ndarray  # (n, 17, 3) ground truth, world metres
+    rig: Rig  # (n, 1) cameras
+    height_px: np.ndarray  # (n,)
+    px: np.ndarray  # (n, 17, 2) true projections
+    depth: np.ndarray  # (n, 17)
+    occluded: np.ndarray  # (n, 17) capsule self-occlusion
+    bins: np.ndarray  # (n,)
+    azimuth: np.ndarray  # (n,) degrees
+    elevation: np.ndarray  # (n,) degrees
+    in_frame: np.ndarray  # (n, 17) true projection inside the image
+
+
+def _views(pairs: Any, height_per_chain: float = 1.10) -> _Views:
     keep = np.flatnonzero(pairs.in_image)
     per_pose = ("joints_world", "phenotype", "trial", "frame")
     sub = pairs._replace(**{k: getattr(pairs, k)[keep] for k in pairs._fields if k not in per_pose})
@@ -184,6 +202,18 @@ def _measure(pairs: Any, height_per_chain: float = 1.10) -> dict[str, np.ndarray
     px, depth = sub.projections()
     occ = self_occlusion(rig, joints, px[:, None], depth[:, None])[:, 0]
     bins, az, el = view_bins(joints, camera_centres(rig)[:, 0])
+    wh = sub.image_wh.astype(np.float64)[:, None, :]
+    in_frame = np.all((px >= -0.5) & (px <= wh - 0.5), axis=-1)
+    return _Views(sub, joints, rig, h, px, depth, occ, bins, az, el, in_frame)
+
+
+def _measure(pairs: Any, height_per_chain: float = 1.10) -> dict[str, np.ndarray]:
+    """Per-view quantities of the in-image views of a :class:`~rumpl_ros.mhp.shards.ViewPairs`."""
+    g = _views(pairs, height_per_chain)
+    sub, h, px, occ, bins, az, el, in_frame = (
+        g.pairs, g.height_px, g.px, g.occluded, g.bins, g.azimuth, g.elevation, g.in_frame
+    )
+    keep = np.arange(len(h))
     det = sub.detections()
     detected = sub.detected & np.all(np.isfinite(det), axis=(1, 2))
     swap = np.zeros((len(keep), len(_PAIRS)), dtype=bool)
@@ -204,6 +234,7 @@ def _measure(pairs: Any, height_per_chain: float = 1.10) -> dict[str, np.ndarray
         "azimuth": az,
         "elevation": el,
         "detected": detected,
+        "in_frame": in_frame,
         "height_px": h,
     }
 
@@ -216,10 +247,28 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
+def _finite(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64).ravel()
+    return x[np.isfinite(x)]
+
+
+def _median(x: np.ndarray) -> float:
+    v = _finite(x)
+    return float(np.median(v)) if v.size else float("nan")
+
+
+def _quantile(x: np.ndarray, q: float) -> float:
+    v = _finite(x)
+    return float(np.quantile(v, q)) if v.size else float("nan")
+
+
 def bank_statistics(m: dict[str, np.ndarray]) -> dict[str, Any]:
     """Summary of measured views (errors as fractions of the person height ``h``).
 
-    Keys: ``views_in_image``, ``detection_rate``, ``all_median`` / ``all_p90`` /
+    Errors are those of keypoints whose true position is inside the image and
+    that the detector reported, in views where it found the person. Keys:
+    ``views_in_image``, ``detection_rate``, ``reported_rate`` (in-image
+    keypoints reported in detected views), ``all_median`` / ``all_p90`` /
     ``all_gt10`` (all 17 keypoints), ``body_*`` (shoulders to ankles), per-joint
     medians and p90 (``joint_median``, ``joint_p90``), ``worst_joints``,
     ``limb_swap_view_rate`` (views with an elbow, wrist, knee or ankle pair
@@ -229,46 +278,48 @@ def bank_statistics(m: dict[str, np.ndarray]) -> dict[str, Any]:
     ``spearman_conf_error`` (body), ``detection_rate_by_azimuth_bin``.
     """
     det = m["detected"]
-    err = m["error"][det]
+    in_frame = m["in_frame"][det]
+    err = np.where(in_frame, m["error"][det], np.nan)
     occ = m["occluded"][det]
-    conf = m["confidence"][det]
+    conf = np.where(np.isfinite(err), m["confidence"][det], np.nan)
     body = err[:, _BODY]
     qs = (0.01, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99)
-    jm = np.median(err, axis=0)
+    jm = np.array([_median(err[:, j]) for j in range(NUM_JOINTS)])
     az_bin = m["bins"] % AZIMUTH_BINS
+    occ_body = occ[:, _BODY]
+    swap = m["swap"][det]
+    fin = np.isfinite(body)
+    ok_b, c_b = fin & np.isfinite(conf[:, _BODY]), conf[:, _BODY]
     stats: dict[str, Any] = {
         "views_in_image": int(det.size),
         "views_detected": int(det.sum()),
         "detection_rate": float(det.mean()) if det.size else float("nan"),
-        "all_median": float(np.median(err)),
-        "all_p90": float(np.quantile(err, 0.9)),
-        "all_gt10": float(np.mean(err > 0.10)),
-        "body_median": float(np.median(body)),
-        "body_p90": float(np.quantile(body, 0.9)),
-        "body_p99": float(np.quantile(body, 0.99)),
-        "body_gt10": float(np.mean(body > 0.10)),
+        "reported_rate": float(np.isfinite(err).sum() / max(in_frame.sum(), 1)),
+        "all_median": _median(err),
+        "all_p90": _quantile(err, 0.9),
+        "all_gt10": float(np.mean(_finite(err) > 0.10)),
+        "body_median": _median(body),
+        "body_p90": _quantile(body, 0.9),
+        "body_p99": _quantile(body, 0.99),
+        "body_gt10": float(np.mean(_finite(body) > 0.10)),
         "joint_median": {n: float(v) for n, v in zip(COCO17_NAMES, jm, strict=True)},
-        "joint_p90": {n: float(v) for n, v in zip(COCO17_NAMES, np.quantile(err, 0.9, axis=0), strict=True)},
-        "worst_joints": [COCO17_NAMES[i] for i in np.argsort(-jm)[:4]],
-        "limb_swap_view_rate": float(np.mean(np.any(m["swap"][det][:, list(_LIMB_PAIRS)], axis=1))),
-        "any_swap_view_rate": float(np.mean(np.any(m["swap"][det], axis=1))),
+        "joint_p90": {n: _quantile(err[:, j], 0.9) for j, n in enumerate(COCO17_NAMES)},
+        "worst_joints": [COCO17_NAMES[i] for i in np.argsort(-np.nan_to_num(jm))[:4]],
+        "limb_swap_view_rate": float(np.mean(np.any(swap[:, list(_LIMB_PAIRS)], axis=1))),
+        "any_swap_view_rate": float(np.mean(np.any(swap, axis=1))),
         "pair_swap_rate": {
-            f"{COCO17_NAMES[a]}/{COCO17_NAMES[b]}": float(np.mean(m["swap"][det][:, k]))
-            for k, (a, b) in enumerate(_PAIRS)
+            f"{COCO17_NAMES[a]}/{COCO17_NAMES[b]}": float(np.mean(swap[:, k])) for k, (a, b) in enumerate(_PAIRS)
         },
-        "occluded_share": float(np.mean(occ[:, _BODY])),
-        "occluded_median": float(np.median(body[occ[:, _BODY]])) if occ[:, _BODY].any() else float("nan"),
-        "visible_median": float(np.median(body[~occ[:, _BODY]])),
-        "median_by_azimuth_bin": [
-            float(np.median(err[az_bin[det] == k][:, _BODY])) if np.any(az_bin[det] == k) else float("nan")
-            for k in range(AZIMUTH_BINS)
-        ],
+        "occluded_share": float(np.mean(occ_body[fin])),
+        "occluded_median": _median(body[occ_body & fin]),
+        "visible_median": _median(body[~occ_body & fin]),
+        "median_by_azimuth_bin": [_median(body[az_bin[det] == k]) for k in range(AZIMUTH_BINS)],
         "detection_rate_by_azimuth_bin": [
             float(det[az_bin == k].mean()) if np.any(az_bin == k) else float("nan") for k in range(AZIMUTH_BINS)
         ],
-        "confidence_quantiles": [float(q) for q in np.quantile(conf[:, _BODY], qs)],
-        "spearman_conf_error": _spearman(conf[:, _BODY].ravel(), body.ravel()),
-        "median_height_px": float(np.median(m["height_px"])),
+        "confidence_quantiles": [_quantile(c_b, q) for q in qs],
+        "spearman_conf_error": _spearman(c_b[ok_b], body[ok_b]),
+        "median_height_px": _median(m["height_px"]),
     }
     return stats
 
@@ -331,6 +382,48 @@ def fit_error_bank(
     )
 
 
+def handmade_statistics(
+    shard_paths: Iterable[str | Path], noise_cfg: Any = None, *, seed: int = 0, height_per_chain: float = 1.10
+) -> dict[str, Any]:
+    """:func:`bank_statistics` of the hand-made error model on the very views and ground truth of some shards.
+
+    The hand-made model (``synth.noise``, default :class:`~rumpl_ros.synth.noise.ErrorModelConfig`)
+    corrupts the exact projections of the shards' ground truth into the shards' cameras,
+    and the result goes through the same measurement as the bank: a like-for-like comparison.
+    """
+    from ..mhp.shards import load_shards
+    from .noise import ErrorModelConfig, corrupt_keypoints
+
+    pairs, _ = load_shards(shard_paths)
+    g = _views(pairs, height_per_chain)
+    cfg = noise_cfg if noise_cfg is not None else ErrorModelConfig()
+    n = len(g.height_px)
+    pix, conf, details = corrupt_keypoints(
+        np.random.default_rng(seed),
+        g.px[:, None],
+        g.depth[:, None],
+        g.rig.image_wh,
+        np.ones((n, 1), dtype=bool),
+        g.joints,
+        g.rig,
+        cfg,
+        return_details=True,
+    )
+    pix, conf, src = pix[:, 0], conf[:, 0], details.source[:, 0]
+    swap = np.stack([src[:, a] == b for a, b in _PAIRS], axis=1)
+    m = {
+        "error": np.linalg.norm(pix - g.px, axis=-1) / g.height_px[:, None],
+        "confidence": conf,
+        "swap": swap,
+        "occluded": details.occluded[:, 0],
+        "bins": g.bins,
+        "detected": np.any(np.isfinite(pix[..., 0]), axis=1),
+        "in_frame": g.in_frame,
+        "height_px": g.height_px,
+    }
+    return bank_statistics(m)
+
+
 def save_error_bank(bank: ErrorBank, path: str | Path) -> Path:
     """Write the bank as a compressed ``.npz`` (statistics and provenance as JSON strings)."""
     path = Path(path)
@@ -367,11 +460,41 @@ class BankSamplerConfig:
         frame_margin: keypoints whose true projection lies outside the image by
             more than this fraction of ``h`` are dropped.
         height_per_chain: body height per bone chain (``person_height_m``).
+        confidence: ``openpose``: the bank's confidences (MediaPipe visibility,
+            mostly near 1) are mapped, by rank with ties broken at random, onto
+            the score distribution of real OpenPose body keypoints on the
+            Pose2Sim demo (``OPENPOSE_BODY_CONF_QUANTILES``), so a lifter trained
+            on the bank sees scores like the detectors it is deployed with; the
+            ordering, hence the error-confidence correlation, is kept.
+            ``detector``: the bank's own values.
     """
 
     remove_bias: bool = True
+    confidence: str = "openpose"
     frame_margin: float = 0.03
     height_per_chain: float = 1.10
+
+    def __post_init__(self) -> None:
+        if self.confidence not in ("openpose", "detector"):
+            raise ValueError(
+                f"BankSamplerConfig.confidence: expected 'openpose' or 'detector', got {self.confidence!r}"
+            )
+
+
+#: Real OpenPose BODY_25B body-keypoint scores on the Pose2Sim demo (docs/synthetic-data.md):
+#: (cumulative probability, score); the ends (0 and 1) are extrapolated.
+OPENPOSE_BODY_CONF_QUANTILES: tuple[tuple[float, float], ...] = (
+    (0.0, 0.05),
+    (0.01, 0.348),
+    (0.05, 0.460),
+    (0.10, 0.536),
+    (0.25, 0.611),
+    (0.50, 0.646),
+    (0.75, 0.671),
+    (0.90, 0.697),
+    (0.99, 0.794),
+    (1.0, 0.90),
+)
 
 
 class BankErrorModel:
@@ -393,6 +516,7 @@ class BankErrorModel:
             residual = residual - b.bias[b.view_bin.astype(np.intp)].astype(np.float32)
         self._residual = residual
         self._confidence = b.confidence.astype(np.float32)
+        self._conf_sorted = np.sort(self._confidence.ravel())
         # Views sorted by bin; bins without views borrow from the same azimuth at the other elevation, else all.
         order = np.argsort(b.view_bin, kind="stable")
         counts = np.bincount(b.view_bin, minlength=NUM_BINS)
@@ -478,6 +602,18 @@ class BankErrorModel:
         with np.errstate(invalid="ignore"):
             inside = (px_src >= -margin) & (px_src <= wh + margin)
         dropped = ~(inside[..., 0] & inside[..., 1]) | ~vmask[..., None] | missed[..., None]
+        if self.cfg.confidence == "openpose":
+            confidence = self._to_openpose(rng, confidence)
         pixels[dropped] = np.nan
         confidence[dropped] = 0.0
         return pixels, confidence
+
+    def _to_openpose(self, rng: np.random.Generator, conf: np.ndarray) -> np.ndarray:
+        """Map bank confidences onto the real OpenPose score distribution by rank (ties at random)."""
+        ref = self._conf_sorted
+        c = conf.astype(np.float32)
+        lo = np.searchsorted(ref, c, side="left")
+        hi = np.searchsorted(ref, c, side="right")
+        p = (lo + rng.random(c.shape) * (hi - lo)) / ref.size
+        qs, scores = zip(*OPENPOSE_BODY_CONF_QUANTILES, strict=True)
+        return np.interp(p, qs, scores)

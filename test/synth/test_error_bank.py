@@ -149,7 +149,7 @@ def _measure_sampler(model: BankErrorModel, seed: int, poses: int = 400, views: 
 
 
 def test_sampler_matches_the_bank(bank) -> None:
-    model = BankErrorModel(bank, BankSamplerConfig(remove_bias=False))
+    model = BankErrorModel(bank, BankSamplerConfig(remove_bias=False, confidence="detector"))
     _, _, px, pixels, conf, err, occ = _measure_sampler(model, seed=1)
     seen = np.any(np.isfinite(pixels[..., 0]), axis=-1)  # views with the person detected
     assert np.mean(seen) == pytest.approx(1 - MISS, abs=0.03)
@@ -170,6 +170,24 @@ def test_sampler_matches_the_bank(bank) -> None:
     assert np.median(conf[reported]) == pytest.approx(np.median(bank.confidence.astype(np.float64)), abs=0.02)
     assert np.all(conf[~seen] == 0)
     assert np.array_equal(reported, np.isfinite(pixels[..., 0]))
+
+
+def test_openpose_confidence_mapping_keeps_the_order(bank) -> None:
+    raw = BankErrorModel(bank, BankSamplerConfig(confidence="detector"))
+    mapped = BankErrorModel(bank, BankSamplerConfig(confidence="openpose"))
+    _, _, _, _, c_raw, _, _ = _measure_sampler(raw, seed=2)
+    _, _, _, _, c_map, _, _ = _measure_sampler(mapped, seed=2)
+    ok = c_raw > 0
+    assert np.array_equal(ok, c_map > 0)
+    # Real OpenPose body scores: median 0.646, q10 0.536, q90 0.697 (docs/synthetic-data.md).
+    assert np.median(c_map[ok]) == pytest.approx(0.646, abs=0.01)
+    assert np.quantile(c_map[ok], 0.1) == pytest.approx(0.536, abs=0.015)
+    assert np.quantile(c_map[ok], 0.9) == pytest.approx(0.697, abs=0.015)
+    # Monotone: a higher raw confidence never maps lower (beyond tie-breaking within equal raw values).
+    order = np.argsort(c_raw[ok], kind="stable")
+    steps = np.diff(c_map[ok][order])
+    raw_steps = np.diff(c_raw[ok][order])
+    assert np.all(steps[raw_steps > 1e-3] >= -1e-9)
 
 
 def test_sampler_is_seeded(bank) -> None:
