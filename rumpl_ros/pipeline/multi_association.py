@@ -213,11 +213,11 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """
     v = np.where(weights > 0, values, np.inf)
     order = np.argsort(v, axis=-1)
-    rows = np.arange(v.shape[0])[:, None]
-    cum = np.cumsum(weights[rows, order], axis=-1)
+    cum = np.cumsum(np.take_along_axis(weights, order, -1), axis=-1)
     total = cum[:, -1]
     idx = np.minimum((cum < 0.5 * total[:, None]).sum(axis=-1), v.shape[1] - 1)
-    return np.where(total > 0, v[rows[:, 0], order[rows[:, 0], idx]], np.nan)
+    picked = np.take_along_axis(order, idx[:, None], -1)
+    return np.where(total > 0, np.take_along_axis(v, picked, -1)[:, 0], np.nan)
 
 
 class ViewRays(NamedTuple):
@@ -407,9 +407,11 @@ def _pair_list_costs(
             also matched mirrored and the smaller cost kept.
         with_variant: also return (M,) bool, True where the mirrored match gave the cost.
 
-    The ray-ray distance of ``ray_distances`` in dot products only
-    (``|w + s d_a - t d_b|^2 = |w|^2 + s^2 + t^2 + 2 s p - 2 t q - 2 s t c``), all pairs,
-    joints and both mirror variants at once.
+    The ray-ray distance of ``ray_distances`` in dot products only, all pairs, joints and both
+    mirror variants at once: ``|w + s d_a - t d_b|^2 = |w|^2 + s^2 + t^2 + 2 s p - 2 t q - 2 s t c``,
+    which at the lines' closest points (``s = t c - p``, ``t = q + s c``) is ``|w|^2 + s p - t q``,
+    and on the boundaries ``s = 0, t = max(q, 0)`` / ``t = 0, s = max(-p, 0)`` is
+    ``|w|^2 - max(q, 0)^2`` / ``|w|^2 - max(-p, 0)^2``.
     """
     j = dirs.shape[1]
     ka, kb = cam_of[ia], cam_of[ib]
@@ -430,10 +432,8 @@ def _pair_list_costs(
     safe = np.where(parallel, 1.0, denom)
     s = np.where(parallel, 0.0, (c * q - p) / safe)
     t = np.where(parallel, q, (q - c * p) / safe)
-    inside = ww + s * s + t * t + 2 * s * p - 2 * t * q - 2 * s * t * c
-    te = np.maximum(q, 0.0)
-    se = np.maximum(-p, 0.0)
-    edge = np.minimum(ww + te * te - 2 * te * q, ww + se * se + 2 * se * p)
+    inside = ww + s * p - t * q
+    edge = ww - np.maximum(np.square(np.maximum(q, 0.0)), np.square(np.maximum(-p, 0.0)))
     dist = np.sqrt(np.maximum(np.where((s >= 0) & (t >= 0), inside, edge), 0.0))
     med = _weighted_median(dist.reshape(-1, j), w.reshape(-1, j)).reshape(len(variants), -1)
     med = np.where((w > 0).sum(axis=-1) >= max(min_common, 1), med, np.nan)
