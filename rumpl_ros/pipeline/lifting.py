@@ -197,15 +197,19 @@ class LiftingPipeline:
         conf = np.zeros((p, v, j))
         norm = np.full((p, v, j, 2), np.nan)
         dirs = np.zeros((p, v, j, 3))
+        slots: dict[str, list[tuple[int, int, int]]] = {}  # camera -> (person, view slot, detection)
         for i, members in enumerate(groups):
             for k, name in enumerate(sorted(members)):
-                cam, d = self.cameras[name], members[name]
-                centres[i, k] = cam.centre_world
-                proj[i, k] = cam.projection_matrix
-                focal[i, k] = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
-                conf[i, k] = usable[name].confidence[d]
-                norm[i, k] = rays[name].points_norm[d]
-                dirs[i, k] = rays[name].dirs_world[d]
+                slots.setdefault(name, []).append((i, k, members[name]))
+        for name, rows in slots.items():  # one gather per camera
+            cam = self.cameras[name]
+            ii, kk, dd = np.array(rows).T
+            centres[ii, kk] = cam.centre_world
+            proj[ii, kk] = cam.projection_matrix
+            focal[ii, kk] = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
+            conf[ii, kk] = usable[name].confidence[dd]
+            norm[ii, kk] = rays[name].points_norm[dd]
+            dirs[ii, kk] = rays[name].dirs_world[dd]
         mask = np.all(np.isfinite(norm), axis=-1) & np.isfinite(conf) & (conf > 0)
         return RayArrays(
             ray_dirs=np.where(mask[..., None], np.nan_to_num(dirs), 0.0),
