@@ -565,12 +565,10 @@ def _cluster(names: tuple[str, ...], gate_cost: np.ndarray, rank_cost: np.ndarra
     total = np.where(known, rank_cost, 0.0)
     count = known.astype(np.int64)
     pair_bad = known & (gate_cost > gate_m)
-    bad = pair_bad.copy()
-    conflict = (cam_of[:, None] == cam_of[None, :]) & ~np.eye(n, dtype=bool)
-    blocked = bad | conflict | ~known
-    link = np.where(blocked, np.inf, total / np.maximum(count, 1))
+    # veto[a, b]: clusters a and b may not merge (a pair over the gate, a shared camera, or b merged away)
+    veto = pair_bad | ((cam_of[:, None] == cam_of[None, :]) & ~np.eye(n, dtype=bool))
+    link = np.where(veto | ~known, np.inf, total / np.maximum(count, 1))
     label = np.arange(n)
-    alive = np.ones(n, dtype=bool)
     while True:
         flat = int(np.argmin(link))
         i, j = divmod(flat, n)
@@ -579,15 +577,13 @@ def _cluster(names: tuple[str, ...], gate_cost: np.ndarray, rank_cost: np.ndarra
         i, j = min(i, j), max(i, j)
         total[i] += total[j]
         count[i] += count[j]
-        bad[i] |= bad[j]
-        conflict[i] |= conflict[j]
-        alive[j] = False
-        row = np.where(bad[i] | conflict[i] | (count[i] == 0) | ~alive, np.inf, total[i] / np.maximum(count[i], 1))
+        veto[i] |= veto[j]
+        veto[:, j] = True
+        row = np.where(veto[i] | (count[i] == 0), np.inf, total[i] / np.maximum(count[i], 1))
+        row[i] = np.inf
         link[i], link[:, i] = row, row
         link[j], link[:, j] = np.inf, np.inf
-        link[i, i] = np.inf
-        for arr in (total, count, bad, conflict):
-            arr[:, i] = arr[i]
+        total[:, i], count[:, i], veto[:, i] = total[i], count[i], veto[i]
         label[label == j] = i
     label = _refine(label, cam_of, known, pair_bad, np.where(known, rank_cost - gate_m, 0.0))
     return [np.flatnonzero(label == c).tolist() for c in np.unique(label)]
