@@ -79,7 +79,9 @@ def run_generate(args: argparse.Namespace) -> int:
         print(
             f"rendered {int(totals['views'])} views in {totals['seconds']:.0f} s ({rate:.1f} views/s, "
             f"{args.workers} worker(s)); person in image {int(totals['in_image'])}, detected "
-            f"{int(totals['detected'])} ({totals['detected'] / max(totals['in_image'], 1):.1%})"
+            f"{int(totals['detected'])} ({totals['detected'] / max(totals['in_image'], 1):.1%}); per view "
+            f"{1000 * totals['render_s'] / totals['views']:.0f} ms render, "
+            f"{1000 * totals['detect_s'] / max(totals['in_image'], 1):.0f} ms MediaPipe"
         )
     print(f"shards in {args.out}")
     return 0

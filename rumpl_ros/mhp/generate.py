@@ -36,6 +36,11 @@ __all__ = ["GeneratorConfig", "ShardWorker", "generate", "pending_shards"]
 
 log = logging.getLogger("rumpl.mhp")
 
+#: Sign of the image-space area of anny's front faces (its winding is consistent; the camera's v axis points
+#: down): back faces are culled, which halves the rasteriser's work without changing the image
+#: (test/mhp/test_detect.py checks it).
+BODY_FRONT_FACE_SIGN = -1
+
 #: Body-part bones of each COCO-17 joint: a pixel showing one of them does not occlude the joint.
 _OWN_BONES: tuple[tuple[str, ...], ...] = (
     *(("Head", "Neck1", "Neck"),) * 5,
@@ -257,7 +262,7 @@ class ShardWorker:
         kc[0, 2] -= origin[0] * scale
         kc[1, 2] -= origin[1] * scale
         cpx, cdepth = raster.project_vertices(vc, kc)
-        frags = raster.rasterize(cpx, cdepth, self.body.faces, size, size)
+        frags = raster.rasterize(cpx, cdepth, self.body.faces, size, size, cull=BODY_FRONT_FACE_SIGN)
         app = appearance.sample_appearance(rng)
         bg = appearance.background(app, rng, size, size)
         albedo = appearance.vertex_albedo(app, self.body.dominant_bone, self.body.bone_labels)

@@ -63,15 +63,20 @@ def project_vertices(vertices_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarra
     return px, z
 
 
-def rasterize(pixels: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: int, height: int) -> Fragments:
+def rasterize(
+    pixels: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: int, height: int, cull: int = 0
+) -> Fragments:
     """Z-buffer rasterisation of a triangle mesh.
 
     Args:
         pixels: (N, 2) projected vertices, pixels (NaN: vertex unusable; its triangles are skipped).
         depth: (N,) vertex depths, metres.
-        faces: (F, 3) vertex indices of the triangles (any winding: no back-face culling).
+        faces: (F, 3) vertex indices of the triangles.
         width: image width, pixels.
         height: image height, pixels.
+        cull: back-face culling for a closed mesh with consistent winding: keep only
+            triangles whose signed image area ``(b - a) x (c - a)`` (v down) has
+            this sign (+1 or -1); 0 keeps every triangle.
 
     Returns:
         The visible fragment of every pixel.
@@ -80,30 +85,34 @@ def rasterize(pixels: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: i
     zbuf = np.full(h * w, np.inf, dtype=np.float32)
     fbuf = np.full(h * w, -1, dtype=np.int32)
     bbuf = np.zeros((h * w, 3), dtype=np.float32)
-    tri = np.asarray(pixels, dtype=np.float64)[faces]  # (F, 3, 2)
-    tz = np.asarray(depth, dtype=np.float64)[faces]  # (F, 3)
-    ok = np.all(np.isfinite(tri), axis=(1, 2)) & np.all(tz > _NEAR_M, axis=1)
-    lo = np.ceil(np.min(tri, axis=1) - 1e-9)
-    hi = np.floor(np.max(tri, axis=1) + 1e-9)
+    # Per-corner arrays (reductions over a length-3 axis are slow in numpy: pairwise ops instead).
+    pv = np.asarray(pixels, dtype=np.float64)
+    zv = np.asarray(depth, dtype=np.float64)
+    ia, ib, ic = faces[:, 0], faces[:, 1], faces[:, 2]
+    a, pb, pc = pv[ia], pv[ib], pv[ic]
+    e1 = pb - a
+    e2 = pc - a
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
     with np.errstate(invalid="ignore"):
-        ok &= (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] <= w - 1) & (lo[:, 1] <= h - 1) & np.all(hi >= lo, axis=1)
+        ok = (zv[ia] > _NEAR_M) & (zv[ib] > _NEAR_M) & (zv[ic] > _NEAR_M) & (np.abs(det) > 1e-12)
+        if cull:
+            ok &= det * cull > 0
+        lo = np.ceil(np.minimum(np.minimum(a, pb), pc) - 1e-9)
+        hi = np.floor(np.maximum(np.maximum(a, pb), pc) + 1e-9)
+        ok &= (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] <= w - 1) & (lo[:, 1] <= h - 1)
+        ok &= (hi[:, 0] >= lo[:, 0]) & (hi[:, 1] >= lo[:, 1])  # also False for NaN corners
     idx = np.flatnonzero(ok)
     if idx.size == 0:
         return Fragments(zbuf.reshape(h, w), fbuf.reshape(h, w), bbuf.reshape(h, w, 3))
     lo = np.clip(lo[idx], 0, [w - 1, h - 1]).astype(np.int64)
     hi = np.clip(hi[idx], 0, [w - 1, h - 1]).astype(np.int64)
-    tri, tz = tri[idx], tz[idx]
-    # Edge-function setup: barycentrics b1, b2 of p = a + b1 (b - a) + b2 (c - a).
-    a = tri[:, 0]
-    e1 = tri[:, 1] - a
-    e2 = tri[:, 2] - a
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    nondegenerate = np.abs(det) > 1e-12
-    size = np.max(hi - lo + 1, axis=1)
+    a, e1, e2, det = a[idx], e1[idx], e2[idx], det[idx]
+    tz = np.stack([zv[ia[idx]], zv[ib[idx]], zv[ic[idx]]], axis=1)
+    size = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1]) + 1
     bucket = np.ceil(np.log2(np.maximum(size, 1))).astype(np.int64)
     pix_all, z_all, f_all, b_all = [], [], [], []
     for k in np.unique(bucket):
-        sel = np.flatnonzero((bucket == k) & nondegenerate)
+        sel = np.flatnonzero(bucket == k)
         if sel.size == 0:
             continue
         s = 1 << int(k)
@@ -121,22 +130,20 @@ def rasterize(pixels: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: i
         rows, cols = np.nonzero(inside)
         if rows.size == 0:
             continue
-        zz = tz[sel]
-        bb = np.stack([b0[rows, cols], b1[rows, cols], b2[rows, cols]], axis=-1)
+        zz = tz[sel[rows]]
+        c0, c1, c2 = b0[rows, cols], b1[rows, cols], b2[rows, cols]
+        bb = np.stack([c0, c1, c2], axis=-1)
         pix_all.append(py[rows, cols] * w + px[rows, cols])
-        z_all.append(np.einsum("nk,nk->n", bb, zz[rows]))
+        z_all.append(c0 * zz[:, 0] + c1 * zz[:, 1] + c2 * zz[:, 2])
         f_all.append(idx[sel[rows]])
         b_all.append(bb)
     if not pix_all:
         return Fragments(zbuf.reshape(h, w), fbuf.reshape(h, w), bbuf.reshape(h, w, 3))
     pix = np.concatenate(pix_all)
-    z = np.concatenate(z_all)
-    order = np.lexsort((z, pix))  # by pixel, nearest first
-    pix_sorted = pix[order]
-    first = np.flatnonzero(np.r_[True, pix_sorted[1:] != pix_sorted[:-1]])
-    win = order[first]
+    z = np.concatenate(z_all).astype(np.float32)
+    np.minimum.at(zbuf, pix, z)  # nearest depth per pixel
+    win = np.flatnonzero(z == zbuf[pix])  # the fragments at that depth (exact ties: any one of them)
     target = pix[win]
-    zbuf[target] = z[win]
     fbuf[target] = np.concatenate(f_all)[win]
     bbuf[target] = np.concatenate(b_all)[win]
     return Fragments(zbuf.reshape(h, w), fbuf.reshape(h, w), bbuf.reshape(h, w, 3))
@@ -147,9 +154,10 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     tri = v[faces]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
+    n = len(v)
+    vn = np.stack(
+        [sum(np.bincount(faces[:, k], weights=fn[:, d], minlength=n) for k in range(3)) for d in range(3)], axis=-1
+    )
     return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
 
 

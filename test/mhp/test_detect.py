@@ -43,3 +43,21 @@ def test_rendered_body_is_detected(body, detector, motion_frames: np.ndarray) ->
     err = np.linalg.norm(det.pixels - truth, axis=1) / h
     assert np.median(err) < 0.04
     assert np.all(det.confidence[5:] >= 0) and np.median(det.confidence) > 0.5
+
+
+def test_back_face_culling_keeps_the_image(body, motion_frames: np.ndarray) -> None:
+    from rumpl_ros.mhp.generate import BODY_FRONT_FACE_SIGN
+
+    posed = body.pose(np.full(6, 0.5), motion_frames[3:6])
+    for verts in posed.vertices_m:
+        for azimuth in (0.0, 2.0, 4.0):
+            c = verts.mean(axis=0)
+            eye = c + np.array([3.0 * np.cos(azimuth), 3.0 * np.sin(azimuth), 0.6])
+            R = look_at_rotation(eye, c)
+            K = np.array([[300.0, 0, 128], [0, 300.0, 128], [0, 0, 1]])
+            px, depth = raster.project_vertices(verts @ R.T - R @ eye, K)
+            full = raster.rasterize(px, depth, body.faces, 256, 256)
+            culled = raster.rasterize(px, depth, body.faces, 256, 256, cull=BODY_FRONT_FACE_SIGN)
+            assert np.mean(full.mask != culled.mask) < 1e-3  # silhouette edges only
+            both = full.mask & culled.mask
+            assert np.mean(np.abs(full.depth[both] - culled.depth[both]) > 1e-3) < 2e-3

@@ -16,6 +16,10 @@ def test_rasteriser_depth_order() -> None:
     K = np.array([[20.0, 0, 32], [0, 20.0, 32], [0, 0, 1]])
     px, z = raster.project_vertices(verts, K)
     frags = raster.rasterize(px, z, faces, 64, 64)
+    # Culling keeps one winding: the two windings together cover everything the unculled pass does.
+    front = raster.rasterize(px, z, faces, 64, 64, cull=-1).mask
+    back = raster.rasterize(px, z, faces, 64, 64, cull=1).mask
+    assert np.array_equal(front | back, frags.mask)
     assert frags.depth[32, 32] == np.float32(2.0)  # overlap: nearer square
     assert frags.depth[40, 40] == np.float32(2.0)
     assert np.isclose(frags.depth[45, 48], 4.0)  # only the far square
