@@ -366,7 +366,7 @@ def match_multi_person(
     return out
 
 
-def _multi_method(rows: Sequence[MultiPersonFrame], poses: str, ids: str) -> dict[str, Any]:
+def _multi_method(rows: Sequence[MultiPersonFrame], poses: str, ids: str, other: str) -> dict[str, Any]:
     from .multi_person import average_precision, id_switches, match_people, pcp
 
     preds = [getattr(r, poses) for r in rows]
@@ -374,6 +374,14 @@ def _multi_method(rows: Sequence[MultiPersonFrame], poses: str, ids: str) -> dic
     per_person = [match_people(p, g) for p, g in zip(preds, truth, strict=True)]
     mpjpe = np.concatenate([m.mpjpe_mm for m in per_person]) if per_person else np.zeros(0)
     matched = int(mpjpe.size)
+    # the same matched people on the joints both methods return (lifted and triangulated rows are aligned)
+    common_err: list[np.ndarray] = []
+    for r, p, g, m in zip(rows, preds, truth, per_person, strict=True):
+        q = getattr(r, other)[m.pred_index]
+        both = np.all(np.isfinite(q), axis=-1)
+        common_err.append(np.linalg.norm(np.where(both[..., None], p[m.pred_index], np.nan) - g[m.gt_index], axis=-1))
+    errs = np.concatenate([e.reshape(-1) for e in common_err]) if common_err else np.zeros(0)
+    errs = errs[np.isfinite(errs)]
     # joints of the matched people: how many true joints the method returned
     have = want = 0
     for p, g, m in zip(preds, truth, per_person, strict=True):
@@ -384,6 +392,7 @@ def _multi_method(rows: Sequence[MultiPersonFrame], poses: str, ids: str) -> dic
     people = sum(g.shape[0] for g in truth)
     out: dict[str, Any] = {
         "per_person_mpjpe_mm": float(np.mean(mpjpe)) if matched else float("nan"),
+        "mpjpe_common_mm": 1000.0 * float(np.mean(errs)) if errs.size else float("nan"),
         "matched_people": matched,
         "recall": 100.0 * matched / people if people else float("nan"),
         "joint_coverage": 100.0 * have / want if want else float("nan"),
@@ -402,10 +411,12 @@ def score_multi_person(rows: Sequence[MultiPersonFrame]) -> dict[str, Any]:
 
     ``{"frames", "people", "association": {precision, recall, f1 (0-1), true_positive, predicted,
     ground_truth}, "lifter": {...}, "triangulation": {...}}``; per method: ``per_person_mpjpe_mm``
-    (matched people, joints both have), ``matched_people``, ``recall`` (% of true people matched),
-    ``joint_coverage`` (% of the matched people's true joints returned), ``pcp``, ``ap25`` ... ``ap150``
-    (%), ``id_switches``, ``id_switches_per_1000`` (per tracked, matched person-frame),
-    ``tracked_person_frames``.
+    (matched people, the joints it and the truth have), ``mpjpe_common_mm`` (its matched people, on the
+    joints both methods return: the like-for-like comparison), ``matched_people``, ``recall`` (% of true
+    people matched), ``joint_coverage`` (% of the matched people's true joints returned), ``pcp``,
+    ``ap25`` ... ``ap150`` (%; a person lacking a true joint is no hit) and ``ap25_returned`` ... (on the
+    joints it returns),
+    ``id_switches``, ``id_switches_per_1000`` (per tracked, matched person-frame), ``tracked_person_frames``.
     """
     from .multi_person import AssociationCounts, association_counts
 
@@ -419,8 +430,8 @@ def score_multi_person(rows: Sequence[MultiPersonFrame]) -> dict[str, Any]:
         "association": {"precision": counts.precision, "recall": counts.recall, "f1": counts.f1,
                         "true_positive": counts.true_positive, "predicted": counts.predicted,
                         "ground_truth": counts.ground_truth},
-        "lifter": _multi_method(rows, "lifted", "track_ids"),
-        "triangulation": _multi_method(rows, "triangulated", "triangulated_track_ids"),
+        "lifter": _multi_method(rows, "lifted", "track_ids", "triangulated"),
+        "triangulation": _multi_method(rows, "triangulated", "triangulated_track_ids", "lifted"),
     }
 
 
@@ -433,6 +444,7 @@ def format_multi_report(scores: Mapping[str, Any]) -> str:
              f"{scores['people']} person-frames", "",
              "| metric | lifter | triangulation |", "| --- | --- | --- |"]
     for key, label, digits in (("per_person_mpjpe_mm", "per-person MPJPE mm (matched)", 1),
+                               ("mpjpe_common_mm", "MPJPE mm, matched people, joints both return", 1),
                                ("recall", "people matched %", 1), ("joint_coverage", "joint coverage %", 1),
                                ("pcp", "PCP %", 1), ("ap25", "AP@25 %", 1), ("ap50", "AP@50 %", 1),
                                ("ap100", "AP@100 %", 1), ("ap150", "AP@150 %", 1),

@@ -49,6 +49,7 @@ def test_crowd_bag_meets_the_issue_targets(crowd_eval: tuple[dict, Path]) -> Non
     # the lifter's advantage is the joints triangulation cannot return: on returned joints they are close
     assert lifter["joint_coverage"] > tri["joint_coverage"]
     assert abs(lifter["ap100_returned"] - tri["ap100_returned"]) < 5.0
+    assert abs(lifter["mpjpe_common_mm"] - tri["mpjpe_common_mm"]) < 5.0  # like for like: the same joints
     assert lifter["per_person_mpjpe_mm"] < 60 and lifter["pcp"] > 90
 
 
