@@ -18,7 +18,7 @@ It also scores the run with ``rumpl_ros.evaluation.multi_person``: association F
 AP / PCP / MPJPE of the lifter and of the triangulation of the same associations (AP with a person
 that lacks a true joint counted as no hit, ``missing="fail"``; everyone is seen here, so it rarely matters).
 
-    python bench/multi_person.py [--frames 200] [--threads 2] [--model resource/models/rumpl_default.ts]
+    python bench/multi_person.py [--frames 200] [--threads 2] [--clock wall|cpu] [--model FILE.ts]
 """
 
 from __future__ import annotations
@@ -143,7 +143,12 @@ def main() -> int:
     ap.add_argument("--warmup", type=int, default=10, help="leading frames left out of the timings")
     ap.add_argument("--model", default=None, help="TorchScript model (default: the shipped one)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall: elapsed time (the latency, if the machine is otherwise idle); cpu: this process's "
+                         "CPU time (all its threads), steadier on a machine other jobs load; with --threads 1 "
+                         "an estimate of the latency on an idle core")
     args = ap.parse_args()
+    now = time.perf_counter if args.clock == "wall" else time.process_time
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     cams = _cameras(args.cameras, rng)
@@ -163,28 +168,28 @@ def main() -> int:
                                         pipe.tracker.update)
 
     def timed_rays(camera, det):
-        t0 = time.perf_counter()
+        t0 = now()
         out = rays_fn(camera, det)
-        clock["rays"] += time.perf_counter() - t0
+        clock["rays"] += now() - t0
         return out
 
     def timed_associate(views, rays=None):
-        t0 = time.perf_counter()
+        t0 = now()
         out = associate(views, rays)
-        times["association"].append(clock["rays"] + time.perf_counter() - t0)
+        times["association"].append(clock["rays"] + now() - t0)
         seen["assocs"].append(out)
         return out
 
     def timed_lift(arrays):
-        t0 = time.perf_counter()
+        t0 = now()
         out = lift(arrays)
-        clock["lift"] = time.perf_counter() - t0
+        clock["lift"] = now() - t0
         return out
 
     def timed_update(stamp_ns, skeletons):
-        t0 = time.perf_counter()
+        t0 = now()
         out = update(stamp_ns, skeletons)
-        times["tracking"].append(time.perf_counter() - t0)
+        times["tracking"].append(now() - t0)
         return out
 
     lifting_module.view_rays = timed_rays
@@ -195,9 +200,9 @@ def main() -> int:
     results = []
     for k, (views, _) in enumerate(data):
         clock["rays"] = clock["lift"] = 0.0
-        t0 = time.perf_counter()
+        t0 = now()
         results.append(pipe.process(int(k * 1e9 / FPS), views))
-        times["total"].append(time.perf_counter() - t0)
+        times["total"].append(now() - t0)
         times["lifting"].append(clock["lift"])  # 0 in a frame without people: one sample per frame
     lifting_module.view_rays = rays_fn
     tri_times = []
@@ -206,15 +211,15 @@ def main() -> int:
         persons = [PersonViews([cameras[c] for c in sorted(g)],
                                np.stack([rec.views[c].pixels[g[c]] for c in sorted(g)]),
                                np.stack([rec.views[c].confidence[g[c]] for c in sorted(g)])) for g in rec.members]
-        t0 = time.perf_counter()
+        t0 = now()
         if persons:
             build_inputs(*views_to_arrays(persons))
-        tri_times.append(time.perf_counter() - t0)
+        tri_times.append(now() - t0)
 
     w = args.warmup
     base50, base99 = _pct(tri_times[w:])
     print(f"{args.people} people x {args.cameras} cameras, {args.frames} frames ({w} warm-up frames not timed), "
-          f"torch threads={args.threads}")
+          f"torch threads={args.threads}, {args.clock} clock")
     print("| stage | p50 ms | p99 ms | p50 / triangulation | p99 / triangulation |\n|---|---|---|---|---|")
     print(f"| triangulation (baseline) | {base50:.2f} | {base99:.2f} | 1.00x | 1.00x |")
     for name, t in times.items():
