@@ -7,6 +7,8 @@ undistorted points on the optical z = 1 plane.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -14,10 +16,12 @@ from .camera import Camera
 
 __all__ = [
     "UNDISTORT_TOL_PX",
+    "CameraBatch",
     "distort_normalized",
     "normalized_to_directions_world",
     "normalized_to_pixels",
     "pixels_to_normalized",
+    "pixels_to_normalized_many",
     "pixels_to_rays_world",
     "points_world_to_camera",
     "project_points_world",
@@ -180,6 +184,108 @@ def pixels_to_normalized(camera: Camera, pixels: np.ndarray) -> np.ndarray:
             und = np.asarray(und, dtype=np.float64).reshape(-1, 2)
             out[ok] = _refine_undistorted(camera, und, target)
     return out.reshape(*lead, 2)
+
+
+class CameraBatch:
+    """Stacked per-camera constants of C cameras for ``pixels_to_normalized_many`` (built once, reused).
+
+    Attributes:
+        cameras: the C cameras.
+        intrinsics: (C, 5, 1) ``fx, fy, cx, cy, skew`` in pixels.
+        distorted: indices of the cameras that need OpenCV (non-zero distortion or ``equidistant``).
+        polynomial: indices of the distorted plumb_bob / rational_polynomial cameras.
+        coefficients: (len(polynomial), 8, 1) their ``k1 k2 p1 p2 k3 k4 k5 k6`` (plumb_bob zero-padded).
+        tolerance: (len(polynomial), 1) re-distortion tolerance, normalised units (``UNDISTORT_TOL_PX / f``).
+    """
+
+    def __init__(self, cameras: Sequence[Camera]) -> None:
+        self.cameras = tuple(cameras)
+        K = np.array([cam.K for cam in self.cameras]).reshape(-1, 3, 3)
+        self.intrinsics = np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], axis=1)[..., None]
+        self.distorted = tuple(
+            i for i, cam in enumerate(self.cameras) if cam.distortion_model == "equidistant" or np.any(cam.D)
+        )
+        self.polynomial = tuple(i for i in self.distorted if self.cameras[i].distortion_model != "equidistant")
+        coeffs = np.zeros((len(self.polynomial), 8))
+        for row, i in enumerate(self.polynomial):
+            coeffs[row, : self.cameras[i].D.size] = self.cameras[i].D
+        self.coefficients = coeffs[..., None]
+        self.tolerance = np.array(
+            [UNDISTORT_TOL_PX / float(max(self.cameras[i].K[0, 0], self.cameras[i].K[1, 1])) for i in self.polynomial]
+        ).reshape(-1, 1)
+        self._poly_index = np.array(self.polynomial, dtype=np.intp)
+        self._intrinsics = tuple(self.intrinsics[:, k] for k in range(5))  # each (C, 1)
+        self._coefficients = tuple(self.coefficients[:, k] for k in range(8))  # each (len(polynomial), 1)
+
+
+def _distort_polynomial(xy: np.ndarray, coefficients: Sequence[np.ndarray]) -> np.ndarray:
+    """``distort_normalized`` for plumb_bob / rational_polynomial, per-camera coefficients.
+
+    ``xy`` (C, M, 2) undistorted normalised points; ``coefficients``: the 8 OpenCV
+    ``k1 k2 p1 p2 k3 k4 k5 k6``, each (C, 1) (plumb_bob padded with zeros: the radial
+    term is divided by exactly 1).
+    """
+    x, y = xy[..., 0], xy[..., 1]
+    k1, k2, p1, p2, k3, k4, k5, k6 = coefficients
+    r2 = x * x + y * y
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([xd, yd], axis=-1)
+
+
+def _opencv_undistort(camera: Camera, target: np.ndarray) -> np.ndarray:
+    """OpenCV's iterative undistortion of (M, 2) distorted normalised points (identity K; no check)."""
+    src = np.ascontiguousarray(target.reshape(-1, 1, 2))
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+    if camera.distortion_model == "equidistant":
+        und = cv2.fisheye.undistortPoints(src, _EYE3, camera.D, criteria=criteria)
+    else:
+        und = _undistort_iter(src, _EYE3, camera.D, criteria)
+    return np.asarray(und, dtype=np.float64).reshape(-1, 2)
+
+
+def pixels_to_normalized_many(cameras: Sequence[Camera] | CameraBatch, pixels: np.ndarray) -> np.ndarray:
+    """``pixels_to_normalized`` for C cameras at once: (C, ..., 2) raw pixels -> (C, ..., 2) normalised.
+
+    ``pixels[c]`` are raw pixels of camera ``c``. Gives the same values as calling
+    ``pixels_to_normalized`` per camera (same OpenCV iteration, re-distortion check and
+    Newton polish), with the intrinsics and the check vectorised over all cameras;
+    cameras without distortion skip OpenCV. Pass a ``CameraBatch`` to reuse the
+    stacked constants across calls.
+    """
+    batch = cameras if isinstance(cameras, CameraBatch) else CameraBatch(cameras)
+    px = _check_last("pixels", pixels, 2)
+    c = len(batch.cameras)
+    if px.ndim < 2 or px.shape[0] != c:
+        raise ValueError(f"pixels: expected ({c}, ..., 2) for {c} cameras, got {px.shape}")
+    flat = px.reshape(c, -1, 2)
+    if c == 0 or flat.shape[1] == 0:
+        return np.full(px.shape, np.nan)
+    fx, fy, cx, cy, skew = batch._intrinsics
+    with np.errstate(invalid="ignore"):
+        y = (flat[..., 1] - cy) / fy
+        x = (flat[..., 0] - cx - skew * y) / fx
+    target = np.stack([x, y], axis=-1)  # (C, M, 2) distorted normalised coordinates
+    out = target.copy()
+    ok = np.isfinite(flat).all(axis=-1)
+    for i in batch.distorted:
+        cam = batch.cameras[i]
+        sel = np.flatnonzero(ok[i])
+        if sel.size == 0:
+            continue
+        und = _opencv_undistort(cam, target[i, sel])
+        out[i, sel] = _refine_undistorted(cam, und, target[i, sel]) if cam.distortion_model == "equidistant" else und
+    if batch.polynomial:
+        idx = batch._poly_index
+        with np.errstate(invalid="ignore", over="ignore"):
+            res = _distort_polynomial(out[idx], batch._coefficients) - target[idx]
+            bad = ~(np.max(np.abs(res), axis=-1) < batch.tolerance) & ok[idx]
+        for row in np.flatnonzero(bad.any(axis=1)):
+            i, cols = batch.polynomial[row], np.flatnonzero(bad[row])
+            out[i, cols] = _refine_undistorted(batch.cameras[i], out[i, cols], target[i, cols])
+    out[~ok] = np.nan
+    return out.reshape(px.shape)
 
 
 def pixels_to_rays_world(camera: Camera, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -34,6 +34,7 @@ __all__ = [
     "triangulate_pixels",
     "triangulate_robust",
     "triangulate_robust_normalized",
+    "triangulate_robust_points",
 ]
 
 #: Views whose keypoint confidence is below this are ignored (chosen on real OpenPose data, docs/geometry.md).
@@ -150,18 +151,15 @@ def _pixel_jacobians(pixel_scale: object, n: int, v: int) -> np.ndarray:
     return np.broadcast_to(f[..., None, None] * np.eye(2), (n, v, 2, 2))
 
 
-# Flat indices of G[0,0], G[0,1], G[0,2], G[1,1], G[1,2], G[2,2], G[0,3], G[1,3], G[2,3].
-_GRAM_TERMS = np.array([0, 1, 2, 5, 6, 10, 3, 7, 11])
-
-
 def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares point from summed row Gram matrices ``G (..., 4, 4)`` (``X_h = [X, 1]``).
 
     Minimises ``X_h^T G X_h``: solves ``G[:3, :3] X = -G[:3, 3]`` by Cramer's rule.
     Returns ``X (..., 3)`` (NaN where degenerate) and the mask of well-conditioned systems.
     """
-    flat = G.reshape(*G.shape[:-2], 16)[..., _GRAM_TERMS]
-    a, b, c, d, e, f, r0, r1, r2 = np.moveaxis(flat, -1, 0)  # r = G[:3, 3]; X = -M^-1 r
+    a, b, c, r0 = G[..., 0, 0], G[..., 0, 1], G[..., 0, 2], G[..., 0, 3]
+    d, e, r1 = G[..., 1, 1], G[..., 1, 2], G[..., 1, 3]
+    f, r2 = G[..., 2, 2], G[..., 2, 3]  # r = G[:3, 3]; X = -M^-1 r
     # Cofactors of the symmetric matrix [[a, b, c], [b, d, e], [c, e, f]].
     A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
     A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
@@ -170,14 +168,10 @@ def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = np.isfinite(det) & (det > 1e-12 * tr * tr * tr)  # (nearly) parallel rays or too few views
         inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), np.nan)
-    X = np.stack(
-        [
-            (A00 * r0 + A01 * r1 + A02 * r2) * -inv,
-            (A01 * r0 + A11 * r1 + A12 * r2) * -inv,
-            (A02 * r0 + A12 * r1 + A22 * r2) * -inv,
-        ],
-        axis=-1,
-    )
+    X = np.empty((*G.shape[:-2], 3))
+    X[..., 0] = (A00 * r0 + A01 * r1 + A02 * r2) * -inv
+    X[..., 1] = (A01 * r0 + A11 * r1 + A12 * r2) * -inv
+    X[..., 2] = (A02 * r0 + A12 * r1 + A22 * r2) * -inv
     return X, ok
 
 
@@ -201,7 +195,9 @@ def _reproject(P: np.ndarray, X: np.ndarray) -> np.ndarray:
     return np.einsum("nvij,nhj->nhvi", P[..., :3], X) + P[:, None, :, :, 3]
 
 
-def _errors_px(cam: np.ndarray, x: np.ndarray, J: np.ndarray, usable: np.ndarray, metric: bool = False) -> np.ndarray:
+def _errors_px(
+    cam: np.ndarray, x: np.ndarray, J: np.ndarray | None, usable: np.ndarray, metric: bool = False
+) -> np.ndarray:
     """Reprojection errors (N, H, V): pixels, or with ``metric`` the normalised offset times
     the depth (metres, the offset at the point's distance); inf behind a camera, NaN for unusable views."""
     depth = cam[..., 2]
@@ -281,6 +277,80 @@ def triangulate_robust(
     Returns:
         :class:`RobustTriangulation`.
     """
+    fit = _robust_fit(
+        points_norm, projections, weights, pixel_scale, conf_threshold, reproj_threshold_px, reproj_threshold_m,
+        min_views, weight_power, error_model, need_pixels=True,
+    )  # fmt: skip
+    X, inliers, valid, cam = fit.points, fit.inliers, fit.valid, fit.camera_points
+    num = inliers.sum(axis=1)
+    view_err = _errors_px(cam, fit.x, fit.J, fit.usable)[:, 0]
+    view_err = np.where(valid[:, None], view_err, np.nan)
+    mean_err = np.where(inliers & valid[:, None], view_err, 0.0).sum(axis=1) / np.maximum(num, 1)
+    return RobustTriangulation(
+        points_world=np.where(valid[:, None], X, np.nan),
+        valid=valid,
+        reprojection_error_px=np.where(valid, mean_err, np.nan),
+        inliers=inliers & valid[:, None],
+        num_views=np.where(valid, num, 0),
+        view_error_px=view_err,
+    )
+
+
+def triangulate_robust_points(
+    points_norm: np.ndarray,
+    projections: np.ndarray,
+    weights: np.ndarray,
+    pixel_scale: Sequence[Camera] | np.ndarray | float,
+    *,
+    conf_threshold: float = DEFAULT_CONF_THRESHOLD,
+    reproj_threshold_px: float | np.ndarray | None = None,
+    reproj_threshold_m: float | np.ndarray | None = None,
+    min_views: int = 2,
+    weight_power: float = DEFAULT_WEIGHT_POWER,
+    error_model: str = "relative",
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`triangulate_robust`'s ``points_world`` and ``valid`` only (same arguments, same values).
+
+    Skips the per-view reprojection errors, and the pixel scale where the gate and the
+    refit do not need it (the default depth-scaled gate with the relative model).
+
+    Returns:
+        points_world: (N, 3) metres, NaN where not valid; valid: (N,) bool.
+    """
+    fit = _robust_fit(
+        points_norm, projections, weights, pixel_scale, conf_threshold, reproj_threshold_px, reproj_threshold_m,
+        min_views, weight_power, error_model, need_pixels=False,
+    )  # fmt: skip
+    return np.where(fit.valid[:, None], fit.points, np.nan), fit.valid
+
+
+class _RobustFit(NamedTuple):
+    """Internals of one robust fit shared by the public functions (N points, V views)."""
+
+    points: np.ndarray  # (N, 3) final fit (any value where not valid)
+    inliers: np.ndarray  # (N, V) views of the final fit
+    valid: np.ndarray  # (N,)
+    camera_points: np.ndarray  # (N, 1, V, 3) the point in every view's optical frame
+    usable: np.ndarray  # (N, V)
+    x: np.ndarray  # (N, V, 2) input points
+    J: np.ndarray | None  # (N, V, 2, 2) pixel Jacobians (None where not needed)
+
+
+def _robust_fit(
+    points_norm: np.ndarray,
+    projections: np.ndarray,
+    weights: np.ndarray,
+    pixel_scale: Sequence[Camera] | np.ndarray | float,
+    conf_threshold: float,
+    reproj_threshold_px: float | np.ndarray | None,
+    reproj_threshold_m: float | np.ndarray | None,
+    min_views: int,
+    weight_power: float,
+    error_model: str,
+    *,
+    need_pixels: bool,
+) -> _RobustFit:
+    """Checks the arguments and runs :func:`triangulate_robust`'s steps 1-4 (see there)."""
     x = np.asarray(points_norm, dtype=np.float64)
     if x.ndim != 3 or x.shape[-1] != 2:
         raise ValueError(f"points_norm: expected (N, V, 2), got {x.shape}")
@@ -306,17 +376,27 @@ def triangulate_robust(
         if reproj_threshold_m is None
         else reproj_threshold_m
     )
-    try:
-        thr = np.broadcast_to(np.asarray(gate, dtype=np.float64), (n, v))
-    except ValueError:
-        shape = np.shape(gate)
-        raise ValueError(f"{gate_name}: expected a scalar or shape broadcastable to ({n}, {v}), got {shape}") from None
-    if not np.all(thr > 0):
-        raise ValueError(f"{gate_name} must be positive")
-    J = _pixel_jacobians(pixel_scale, n, v)
+    gate_arr = np.asarray(gate, dtype=np.float64)
+    if gate_arr.ndim == 0:  # a scalar gate broadcasts as is (same comparisons, fewer copies)
+        thr: np.ndarray | float = float(gate_arr)
+        thr_h: np.ndarray | float = thr
+        if not thr > 0:
+            raise ValueError(f"{gate_name} must be positive")
+    else:
+        try:
+            thr = np.broadcast_to(gate_arr, (n, v))
+        except ValueError:
+            shape = np.shape(gate)
+            raise ValueError(
+                f"{gate_name}: expected a scalar or shape broadcastable to ({n}, {v}), got {shape}"
+            ) from None
+        if not np.all(thr > 0):
+            raise ValueError(f"{gate_name} must be positive")
+        thr_h = thr[:, None, :]
+    J = _pixel_jacobians(pixel_scale, n, v) if (need_pixels or not metric or error_model == "pixel") else None
     idx = np.arange(n)
 
-    usable = np.all(np.isfinite(x), axis=-1) & np.isfinite(w) & (w > 0) & (w >= conf_threshold)
+    usable = np.isfinite(x).all(axis=-1) & np.isfinite(w) & (w > 0) & (w >= conf_threshold)
     xs = np.where(usable[..., None], x, 0.0)
     # Per-view DLT rows (N, V, 2, 4), residual = depth * normalised reprojection offset, and their
     # Gram matrices (N, V, 4, 4): a fit weights view v by a scalar c_v and minimises X_h^T (sum c_v G_v) X_h.
@@ -339,7 +419,7 @@ def triangulate_robust(
     ok_h[:, n_pairs] &= usable.sum(axis=1) >= 3
     X_h = np.where(ok_h[..., None], X_h, 0.0)
     err = _errors_px(_reproject(P, X_h), x, J, usable, metric)  # (N, H, V)
-    trunc = np.minimum(np.where(np.isnan(err), np.inf, err), thr[:, None, :])
+    trunc = np.minimum(np.where(np.isnan(err), np.inf, err), thr_h)
     cost = np.where(usable[:, None], trunc * trunc, 0.0).sum(axis=-1)
     cost = np.where(ok_h, cost, np.inf)
     best = np.argmin(cost, axis=1)
@@ -366,22 +446,11 @@ def triangulate_robust(
         else:
             X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X)
 
-    finite = np.all(np.isfinite(X), axis=1)
+    finite = np.isfinite(X).all(axis=1)
     cam = _reproject(P, np.where(finite[:, None], X, 0.0)[:, None])  # (N, 1, V, 3)
     in_front = np.all(~inliers | (cam[:, 0, :, 2] > 0), axis=1)
-    num = inliers.sum(axis=1)
-    valid = has_hyp & (num >= min_views) & finite & in_front
-    view_err = _errors_px(cam, x, J, usable)[:, 0]
-    view_err = np.where(valid[:, None], view_err, np.nan)
-    mean_err = np.where(inliers & valid[:, None], view_err, 0.0).sum(axis=1) / np.maximum(num, 1)
-    return RobustTriangulation(
-        points_world=np.where(valid[:, None], X, np.nan),
-        valid=valid,
-        reprojection_error_px=np.where(valid, mean_err, np.nan),
-        inliers=inliers & valid[:, None],
-        num_views=np.where(valid, num, 0),
-        view_error_px=view_err,
-    )
+    valid = has_hyp & (inliers.sum(axis=1) >= min_views) & finite & in_front
+    return _RobustFit(X, inliers, valid, cam, usable, x, J)
 
 
 def _pixel_scale_sq(J: np.ndarray) -> np.ndarray:

@@ -9,15 +9,19 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple, Optional
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
 
-from rumpl_ros.geometry import Camera, normalized_to_directions_world, pixels_to_normalized
+from rumpl_ros.geometry import Camera
+from rumpl_ros.geometry.projection import CameraBatch, pixels_to_normalized_many
 from rumpl_ros.skeleton import NUM_JOINTS
 
 from .errors import ModelError, ModelFileError
@@ -73,43 +77,272 @@ class RayArrays(NamedTuple):
     focal_px: np.ndarray
 
 
+class _Layout(NamedTuple):
+    """Where each person's views go, and the padded per-view constants, for one arrangement of cameras.
+
+    Built once per distinct tuple of per-person camera lists and reused while the
+    cameras stay the same objects (the entry holds them, so their ids stay unique).
+    """
+
+    persons: tuple[tuple[Camera, ...], ...]
+    batch: CameraBatch  # the distinct cameras
+    person_idx: np.ndarray  # (S,) person of each observed (person, view) slot
+    view_idx: np.ndarray  # (S,) view of each slot
+    camera_idx: np.ndarray  # (S,) camera of each slot (index into batch.cameras)
+    rank: np.ndarray  # (S,) position of the slot among its camera's slots
+    per_camera: int  # most slots of one camera
+    rotations: np.ndarray  # (P, V, 3, 3) world-to-optical rotation (identity for padding)
+    centres: np.ndarray  # (P, V, 3) camera centres, world metres (0 for padding)
+    projections: np.ndarray  # (P, V, 3, 4) [R | t] ([I | 0] for padding)
+    focal_px: np.ndarray  # (P, V) mean focal length, pixels (1 for padding)
+
+
+_LAYOUTS: dict[tuple[tuple[int, ...], ...], _Layout] = {}
+_LAYOUT_CACHE_SIZE = 64
+
+
+def _build_layout(cameras: tuple[tuple[Camera, ...], ...]) -> _Layout:
+    """The ``_Layout`` of P persons seen by the given cameras (views padded to the most)."""
+    p = len(cameras)
+    v = max((len(c) for c in cameras), default=0)
+    index: dict[int, int] = {}
+    distinct: list[Camera] = []
+    slot_cam = np.full((p, v), -1, dtype=np.intp)
+    for i, cams in enumerate(cameras):
+        for k, cam in enumerate(cams):
+            if id(cam) not in index:
+                index[id(cam)] = len(distinct)
+                distinct.append(cam)
+            slot_cam[i, k] = index[id(cam)]
+    ii, kk = np.nonzero(slot_cam >= 0)
+    cc = slot_cam[ii, kk]
+    counts = np.bincount(cc, minlength=len(distinct))
+    rank = np.empty_like(cc)
+    rank[np.argsort(cc, kind="stable")] = np.arange(len(cc)) - np.repeat(np.cumsum(counts) - counts, counts)
+    # Row -1 of each table is the padding view.
+    rot = np.stack([*(c.R for c in distinct), np.eye(3)])
+    centre = np.stack([*(c.centre_world for c in distinct), np.zeros(3)])
+    proj = np.stack([*(c.projection_matrix for c in distinct), np.eye(3, 4)])
+    focal = np.array([*(0.5 * (c.K[0, 0] + c.K[1, 1]) for c in distinct), 1.0])
+    layout = _Layout(
+        cameras, CameraBatch(distinct), ii, kk, cc, rank, int(counts.max(initial=0)),
+        rot[slot_cam], centre[slot_cam], proj[slot_cam], focal[slot_cam],
+    )  # fmt: skip
+    for arr in layout[2:]:
+        if isinstance(arr, np.ndarray):
+            arr.setflags(write=False)
+    return layout
+
+
+def _layout(persons: Sequence[PersonViews]) -> _Layout:
+    """Cached ``_Layout`` for these persons' camera lists (keyed by camera identity)."""
+    key = tuple(tuple(map(id, x.cameras)) for x in persons)
+    hit = _LAYOUTS.get(key)
+    if hit is None:
+        hit = _build_layout(tuple(tuple(x.cameras) for x in persons))
+        if len(_LAYOUTS) >= _LAYOUT_CACHE_SIZE:
+            _LAYOUTS.pop(next(iter(_LAYOUTS)))
+        _LAYOUTS[key] = hit
+    return hit
+
+
 def views_to_arrays(persons: Sequence[PersonViews]) -> RayArrays:
     """Undistort every person's keypoints and form world rays, padded to the max view count.
 
-    The keypoints of all persons seen by the same ``Camera`` object are undistorted in
-    one call (a set of P persons and V cameras costs V calls, not P x V).
+    All keypoints are undistorted in one ``pixels_to_normalized_many`` call over the
+    distinct ``Camera`` objects (a camera seen by several persons is one camera
+    there); per-camera constants (pose, ``[R | t]``, focal length, distortion) are
+    cached across calls while the same camera objects come back. Padding views have
+    centre 0, ``[I | 0]``, focal length 1 and no rays.
     """
-    p = len(persons)
-    v = max((len(x.cameras) for x in persons), default=0)
+    lay = _layout(persons)
+    p, v = lay.focal_px.shape
     j = NUM_JOINTS
-    centres = np.zeros((p, v, 3))
-    proj = np.zeros((p, v, 3, 4))
-    proj[..., :3, :3] = np.eye(3)
-    focal = np.ones((p, v))
     px_all = np.full((p, v, j, 2), np.nan)
     cf_all = np.zeros((p, v, j))
-    norm = np.full((p, v, j, 2), np.nan)
-    dirs_raw = np.zeros((p, v, j, 3))
-    groups: dict[int, tuple[Camera, list[tuple[int, int]]]] = {}
     for i, person in enumerate(persons):
         n = len(person.cameras)
         px_all[i, :n] = np.asarray(person.pixels, dtype=np.float64).reshape(n, j, 2)
         cf_all[i, :n] = np.asarray(person.confidence, dtype=np.float64).reshape(n, j)
-        for k, cam in enumerate(person.cameras):
-            groups.setdefault(id(cam), (cam, []))[1].append((i, k))
-            centres[i, k] = cam.centre_world
-            proj[i, k] = cam.projection_matrix
-            focal[i, k] = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
-    for cam, slots in groups.values():
-        ii, kk = np.array(slots).T
-        xy = pixels_to_normalized(cam, px_all[ii, kk])
-        norm[ii, kk] = xy
-        dirs_raw[ii, kk] = normalized_to_directions_world(cam, xy)
-    mask = np.all(np.isfinite(norm), axis=-1) & np.isfinite(cf_all) & (cf_all > 0)
+    grouped = np.full((len(lay.batch.cameras), lay.per_camera, j, 2), np.nan)
+    grouped[lay.camera_idx, lay.rank] = px_all[lay.person_idx, lay.view_idx]
+    norm = np.full((p, v, j, 2), np.nan)
+    norm[lay.person_idx, lay.view_idx] = pixels_to_normalized_many(lay.batch, grouped)[lay.camera_idx, lay.rank]
+    homog = np.concatenate([norm, np.ones((p, v, j, 1))], axis=-1)
+    d = np.matmul(homog, lay.rotations)  # (P, V, J, 3): R.T @ [x, y, 1] per ray
+    with np.errstate(invalid="ignore"):
+        dirs_raw = d / np.sqrt(np.sum(d * d, axis=-1, keepdims=True))
+    mask = np.isfinite(norm).all(axis=-1) & np.isfinite(cf_all) & (cf_all > 0)
     dirs = np.where(mask[..., None], np.nan_to_num(dirs_raw), 0.0)
-    conf = np.where(mask, np.clip(np.nan_to_num(cf_all), 0.0, 1.0), 0.0)
+    conf = np.where(mask, np.clip(cf_all, 0.0, 1.0), 0.0)
     norm = np.where(mask[..., None], norm, np.nan)
-    return RayArrays(dirs, centres, conf, mask, norm, proj, focal)
+    return RayArrays(dirs, lay.centres.copy(), conf, mask, norm, lay.projections.copy(), lay.focal_px.copy())
+
+
+class _FastBlock(nn.Module):
+    """One pre-norm transformer block of ``network.Block`` for inference, from its trained weights.
+
+    Same arithmetic as ``network.Block`` (weights stored transposed for ``addmm``);
+    ``first_row`` computes only the output of token 0 (the VFT fusion token), which is
+    all the network reads from its last VFT block.
+    """
+
+    def __init__(self, weights: dict[str, Tensor], prefix: str, heads: int, eps: float) -> None:
+        super().__init__()
+
+        def get(name: str) -> Tensor:
+            return weights[f"{prefix}.{name}"].detach().clone().contiguous()
+
+        self.n1_w, self.n1_b = get("norm1.weight"), get("norm1.bias")
+        self.n2_w, self.n2_b = get("norm2.weight"), get("norm2.bias")
+        self.qkv_t, self.qkv_b = get("attn.qkv.weight").t().contiguous(), get("attn.qkv.bias")
+        self.proj_t, self.proj_b = get("attn.proj.weight").t().contiguous(), get("attn.proj.bias")
+        self.fc1_t, self.fc1_b = get("mlp.fc1.weight").t().contiguous(), get("mlp.fc1.bias")
+        self.fc2_t, self.fc2_b = get("mlp.fc2.weight").t().contiguous(), get("mlp.fc2.bias")
+        self.dim = int(self.n1_w.shape[0])
+        self.heads = heads
+        self.head_dim = self.dim // heads
+        self.eps = eps
+        self.scale = 1.0 / math.sqrt(self.head_dim)
+
+    def _linear(self, x: Tensor, w_t: Tensor, b: Tensor) -> Tensor:
+        shape = x.shape[:-1] + (w_t.shape[1],)  # noqa: RUF005 (TorchScript has no tuple unpacking)
+        return torch.addmm(b, x.reshape(-1, x.shape[-1]), w_t).reshape(shape)
+
+    def _mlp(self, x: Tensor) -> Tensor:
+        h = F.layer_norm(x, (self.dim,), self.n2_w, self.n2_b, self.eps)
+        return x + self._linear(F.gelu(self._linear(h, self.fc1_t, self.fc1_b)), self.fc2_t, self.fc2_b)
+
+    def _qkv(self, x: Tensor) -> Tensor:
+        n, s = x.shape[0], x.shape[1]
+        h = F.layer_norm(x, (self.dim,), self.n1_w, self.n1_b, self.eps)
+        return self._linear(h, self.qkv_t, self.qkv_b).reshape(n, s, 3, self.heads, self.head_dim)
+
+    def forward(self, x: Tensor, mask_add: Optional[Tensor]) -> Tensor:  # noqa: UP045 (TorchScript)
+        """x (N, S, D); mask_add (N, S) 0 / -inf key mask or None (all attend) -> (N, S, D)."""
+        n, s = x.shape[0], x.shape[1]
+        qkv = self._qkv(x).permute(2, 0, 3, 1, 4)
+        att = torch.matmul(qkv[0], qkv[1].transpose(-1, -2)) * self.scale
+        if mask_add is not None:
+            att = att + mask_add[:, None, None, :]
+        out = torch.matmul(torch.softmax(att, dim=-1), qkv[2]).transpose(1, 2).reshape(n, s, self.dim)
+        return self._mlp(x + self._linear(out, self.proj_t, self.proj_b))
+
+    def first_row(self, x: Tensor, mask_add: Tensor) -> Tensor:
+        """Like ``forward`` but only token 0's output: x (N, S, D), mask_add (N, S) -> (N, D)."""
+        n = x.shape[0]
+        qkv = self._qkv(x)
+        att = (qkv[:, 0:1, 0] * qkv[:, :, 1]).sum(-1) * self.scale + mask_add[:, :, None]  # (N, S, H)
+        out = (torch.softmax(att, dim=1)[..., None] * qkv[:, :, 2]).sum(1).reshape(n, self.dim)
+        return self._mlp(x[:, 0] + self._linear(out, self.proj_t, self.proj_b))
+
+
+class _FastLifter(nn.Module):
+    """``network.RumplLifter`` for inference, rebuilt from an export's weights and config.
+
+    Same inputs, output and arithmetic as the exported module, minus work whose result
+    is never read: the last VFT block runs for the fusion token only, the ray and
+    confidence embeddings are one matrix product, the all-true PFT mask is dropped,
+    and attention is plain matmul + softmax (no SDPA dispatch for 5- or 17-token
+    sequences). ``Lifter`` checks it against the export at load and falls back to the
+    export on any mismatch.
+    """
+
+    def __init__(self, weights: dict[str, Tensor], config: dict[str, Any]) -> None:
+        super().__init__()
+        d, heads, eps = int(config["dim"]), int(config["heads"]), float(config["ln_eps"])
+        vft_depth, pft_depth = int(config["vft_depth"]), int(config["pft_depth"])
+
+        def get(name: str) -> Tensor:
+            return weights[name].detach().clone().contiguous()
+
+        ray_w = get("ray_embed.weight")  # (D/2, F)
+        embed = torch.zeros(ray_w.shape[1] + 1, d)
+        embed[:-1, : d // 2] = ray_w.t()
+        embed[-1:, d // 2 :] = get("conf_embed.weight").t()
+        self.embed_t = embed
+        self.embed_b = torch.cat([get("ray_embed.bias"), get("conf_embed.bias")])
+        self.fusion = get("fusion_token").reshape(1, 1, d)
+        self.vft = nn.ModuleList([_FastBlock(weights, f"vft.{i}", heads, eps) for i in range(vft_depth - 1)])
+        self.vft_last = _FastBlock(weights, f"vft.{vft_depth - 1}", heads, eps)
+        self.pft = nn.ModuleList([_FastBlock(weights, f"pft.{i}", heads, eps) for i in range(pft_depth)])
+        self.vft_norm_w, self.vft_norm_b = get("vft_norm.weight"), get("vft_norm.bias")
+        self.pft_norm_w, self.pft_norm_b = get("pft_norm.weight"), get("pft_norm.bias")
+        self.head_norm_w, self.head_norm_b = get("head_norm.weight"), get("head_norm.bias")
+        self.joint_embed = get("joint_embed")
+        self.init_t, self.init_b = get("init_embed.weight").t().contiguous(), get("init_embed.bias")
+        self.head_w, self.head_b = get("head_weight"), get("head_bias")
+        self.dim = d
+        self.eps = eps
+        self.scale_tri = float(config["correction_scale_tri"])
+        self.scale_other = float(config["correction_scale_other"])
+
+    def forward(
+        self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
+    ) -> Tensor:
+        """Inputs and output as ``network.RumplLifter.forward``."""
+        b, v, j = ray_features.shape[0], ray_features.shape[1], ray_features.shape[2]
+        d = self.dim
+        x = torch.cat([ray_features, confidence.unsqueeze(-1)], -1).reshape(b * v * j, -1)
+        tokens = torch.addmm(self.embed_b, x, self.embed_t).reshape(b, v, j, d) * token_mask.unsqueeze(-1)
+        seq = torch.cat([self.fusion.expand(b * j, 1, d), tokens.permute(0, 2, 1, 3).reshape(b * j, v, d)], 1)
+        masked = torch.cat([torch.zeros(b * j, 1, dtype=torch.bool), ~token_mask.permute(0, 2, 1).reshape(b * j, v)], 1)
+        mask_add = torch.zeros(b * j, v + 1).masked_fill_(masked, float("-inf"))
+        for blk in self.vft:
+            seq = blk(seq, mask_add)
+        fused = F.layer_norm(self.vft_last.first_row(seq, mask_add), (d,), self.vft_norm_w, self.vft_norm_b, self.eps)
+        init = torch.addmm(self.init_b, torch.cat([init_joints, init_state], -1).reshape(b * j, -1), self.init_t)
+        x = fused.reshape(b, j, d) + self.joint_embed + init.reshape(b, j, d)
+        for blk in self.pft:
+            x = blk(x, None)
+        x = F.layer_norm(x, (d,), self.pft_norm_w, self.pft_norm_b, self.eps)
+        x = F.layer_norm(x, (d,), self.head_norm_w, self.head_norm_b, self.eps)
+        delta = torch.bmm(x.transpose(0, 1), self.head_w).transpose(0, 1) + self.head_b
+        triangulated = init_state[..., 0:1]
+        scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
+        return init_joints + delta * scale
+
+
+def _probe_inputs(max_views: int, seed: int = 0) -> tuple[Tensor, ...]:
+    """Random network inputs (3 persons, 1..max_views views, some tokens masked) to compare two modules."""
+    g = torch.Generator().manual_seed(seed)
+    b, j = 3, NUM_JOINTS
+    v = max(1, max_views)
+    feats = torch.randn(b, v, j, 14, generator=g)
+    conf = torch.rand(b, v, j, generator=g)
+    mask = torch.rand(b, v, j, generator=g) > 0.2
+    mask[1, v // 2 :] = False  # a person with fewer views (padding)
+    mask[2, :, 5] = False  # a joint no view sees
+    init = torch.randn(b, j, 3, generator=g) * 0.1
+    state = (torch.rand(b, j, 2, generator=g) > 0.5).float()
+    return feats, conf, mask, init, state
+
+
+def _fast_module(module: torch.jit.ScriptModule, meta: dict[str, Any]) -> torch.jit.ScriptModule | None:
+    """The export rebuilt as a frozen ``_FastLifter``, or None where that does not reproduce it.
+
+    The rebuilt module must agree with the export to 1e-6 network units (4 micrometres)
+    on random probe inputs; anything else (another architecture, missing weights) keeps
+    the export.
+    """
+    config = meta.get("model_config")
+    if not isinstance(config, dict) or int(config.get("ray_features", 14)) != 14:
+        return None
+    try:
+        fast = _FastLifter(dict(module.state_dict()), config).eval()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            fast = torch.jit.freeze(torch.jit.script(fast))
+        with torch.inference_mode():
+            for views in (1, 2, 5):
+                probe = _probe_inputs(views, seed=views)
+                if not torch.allclose(fast(*probe), module(*probe), rtol=0.0, atol=1e-6):
+                    log.warning("fast lifter path does not reproduce %s; using the export as is", meta.get("format"))
+                    return None
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+        log.warning("fast lifter path unavailable (%s); using the export as is", str(exc).splitlines()[0])
+        return None
+    return fast
 
 
 class Lifter:
@@ -118,12 +351,17 @@ class Lifter:
     Args:
         model_path: the ``.ts`` file (default: the shipped model).
         threads: torch intra-op threads (``torch.set_num_threads``); 0 keeps torch's default.
+        fast: run the network through ``_FastLifter`` rebuilt from the export's weights
+            (checked against the export at load; the export itself where it differs).
+
+    Attributes:
+        fast_path: True when the rebuilt fast network is in use.
 
     Raises:
         ModelFileError: missing or unreadable file, or not a RUMPL export.
     """
 
-    def __init__(self, model_path: str | Path | None = None, *, threads: int = 1) -> None:
+    def __init__(self, model_path: str | Path | None = None, *, threads: int = 1, fast: bool = True) -> None:
         if model_path is None:
             from rumpl_ros.resources import default_model_path  # deferred: only for the default
 
@@ -151,9 +389,15 @@ class Lifter:
             torch.set_num_threads(threads)
         self.path = path
         self.meta = meta
-        with warnings.catch_warnings():  # freeze/optimize_for_inference are deprecated but still the fastest path
-            warnings.simplefilter("ignore", DeprecationWarning)
-            self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module.eval()))
+        module = module.eval()
+        fast_module = _fast_module(module, meta) if fast else None
+        self.fast_path = fast_module is not None
+        if fast_module is not None:
+            self._module = fast_module
+        else:
+            with warnings.catch_warnings():  # freeze/optimize_for_inference are deprecated but still the fastest path
+                warnings.simplefilter("ignore", DeprecationWarning)
+                self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module))
 
     def warmup(self, runs: int = 5, max_views: int = 4) -> None:
         """Run a few dummy lifts so that the first real ones are not slow (TorchScript profiling runs)."""
@@ -165,8 +409,15 @@ class Lifter:
             centres = rng.normal(size=(1, v, 3)) * 3
             norm = rng.normal(size=(1, v, NUM_JOINTS, 2)) * 0.1
             proj = np.tile(np.eye(3, 4), (1, v, 1, 1))
-            arrays = RayArrays(dirs, centres, np.full((1, v, NUM_JOINTS), 0.9), np.ones((1, v, NUM_JOINTS), bool),
-                               norm, proj, np.full((1, v), 1000.0))
+            arrays = RayArrays(
+                dirs,
+                centres,
+                np.full((1, v, NUM_JOINTS), 0.9),
+                np.ones((1, v, NUM_JOINTS), bool),
+                norm,
+                proj,
+                np.full((1, v), 1000.0),
+            )
             self.lift_inputs(build_inputs(*arrays))
 
     def lift_inputs(self, inp: LifterInputs) -> np.ndarray:
