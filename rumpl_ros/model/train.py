@@ -64,6 +64,8 @@ class TrainConfig:
             validation numbers stay comparable between runs.
         noise_bank: bank file for ``noise_model: bank`` (None: the shipped
             ``resource/error_bank/mhp_bank.npz``).
+        noise_bank_options: fields of ``synth.error_bank.BankSamplerConfig``
+            (``remove_bias``, ``confidence``, ``view_shift``, ...); None: its defaults.
     """
 
     model: Any = "default"
@@ -87,6 +89,7 @@ class TrainConfig:
     data_workers: int = 1
     noise_model: str = "handmade"
     noise_bank: str | None = None
+    noise_bank_options: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def lifter_config(self) -> LifterConfig:
@@ -227,9 +230,10 @@ def _make_data(cfg: TrainConfig):
 
     noise = None
     if cfg.noise_model == "bank":
-        from rumpl_ros.synth.error_bank import BankErrorModel, default_bank_path
+        from rumpl_ros.synth.error_bank import BankErrorModel, BankSamplerConfig, default_bank_path
 
-        noise = BankErrorModel(cfg.noise_bank or default_bank_path())
+        options = BankSamplerConfig(**(cfg.noise_bank_options or {}))
+        noise = BankErrorModel(cfg.noise_bank or default_bank_path(), options)
     elif cfg.noise_model != "handmade":
         raise ValueError(f"noise_model: expected 'handmade' or 'bank', got {cfg.noise_model!r}")
     train_gen = dataset.SyntheticBatchGenerator(train_poses, noise_cfg=noise, augment=augment)

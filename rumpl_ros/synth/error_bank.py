@@ -467,10 +467,16 @@ class BankSamplerConfig:
             on the bank sees scores like the detectors it is deployed with; the
             ordering, hence the error-confidence correlation, is kept.
             ``detector``: the bank's own values.
+        view_shift: per-axis std of an extra shift of all keypoints of a view, as a
+            fraction of ``h`` (0: the bank as measured). Renders have perfect
+            calibration and synchronisation; real rigs do not: the hand-made
+            model's calibrated 0.0109 reproduces the real per-view common shift
+            (docs/mhp.md compares both).
     """
 
     remove_bias: bool = True
     confidence: str = "openpose"
+    view_shift: float = 0.0
     frame_margin: float = 0.03
     height_per_chain: float = 1.10
 
@@ -604,6 +610,8 @@ class BankErrorModel:
         dropped = ~(inside[..., 0] & inside[..., 1]) | ~vmask[..., None] | missed[..., None]
         if self.cfg.confidence == "openpose":
             confidence = self._to_openpose(rng, confidence)
+        if self.cfg.view_shift > 0:
+            pixels += (self.cfg.view_shift * h)[..., None, None] * rng.standard_normal((b, v, 1, 2))
         pixels[dropped] = np.nan
         confidence[dropped] = 0.0
         return pixels, confidence

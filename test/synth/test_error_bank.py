@@ -190,6 +190,21 @@ def test_openpose_confidence_mapping_keeps_the_order(bank) -> None:
     assert np.all(steps[raw_steps > 1e-3] >= -1e-9)
 
 
+def test_view_shift_moves_whole_views(bank) -> None:
+    plain = BankErrorModel(bank, BankSamplerConfig(remove_bias=False))
+    shifted = BankErrorModel(bank, BankSamplerConfig(remove_bias=False, view_shift=0.03))
+
+    def common(model: BankErrorModel) -> float:
+        _, rig, px, pixels, _, _, _ = _measure_sampler(model, seed=9, poses=200)
+        joints = _scene(np.random.default_rng(9), 200, 4)[0]
+        h = person_height_px(rig, joints, person_height_m(joints))
+        mean_offset = np.nanmedian(pixels - px, axis=2) / h[..., None]  # (B, V, 2) per-view shift
+        return float(np.nanstd(mean_offset))
+
+    a, b = common(plain), common(shifted)
+    assert b == pytest.approx(np.hypot(a, 0.03), rel=0.15)
+
+
 def test_sampler_is_seeded(bank) -> None:
     model = BankErrorModel(bank)
     a = _measure_sampler(model, seed=3, poses=20)
