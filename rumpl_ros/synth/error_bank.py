@@ -89,7 +89,8 @@ def default_bank_path() -> Path:
     with contextlib.suppress(resources.ResourceNotFoundError):
         candidates.append(resources.share_directory() / DEFAULT_BANK_RELATIVE)
     candidates.append(Path(__file__).resolve().parents[2] / DEFAULT_BANK_RELATIVE)
-    for path in dict.fromkeys(candidates):
+    candidates = list(dict.fromkeys(candidates))
+    for path in candidates:
         if path.is_file():
             return path
     raise FileNotFoundError(f"error bank not found; searched: {', '.join(str(c) for c in candidates)}")

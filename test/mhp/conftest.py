@@ -9,16 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mhp_helpers import MISSING
 
 from rumpl_ros.datasets import shared_data_dir
-from rumpl_ros.mhp.extra import missing_modules
-
-MISSING = missing_modules()
-#: Mark for tests that need anny and mediapipe.
-needs_extra = pytest.mark.skipif(
-    bool(MISSING),
-    reason=f"MHP extra not installed ({', '.join(MISSING)} missing): run `make test-mhp` (builds .venv-mhp)",
-)
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import needs_extra
+from mhp_helpers import needs_extra
 
 from rumpl_ros.mhp.posing import LIMBS, limb_directions
 

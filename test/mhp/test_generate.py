@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import needs_extra
+from mhp_helpers import needs_extra
 
 from rumpl_ros.mhp.shards import read_shard, shard_path
 

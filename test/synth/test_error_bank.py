@@ -198,8 +198,9 @@ def test_view_shift_moves_whole_views(bank) -> None:
         _, rig, px, pixels, _, _, _ = _measure_sampler(model, seed=9, poses=200)
         joints = _scene(np.random.default_rng(9), 200, 4)[0]
         h = person_height_px(rig, joints, person_height_m(joints))
-        mean_offset = np.nanmedian(pixels - px, axis=2) / h[..., None]  # (B, V, 2) per-view shift
-        return float(np.nanstd(mean_offset))
+        seen = np.any(np.isfinite(pixels[..., 0]), axis=-1)
+        mean_offset = np.nanmedian((pixels - px)[seen], axis=1) / h[seen][:, None]  # per-view shift
+        return float(np.std(mean_offset))
 
     a, b = common(plain), common(shifted)
     assert b == pytest.approx(np.hypot(a, 0.03), rel=0.15)
