@@ -144,7 +144,8 @@ class ReplayResult:
         frames: one ``SkeletonFrame`` per synchronised set, in stamp order.
         triangulated: per frame, per skeleton the (17, 3) robust triangulation of the same set.
         sets: per frame, what its set was made of (detections and the association of each
-            skeleton, ``pipeline.lifting.SetRecord``), for multi-person evaluation.
+            skeleton, ``pipeline.lifting.SetRecord``), for multi-person evaluation; empty
+            unless ``replay_bag(..., record_sets=True)``.
         log_times_ns: per frame, the log time of the message that completed its set.
         ground_truth: ground-truth frames read from the bag (empty when it has none).
         keypoint_span_ns: (first, last) keypoint stamp, or None.
@@ -303,6 +304,7 @@ def replay_bag(
     ground_truth_topic: str = GROUND_TRUTH_TOPIC,
     typestore: Any = None,
     progress: bool = False,
+    record_sets: bool = False,
 ) -> ReplayResult:
     """Replay a bag through a ``LiftingSession`` (see the module docstring).
 
@@ -318,6 +320,8 @@ def replay_bag(
         ground_truth_topic: topic of ground-truth skeletons (skipped when absent).
         typestore: typestore for bags without embedded definitions.
         progress: show tqdm progress bars (on stderr).
+        record_sets: keep every set's detections and associations (``ReplayResult.sets``,
+            one per frame; about 1 kB per camera and set) for multi-person scoring.
 
     Raises:
         BagError: unreadable bag, no usable camera, or an unknown camera in ``cameras``.
@@ -385,7 +389,8 @@ def replay_bag(
         sources.append(CameraSource(cam.name, cam.format, calib, bool(cam.camera_info_topic), frame))
     session = LiftingSession(sources, lifter, config)
     records: list[SetRecord] = []
-    session.pipeline.observer = records.append  # one record per processed set, in the order frames come out
+    if record_sets:
+        session.pipeline.observer = records.append  # one record per processed set, in the order frames come out
     if calibration is None:
         edges = static_transforms(tf_msgs)
         for src in sources:

@@ -109,7 +109,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                                                    ghost_check=GhostCheck(floor_z_m=floor_z_m)))
     rig = load_cameras(calibration) if calibration else None
     result = replay_bag(bag, lifter, cameras=cameras, config=config, calibration=rig,
-                        ground_truth_topic=ground_truth_topic, progress=progress)
+                        ground_truth_topic=ground_truth_topic, progress=progress, record_sets=many)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     lifted = write_replay_bag(result, out / "lifted.mcap")

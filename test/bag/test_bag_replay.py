@@ -141,3 +141,25 @@ def test_bag_without_cameras_is_refused(small_bag: Path, tmp_path: Path, lifter:
             out.write_raw(m.topic, m.log_time_ns, m.raw)
     with pytest.raises(BagError, match="truth_only: no camera found"):
         replay_bag(only_truth, lifter)
+
+
+def test_multi_person_replay_records_each_sets_people(tmp_path: Path, lifter: Any) -> None:
+    from rumpl_ros.bag.replay import ground_truth_people
+    from rumpl_ros.bag.synthetic import SyntheticBagConfig, builtin_motion, synthesize_scene, write_scene_bag
+    from rumpl_ros.pipeline.lifting import PipelineConfig
+    from rumpl_ros.pipeline.session import SessionConfig
+    from rumpl_ros.pipeline.tracking import TrackerConfig
+
+    bag = tmp_path / "crowd.mcap"
+    write_scene_bag(synthesize_scene(SyntheticBagConfig(frames=20, cameras=3, people=3, seed=4),
+                                     motions=[builtin_motion(30)]), bag, "yolo")
+    assert ground_truth_people(bag) == 3 and ground_truth_people(tmp_path / "crowd.mcap", "/nothing") == 0
+    cfg = SessionConfig(pipeline=PipelineConfig(multi_person=True, tracking=TrackerConfig(min_hits=2)))
+    plain = replay_bag(bag, lifter, config=cfg)
+    assert plain.sets == [] and len(plain.frames) == 20  # nothing kept unless asked
+    result = replay_bag(bag, lifter, config=cfg, record_sets=True)
+    assert len(result.sets) == len(result.frames) == 20
+    for frame, record in zip(result.frames, result.sets, strict=True):
+        assert record.stamp_ns == frame.stamp_ns and len(record.members) == len(frame.skeletons)
+    assert max(len(f.skeletons) for f in result.frames) == 3
+    assert {s.person_id for s in result.frames[-1].skeletons} == {0, 1, 2}  # tracked
