@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rumpl_ros.geometry.triangulation import triangulate_robust
+from rumpl_ros.geometry.triangulation import triangulate_robust_points
 
 __all__ = ["OFFSET_SCALE_M", "POSITION_SCALE_M", "LifterInputs", "build_inputs", "default_triangulator"]
 
@@ -72,9 +72,11 @@ class LifterInputs(NamedTuple):
 def default_triangulator(
     points_norm: np.ndarray, projections: np.ndarray, weights: np.ndarray, focal_px: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The project's robust triangulation baseline (geometry core) with its default settings."""
-    res = triangulate_robust(points_norm, projections, weights, focal_px)
-    return res.points_world, res.valid
+    """The project's robust triangulation baseline (geometry core) with its default settings.
+
+    ``projections`` may also be (V, 3, 4), shared by all N points (one person).
+    """
+    return triangulate_robust_points(points_norm, projections, weights, focal_px)
 
 
 def _single_view_centre(dirs: np.ndarray, origins: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -135,7 +137,11 @@ def build_inputs(
     origins = np.asarray(cam_centres, dtype=np.float64)
 
     pn = np.asarray(points_norm, dtype=np.float64).transpose(0, 2, 1, 3).reshape(b * j, v, 2)
-    proj = np.broadcast_to(np.asarray(projections, dtype=np.float64)[:, None], (b, j, v, 3, 4)).reshape(b * j, v, 3, 4)
+    proj = np.asarray(projections, dtype=np.float64)
+    if b == 1 and triangulator is None:  # one person: the views' matrices are shared by all joints
+        proj = proj[0]
+    else:
+        proj = np.broadcast_to(proj[:, None], (b, j, v, 3, 4)).reshape(b * j, v, 3, 4)
     w = conf.transpose(0, 2, 1).reshape(b * j, v)
     focal = np.broadcast_to(np.asarray(focal_px, dtype=np.float64)[:, None], (b, j, v)).reshape(b * j, v)
     tri_pts, tri_valid = tri(pn, proj, w, focal)
@@ -147,11 +153,12 @@ def build_inputs(
     conf_min = np.where(np.isfinite(conf_min), conf_min, 0.0)
     wj = np.where(tri_valid, conf_min + 1e-6, 0.0)
     wsum = wj.sum(axis=1)
-    centre = np.einsum("bj,bjk->bk", wj, np.nan_to_num(tri_pts)) / np.maximum(wsum, 1e-12)[:, None]
+    tri_finite = np.where(tri_valid[..., None], tri_pts, 0.0)  # valid points are finite
+    centre = np.einsum("bj,bjk->bk", wj, tri_finite) / np.maximum(wsum, 1e-12)[:, None]
     no_tri = wsum <= 0
     if no_tri.any():
         centre[no_tri] = _single_view_centre(dirs[no_tri], origins[no_tri], mask[no_tri])
-    centre = np.nan_to_num(centre)
+        centre = np.nan_to_num(centre)
 
     o = (origins - centre[:, None, :]) / POSITION_SCALE_M  # (B, V, 3)
     o_b = np.broadcast_to(o[:, :, None, :], dirs.shape)
@@ -159,24 +166,30 @@ def build_inputs(
     single = observed & ~tri_valid
     # Single-ray guess: nearest point to the centre (0) on the most confident ray.
     best = np.argmax(conf, axis=1)  # (B, J)
-    bi, ji = np.meshgrid(np.arange(b), np.arange(j), indexing="ij")
-    d_best = dirs[bi, best, ji]  # (B, J, 3)
-    o_best = o[bi, best]
+    d_best = np.take_along_axis(dirs, best[:, None, :, None], axis=1)[:, 0]  # (B, J, 3)
+    o_best = o[np.arange(b)[:, None], best]
     guess = o_best - np.sum(o_best * d_best, axis=-1, keepdims=True) * d_best
-    init = np.where(tri_valid[..., None], np.nan_to_num((tri_pts - centre[:, None, :]) / POSITION_SCALE_M), 0.0)
+    init = np.where(tri_valid[..., None], (tri_finite - centre[:, None, :]) / POSITION_SCALE_M, 0.0)
     init = np.where(single[..., None], guess, init)
 
-    rel = init[:, None, :, :] - o_b  # (B, V, J, 3) from camera to estimate
-    along = np.sum(rel * dirs, axis=-1, keepdims=True)
+    # Features, written straight into the float32 array (same rounding as a float64 -> float32 cast).
+    feats = np.empty((b, v, j, 14), dtype=np.float32)
+    feats[..., 0:3] = dirs
+    feats[..., 3:6] = o_b
+    ox, oy, oz = o_b[..., 0], o_b[..., 1], o_b[..., 2]
+    dx, dy, dz = dirs[..., 0], dirs[..., 1], dirs[..., 2]
+    feats[..., 6] = oy * dz - oz * dy  # Plücker moment o x d (as np.cross)
+    feats[..., 7] = oz * dx - ox * dz
+    feats[..., 8] = ox * dy - oy * dx
+    along = np.sum((init[:, None, :, :] - o_b) * dirs, axis=-1, keepdims=True)  # depth of the estimate on the ray
     foot = o_b + along * dirs
-    offset = np.arcsinh((foot - init[:, None, :, :]) * (POSITION_SCALE_M / OFFSET_SCALE_M))
-    moment = np.cross(o_b, dirs)
-    flag = np.broadcast_to(tri_valid[:, None, :, None], (b, v, j, 1)).astype(np.float64)
-    feats = np.concatenate([dirs, o_b, moment, offset, along, flag], axis=-1)
-    feats = np.where(mask[..., None], feats, 0.0)
+    feats[..., 9:12] = np.arcsinh((foot - init[:, None, :, :]) * (POSITION_SCALE_M / OFFSET_SCALE_M))
+    feats[..., 12:13] = along
+    feats[..., 13] = tri_valid[:, None, :]
+    feats[~mask] = 0.0
     state = np.stack([tri_valid, single], axis=-1).astype(np.float32)
     return LifterInputs(
-        ray_features=feats.astype(np.float32),
+        ray_features=feats,
         confidence=conf.astype(np.float32),
         token_mask=mask,
         init_joints=init.astype(np.float32),

@@ -228,6 +228,10 @@ class _FastBlock(nn.Module):
         out = torch.matmul(torch.softmax(att, dim=-1), qkv[2]).transpose(1, 2).reshape(n, s, self.dim)
         return self._mlp(x + self._linear(out, self.proj_t, self.proj_b))
 
+    def finish_row(self, x0: Tensor, attended: Tensor) -> Tensor:
+        """Rest of the block for one token: x0 (N, D) input, attended (N, D) attention output before ``proj``."""
+        return self._mlp(x0 + self._linear(attended, self.proj_t, self.proj_b))
+
     def first_row(self, x: Tensor, mask_add: Tensor) -> Tensor:
         """Like ``forward`` but only token 0's output: x (N, S, D), mask_add (N, S) -> (N, D)."""
         n = x.shape[0]
@@ -235,6 +239,50 @@ class _FastBlock(nn.Module):
         att = (qkv[:, 0:1, 0] * qkv[:, :, 1]).sum(-1) * self.scale + mask_add[:, :, None]  # (N, S, H)
         out = (torch.softmax(att, dim=1)[..., None] * qkv[:, :, 2]).sum(1).reshape(n, self.dim)
         return self._mlp(x[:, 0] + self._linear(out, self.proj_t, self.proj_b))
+
+
+class _FusionBlock(nn.Module):
+    """The network's only VFT block, reduced to its fusion-token output.
+
+    With one VFT block the fusion token entering it is the constant learned token,
+    so its query, key and value are constants, and the attention score of a view
+    token is linear in that token's LayerNorm: ``LN(x) . a_h + c_h`` per head ``h``.
+    The fusion output needs no keys and no per-token values either: the
+    attention-weighted mean of the view tokens' LayerNorms goes through each head's
+    value projection once. Same function as ``_FastBlock.first_row`` (float32
+    rounding apart), a third of its matrix work for 4 views.
+    """
+
+    def __init__(self, block: _FastBlock, fusion: Tensor) -> None:
+        super().__init__()
+        d, h, dh = block.dim, block.heads, block.head_dim
+        self.dim, self.heads, self.head_dim, self.eps = d, h, dh, block.eps
+        self.n1_w, self.n1_b = block.n1_w, block.n1_b
+        self.block = block
+        w_t, b = block.qkv_t.double(), block.qkv_b.double()  # (D, 3D), (3D,)
+        f = F.layer_norm(fusion.reshape(1, d).double(), (d,), self.n1_w.double(), self.n1_b.double(), self.eps)
+        q0, k0, v0 = (f @ w_t + b).reshape(3, h, dh)
+        wk = w_t[:, d : 2 * d].reshape(d, h, dh)
+        self.score_w = (torch.einsum("dhe,he->dh", wk, q0) * block.scale).float().contiguous()  # (D, H)
+        self.score_b = (torch.einsum("he,he->h", b[d : 2 * d].reshape(h, dh), q0) * block.scale).float()
+        self.self_score = ((q0 * k0).sum(-1) * block.scale).float()  # (H,)
+        self.v0 = v0.float().contiguous()  # (H, dh)
+        self.value_t = w_t[:, 2 * d :].reshape(d, h, dh).permute(1, 0, 2).float().contiguous()  # (H, D, dh)
+        self.value_b = b[2 * d :].reshape(h, dh).float()
+        self.fusion = fusion.reshape(1, d).contiguous()
+
+    def forward(self, tokens: Tensor, mask_add: Tensor) -> Tensor:
+        """tokens (N, V, D) view tokens; mask_add (N, V) 0 / -inf -> (N, D) fusion-token output."""
+        n, v = tokens.shape[0], tokens.shape[1]
+        ln = F.layer_norm(tokens, (self.dim,), self.n1_w, self.n1_b, self.eps)  # (N, V, D)
+        scores = torch.addmm(self.score_b, ln.reshape(n * v, self.dim), self.score_w).reshape(n, v, self.heads)
+        scores = scores + mask_add[:, :, None]
+        att = torch.softmax(torch.cat([self.self_score.expand(n, 1, self.heads), scores], 1), dim=1)  # (N, 1+V, H)
+        w_views = att[:, 1:]
+        mean_ln = torch.bmm(w_views.transpose(1, 2), ln)  # (N, H, D): attention-weighted LayerNorms
+        values = torch.bmm(mean_ln.transpose(0, 1), self.value_t).transpose(0, 1)  # (N, H, dh)
+        out = values + att[:, 0, :, None] * self.v0 + w_views.sum(1)[:, :, None] * self.value_b
+        return self.block.finish_row(self.fusion, out.reshape(n, self.dim))
 
 
 class _FastLifter(nn.Module):
@@ -265,6 +313,8 @@ class _FastLifter(nn.Module):
         self.fusion = get("fusion_token").reshape(1, 1, d)
         self.vft = nn.ModuleList([_FastBlock(weights, f"vft.{i}", heads, eps) for i in range(vft_depth - 1)])
         self.vft_last = _FastBlock(weights, f"vft.{vft_depth - 1}", heads, eps)
+        self.single_vft = vft_depth == 1
+        self.fusion_block = _FusionBlock(self.vft_last, get("fusion_token"))
         self.pft = nn.ModuleList([_FastBlock(weights, f"pft.{i}", heads, eps) for i in range(pft_depth)])
         self.vft_norm_w, self.vft_norm_b = get("vft_norm.weight"), get("vft_norm.bias")
         self.pft_norm_w, self.pft_norm_b = get("pft_norm.weight"), get("pft_norm.bias")
@@ -285,12 +335,17 @@ class _FastLifter(nn.Module):
         d = self.dim
         x = torch.cat([ray_features, confidence.unsqueeze(-1)], -1).reshape(b * v * j, -1)
         tokens = torch.addmm(self.embed_b, x, self.embed_t).reshape(b, v, j, d) * token_mask.unsqueeze(-1)
-        seq = torch.cat([self.fusion.expand(b * j, 1, d), tokens.permute(0, 2, 1, 3).reshape(b * j, v, d)], 1)
-        masked = torch.cat([torch.zeros(b * j, 1, dtype=torch.bool), ~token_mask.permute(0, 2, 1).reshape(b * j, v)], 1)
-        mask_add = torch.zeros(b * j, v + 1).masked_fill_(masked, float("-inf"))
-        for blk in self.vft:
-            seq = blk(seq, mask_add)
-        fused = F.layer_norm(self.vft_last.first_row(seq, mask_add), (d,), self.vft_norm_w, self.vft_norm_b, self.eps)
+        views = tokens.permute(0, 2, 1, 3).reshape(b * j, v, d)
+        view_add = torch.zeros(b * j, v).masked_fill_(~token_mask.permute(0, 2, 1).reshape(b * j, v), float("-inf"))
+        if self.single_vft:
+            fused = self.fusion_block(views, view_add)
+        else:
+            seq = torch.cat([self.fusion.expand(b * j, 1, d), views], 1)
+            mask_add = torch.cat([torch.zeros(b * j, 1), view_add], 1)
+            for blk in self.vft:
+                seq = blk(seq, mask_add)
+            fused = self.vft_last.first_row(seq, mask_add)
+        fused = F.layer_norm(fused, (d,), self.vft_norm_w, self.vft_norm_b, self.eps)
         init = torch.addmm(self.init_b, torch.cat([init_joints, init_state], -1).reshape(b * j, -1), self.init_t)
         x = fused.reshape(b, j, d) + self.joint_embed + init.reshape(b, j, d)
         for blk in self.pft:
