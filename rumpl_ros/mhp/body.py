@@ -99,12 +99,17 @@ class AnnyBody:
 
     def rest(self, phenotype: np.ndarray) -> RigRest:
         """Rest pose of one body shape in the world frame (bone heads and regressor keypoints)."""
+        return self._rest(phenotype)[0]
+
+    def _rest(self, phenotype: np.ndarray) -> tuple[RigRest, np.ndarray]:
+        """The rest pose and the (J, 3, 3) rest bone orientations in anny's frame."""
         torch = self._torch
         with torch.no_grad():
             out = self.model(phenotype_kwargs=self._phenotype_kwargs(phenotype))
         verts = out["vertices"][0].cpu().numpy() @ ANNY_TO_WORLD.T
         heads = out["rest_bone_heads"][0].cpu().numpy() @ ANNY_TO_WORLD.T
-        return RigRest(self.bone_labels, heads, self.coco_weights @ verts)
+        rest_rot = out["rest_bone_poses"][0, :, :3, :3].cpu().numpy()
+        return RigRest(self.bone_labels, heads, self.coco_weights @ verts), rest_rot
 
     def pose(self, phenotype: np.ndarray, target_coco: np.ndarray) -> PosedBodies:
         """Pose one body shape to a batch of COCO-17 motion frames (see :mod:`.posing`).
@@ -115,12 +120,9 @@ class AnnyBody:
         """
         torch = self._torch
         tgt = np.asarray(target_coco, dtype=np.float64)
-        rest = self.rest(phenotype)
+        rest, rest_rot = self._rest(phenotype)
         G, root_head = retarget(rest, tgt)
         b = tgt.shape[0]
-        with torch.no_grad():
-            base = self.model(phenotype_kwargs=self._phenotype_kwargs(phenotype))
-            rest_rot = base["rest_bone_poses"][0, :, :3, :3].cpu().numpy()  # (J, 3, 3) anny frame
         a2w = ANNY_TO_WORLD
         # World-orient parameterisation: D_c = G_c(anny) @ R_c(rest), root translation = its head.
         g_anny = np.einsum("ji,bnjk,kl->bnil", a2w, G, a2w)
