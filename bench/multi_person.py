@@ -6,7 +6,7 @@ their paths cross; the calibrated detector error model of ``rumpl_ros.synth.nois
 cameras; detections shuffled per view) is generated first, then every frame goes through
 ``LiftingPipeline`` with ``multi_person=True`` and tracking on. Per frame it times:
 
-  * ``association``: undistorting every view's keypoints into rays (``view_rays``, done once per view
+  * ``association``: undistorting every view's keypoints into rays (``view_rays_many``, once per set
     and shared with the lifter) and ``MultiViewAssociator.associate`` on the cleaned detections;
   * ``lifting``: the one batched ``Lifter.lift_arrays`` call (all people of the frame);
   * ``tracking``: ``Tracker.update``;
@@ -164,12 +164,12 @@ def main() -> int:
     times: dict[str, list[float]] = {"association": [], "lifting": [], "tracking": [], "total": []}
     clock = {"rays": 0.0, "lift": 0.0}
     seen: dict[str, list] = {"assocs": [], "records": []}
-    rays_fn, associate, lift, update = (lifting_module.view_rays, pipe.associator.associate, lifter.lift_arrays,
-                                        pipe.tracker.update)
+    rays_fn, associate, lift, update = (lifting_module.view_rays_many, pipe.associator.associate,
+                                        lifter.lift_arrays, pipe.tracker.update)
 
-    def timed_rays(camera, det):
+    def timed_rays(cams, dets, batch):
         t0 = now()
-        out = rays_fn(camera, det)
+        out = rays_fn(cams, dets, batch)
         clock["rays"] += now() - t0
         return out
 
@@ -192,7 +192,7 @@ def main() -> int:
         times["tracking"].append(now() - t0)
         return out
 
-    lifting_module.view_rays = timed_rays
+    lifting_module.view_rays_many = timed_rays
     pipe.associator.associate = timed_associate
     lifter.lift_arrays = timed_lift
     pipe.tracker.update = timed_update
@@ -204,7 +204,7 @@ def main() -> int:
         results.append(pipe.process(int(k * 1e9 / FPS), views))
         times["total"].append(now() - t0)
         times["lifting"].append(clock["lift"])  # 0 in a frame without people: one sample per frame
-    lifting_module.view_rays = rays_fn
+    lifting_module.view_rays_many = rays_fn
     tri_times = []
     for rec in seen["records"]:
         rec: SetRecord

@@ -28,12 +28,13 @@ from typing import NamedTuple
 import numpy as np
 
 from rumpl_ros.geometry import Camera
+from rumpl_ros.geometry.projection import CameraBatch
 from rumpl_ros.model.runtime import Lifter, PersonViews, RayArrays
 from rumpl_ros.skeleton import NUM_JOINTS
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 
 from .association import Association, associate_single
-from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator, ViewRays, view_rays
+from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator, ViewRays, view_rays_many
 from .problems import count_problem
 from .smoothing import OneEuroConfig, SkeletonSmoother
 from .tracking import Tracker, TrackerConfig
@@ -152,6 +153,7 @@ class LiftingPipeline:
         self.smoother = SkeletonSmoother(cfg.smoothing) if cfg.smoothing is not None else None
         self.counters: Counter[str] = Counter()
         self.latency = LatencyStats()
+        self._batches: dict[tuple[int, ...], CameraBatch] = {}
         #: Called with a ``SetRecord`` after every ``process`` (evaluation hooks in; ``None``: off).
         self.observer: Callable[[SetRecord], None] | None = None
 
@@ -181,6 +183,16 @@ class LiftingPipeline:
         px[drop] = np.nan
         conf[drop] = 0.0
         return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
+
+    def _camera_batch(self, cams: list[Camera]) -> CameraBatch:
+        """``CameraBatch`` of these camera objects, kept while they stay the same (a few rigs cached)."""
+        key = tuple(map(id, cams))
+        batch = self._batches.get(key)
+        if batch is None or batch.cameras != tuple(cams):
+            if len(self._batches) >= 16:
+                self._batches.pop(next(iter(self._batches)))
+            batch = self._batches[key] = CameraBatch(cams)
+        return batch
 
     def _ray_arrays(self, groups: list[dict[str, int]], usable: Mapping[str, Detections2D],
                     rays: Mapping[str, ViewRays]) -> RayArrays:
@@ -242,7 +254,10 @@ class LiftingPipeline:
             usable[name] = self.clean(cam, det)
         rays: dict[str, ViewRays] | None = None
         if self.associator is not None:  # undistort once, for the association and the lifter
-            rays = {name: view_rays(self.cameras[name], det) for name, det in usable.items()}
+            names = sorted(usable)
+            cams = [self.cameras[n] for n in names]
+            rays = dict(zip(names, view_rays_many(cams, [usable[n] for n in names], self._camera_batch(cams)),
+                            strict=True))
             associations = self.associator.associate(usable, rays)
         else:
             associations = self._associate(usable)

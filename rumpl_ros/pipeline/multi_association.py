@@ -46,14 +46,15 @@ Method, parameters and measured numbers: ``docs/multi-person.md``.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Hashable, Mapping
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from rumpl_ros.geometry import Camera, normalized_to_directions_world, pixels_to_normalized
-from rumpl_ros.skeleton import COCO17_FLIP
+from rumpl_ros.geometry.projection import CameraBatch, pixels_to_normalized_many
+from rumpl_ros.skeleton import COCO17_FLIP, NUM_JOINTS
 from rumpl_ros.types import Detections2D
 
 from .association import Association
@@ -70,6 +71,7 @@ __all__ = [
     "ray_distances",
     "two_view_implausible",
     "view_rays",
+    "view_rays_many",
 ]
 
 #: Default gate on the pair cost (median closest-approach distance of corresponding rays), metres.
@@ -239,6 +241,35 @@ def view_rays(camera: Camera, det: Detections2D) -> ViewRays:
     """``ViewRays`` of a view's detections (``geometry.pixels_to_normalized`` + ``normalized_to_directions_world``)."""
     xy = pixels_to_normalized(camera, det.pixels)
     return ViewRays(xy, normalized_to_directions_world(camera, xy))
+
+
+def view_rays_many(cameras: Sequence[Camera], dets: Sequence[Detections2D], batch: CameraBatch | None = None
+                   ) -> list[ViewRays]:
+    """``view_rays`` of several views at once: one ``pixels_to_normalized_many`` call, the same values.
+
+    Args:
+        cameras: the C views' cameras.
+        dets: their detections (any number of persons each).
+        batch: ``CameraBatch(cameras)`` to reuse across calls (built here when None).
+
+    Returns:
+        One ``ViewRays`` per view, in order.
+    """
+    c = len(cameras)
+    sizes = [d.num_persons for d in dets]
+    most = max(sizes, default=0)
+    if c == 0 or most == 0:
+        return [ViewRays(np.zeros((n, NUM_JOINTS, 2)), np.zeros((n, NUM_JOINTS, 3))) for n in sizes]
+    px = np.full((c, most, NUM_JOINTS, 2), np.nan)
+    for i, d in enumerate(dets):
+        px[i, :sizes[i]] = d.pixels
+    xy = pixels_to_normalized_many(batch if batch is not None else CameraBatch(cameras), px)
+    homog = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
+    rot = np.stack([cam.R for cam in cameras])  # p @ R == (R.T @ p.T).T, as normalized_to_directions_world
+    d = np.matmul(homog.reshape(c, -1, 3), rot).reshape(homog.shape)
+    with np.errstate(invalid="ignore"):
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return [ViewRays(xy[i, :n], d[i, :n]) for i, n in enumerate(sizes)]
 
 
 class _Rays(NamedTuple):

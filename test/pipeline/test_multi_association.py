@@ -343,3 +343,18 @@ def test_two_view_implausible_judges_size_floor_and_skips_parallel_rays() -> Non
     assert two_view_implausible(pts, cos, GhostCheck(floor_z_m=0.0)).tolist() == [False, True, True, False]
     with pytest.raises(PipelineError, match="bone_scale_range"):
         GhostCheck(bone_scale_range=(1.2, 0.8))
+
+
+def test_rays_of_all_views_at_once_equal_the_per_view_rays() -> None:
+    from rumpl_ros.pipeline.multi_association import view_rays, view_rays_many
+
+    scene = _scene(4, 4, np.random.default_rng(14), seen_by={0: [1, 2]})
+    names = sorted(scene.views)
+    views = dict(scene.views, cam3=Detections2D.empty(0))  # a view with nobody
+    many = view_rays_many([scene.cameras[n] for n in names], [views[n] for n in names])
+    for name, got in zip(names, many, strict=True):
+        want = view_rays(scene.cameras[name], views[name])
+        assert got.points_norm.shape == want.points_norm.shape and got.dirs_world.shape == want.dirs_world.shape
+        np.testing.assert_allclose(got.points_norm, want.points_norm, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got.dirs_world, want.dirs_world, rtol=0, atol=1e-12)
+    assert many[3].dirs_world.shape == (0, 17, 3)
