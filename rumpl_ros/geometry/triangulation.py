@@ -14,7 +14,7 @@ and how they were chosen: ``docs/geometry.md``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from itertools import combinations
 from typing import NamedTuple
@@ -175,6 +175,11 @@ def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X, ok
 
 
+def _solve_weighted(c: np.ndarray, G16: np.ndarray) -> np.ndarray:
+    """``_solve_gram`` of ``sum_v c[n, v] G[n, v]``: c (N, V) view weights, G16 (N, V, 16) flat Grams -> X (N, 3)."""
+    return _solve_gram(np.matmul(c[:, None, :], G16).reshape(-1, 4, 4))[0]
+
+
 @lru_cache(maxsize=16)
 def _hypotheses(v: int) -> tuple[np.ndarray, np.ndarray]:
     """View pairs (Hp, 2) and the selection matrix (Hp + 1, V) of pair and all-view hypotheses."""
@@ -190,9 +195,23 @@ def _hypotheses(v: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _reproject(P: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Points ``X (N, H, 3)`` into views ``P (V, 3, 4) or (N, V, 3, 4)`` -> camera coords (N, H, V, 3)."""
-    if P.ndim == 3:
-        return np.einsum("vij,nhj->nhvi", P[..., :3], X) + P[:, :, 3]
-    return np.einsum("nvij,nhj->nhvi", P[..., :3], X) + P[:, None, :, :, 3]
+    return _reprojector(P)(X)
+
+
+def _reprojector(P: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """``X (N, H, 3) -> (N, H, V, 3)`` camera coordinates for views ``P``, as one matrix product per call.
+
+    ``P`` is (V, 3, 4) (shared by all points) or (N, V, 3, 4); the rotations are laid out once as
+    a (3, 3V) or (N, 3, 3V) matrix so each call is ``X @ M + t``.
+    """
+    v = P.shape[-3]
+    M = np.moveaxis(P[..., :3], -1, -3).reshape(*P.shape[:-3], 3, 3 * v)  # M[j, 3 v + i] = P[v, i, j]
+    t = P[..., 3].reshape(*P.shape[:-3], 1, 3 * v)
+
+    def apply(X: np.ndarray) -> np.ndarray:
+        return (np.matmul(X, M) + t).reshape(*X.shape[:-1], v, 3)
+
+    return apply
 
 
 def _errors_px(
@@ -212,6 +231,24 @@ def _errors_px(
         err = np.sqrt(du * du + dv * dv)
     err = np.where(front & np.isfinite(err), err, np.inf)
     return np.where(usable[:, None, :], err, np.nan)
+
+
+def _fit_errors(cam: np.ndarray, x: np.ndarray, J: np.ndarray | None, usable: np.ndarray, metric: bool) -> np.ndarray:
+    """``_errors_px`` without the NaN marking of unusable views (every caller masks them with ``usable``).
+
+    Unusable views come out inf (their points are NaN) or any finite value; usable ones exactly as
+    ``_errors_px``.
+    """
+    if not metric:
+        return _errors_px(cam, x, J, usable, metric)
+    depth = cam[..., 2]
+    front = depth > 1e-9
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(front, depth, 1.0)
+        d0 = cam[..., 0] / inv - x[:, None, :, 0]
+        d1 = cam[..., 1] / inv - x[:, None, :, 1]
+        err = np.sqrt(d0 * d0 + d1 * d1) * depth
+    return np.where(front & np.isfinite(err), err, np.inf)
 
 
 def triangulate_robust(
@@ -402,7 +439,8 @@ def _robust_fit(
     # Gram matrices (N, V, 4, 4): a fit weights view v by a scalar c_v and minimises X_h^T (sum c_v G_v) X_h.
     P2 = P[..., 2, :]
     rows = np.stack([xs[..., 0:1] * P2 - P[..., 0, :], xs[..., 1:2] * P2 - P[..., 1, :]], axis=-2)
-    G = np.einsum("nvri,nvrj->nvij", rows, rows)
+    G = np.matmul(np.swapaxes(rows, -1, -2), rows)  # (N, V, 4, 4)
+    G16 = G.reshape(n, v, 16)
     wp = np.where(usable, w, 0.0) ** weight_power if weight_power else usable.astype(np.float64)
     wp = np.where(usable, wp, 0.0)
     # Unit-row (angular error x depth) weights: |x r3 - r1|^2 = 1 + x^2 for an orthonormal R.
@@ -414,11 +452,12 @@ def _robust_fit(
     n_pairs = len(pairs)
     c_hyp = S[None] * unit[:, None, :]  # (N, H, V)
     c_hyp[:, n_pairs] = c_rel
-    X_h, ok_h = _solve_gram(np.einsum("nhv,nvij->nhij", c_hyp, G))  # (N, H, 3)
+    X_h, ok_h = _solve_gram(np.matmul(c_hyp, G16).reshape(n, len(S), 4, 4))  # (N, H, 3)
     ok_h[:, :n_pairs] &= usable[:, pairs[:, 0]] & usable[:, pairs[:, 1]]
     ok_h[:, n_pairs] &= usable.sum(axis=1) >= 3
     X_h = np.where(ok_h[..., None], X_h, 0.0)
-    err = _errors_px(_reproject(P, X_h), x, J, usable, metric)  # (N, H, V)
+    reproject = _reprojector(P)
+    err = _fit_errors(reproject(X_h), x, J, usable, metric)  # (N, H, V); only usable views are read
     trunc = np.minimum(np.where(np.isnan(err), np.inf, err), thr_h)
     cost = np.where(usable[:, None], trunc * trunc, 0.0).sum(axis=-1)
     cost = np.where(ok_h, cost, np.inf)
@@ -432,22 +471,22 @@ def _robust_fit(
     X = X_h[idx, best]
 
     if error_model == "relative":
-        X = _solve_gram(np.einsum("nv,nvij->nij", np.where(inliers, c_rel, 0.0), G))[0]
+        X = _solve_weighted(np.where(inliers, c_rel, 0.0), G16)
     else:
         X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X)
     # Re-select inliers with the refitted point, then refit once more.
-    err1 = _errors_px(_reproject(P, np.where(np.isfinite(X), X, 0.0)[:, None]), x, J, usable, metric)[:, 0]
+    err1 = _fit_errors(reproject(np.where(np.isfinite(X), X, 0.0)[:, None]), x, J, usable, metric)[:, 0]
     again = usable & (err1 < thr)
     again = np.where((again.sum(axis=1) >= min_views)[:, None], again, inliers) & has_hyp[:, None]
     if not np.array_equal(again, inliers):
         inliers = again
         if error_model == "relative":
-            X = _solve_gram(np.einsum("nv,nvij->nij", np.where(inliers, c_rel, 0.0), G))[0]
+            X = _solve_weighted(np.where(inliers, c_rel, 0.0), G16)
         else:
             X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X)
 
     finite = np.isfinite(X).all(axis=1)
-    cam = _reproject(P, np.where(finite[:, None], X, 0.0)[:, None])  # (N, 1, V, 3)
+    cam = reproject(np.where(finite[:, None], X, 0.0)[:, None])  # (N, 1, V, 3)
     in_front = np.all(~inliers | (cam[:, 0, :, 2] > 0), axis=1)
     valid = has_hyp & (inliers.sum(axis=1) >= min_views) & finite & in_front
     return _RobustFit(X, inliers, valid, cam, usable, x, J)
