@@ -32,6 +32,9 @@ lifter_node:
       enabled: false                    # true: lift everyone (cross-view association; docs/multi-person.md)
       max_ray_distance_m: 0.15          # gate on the median distance of corresponding joint rays, metres
       track_hint_bonus_m: 0.02          # ranking bonus for detector track ids grouped in the previous set
+      ghost_check: true                 # reject two-view people of implausible size (two-view ghosts)
+      floor_check: false                # also reject two-view people with no ankle near the floor (z up)
+      floor_z_m: 0.0                    # floor height for floor_check, metres (world frame)
     tracking:
       enabled: false                    # true: stable person ids (3D tracks); needed with multi_person
       max_distance_m: 0.3               # gate: mean joint distance to the predicted track, metres

@@ -79,7 +79,8 @@ class LifterNode(Node):
         pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
                               min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
                               multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
-                              track_hint_bonus_m=s.track_hint_bonus_m, tracking=s.tracking, smoothing=s.smoothing)
+                              track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
+                              tracking=s.tracking, smoothing=s.smoothing)
         self.session = LiftingSession(sources, lifter, SessionConfig(
             slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views, max_queue=s.max_queue,
             pipeline=pipe))

@@ -10,12 +10,14 @@ has the parameters in ``CAMERA_PARAMETERS`` under its name (``<camera>.<param>``
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from rumpl_ros.pipeline.errors import PipelineError
+from rumpl_ros.pipeline.multi_association import GhostCheck
 from rumpl_ros.pipeline.smoothing import OneEuroConfig
 from rumpl_ros.pipeline.tracking import TrackerConfig
 
@@ -71,6 +73,11 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "corresponding joint rays of two views of one person, metres"),
     ParameterSpec("multi_person.track_hint_bonus_m", 0.02, "association ranking bonus for detector track ids "
                   "grouped together in the previous set, metres (0 = ignore track ids)"),
+    ParameterSpec("multi_person.ghost_check", True, "reject two-view people whose triangulated skeleton has an "
+                  "implausible size (two-view ghosts, docs/multi-person.md)"),
+    ParameterSpec("multi_person.floor_check", False, "also reject two-view people with no ankle near the floor "
+                  "(world z up; needs multi_person.floor_z_m)"),
+    ParameterSpec("multi_person.floor_z_m", 0.0, "world height of the floor for multi_person.floor_check, metres"),
     ParameterSpec("tracking.enabled", False, "stable person ids across sets (3D tracks)"),
     ParameterSpec("tracking.max_distance_m", 0.3, "track gate: mean joint distance to the predicted track, metres"),
     ParameterSpec("tracking.gate_growth_mps", 0.5, "widening of the track gate while a track is unmatched, m/s"),
@@ -131,6 +138,7 @@ class NodeSettings:
     multi_person: bool = False
     max_ray_distance_m: float = 0.15
     track_hint_bonus_m: float = 0.02
+    ghost_check: GhostCheck | None = field(default_factory=GhostCheck)
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
 
@@ -214,6 +222,13 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         problems.append(f"multi_person.max_ray_distance_m: must be > 0, got {g['multi_person.max_ray_distance_m']}")
     if not g["multi_person.track_hint_bonus_m"] >= 0:
         problems.append(f"multi_person.track_hint_bonus_m: must be >= 0, got {g['multi_person.track_hint_bonus_m']}")
+    if not math.isfinite(g["multi_person.floor_z_m"]):
+        problems.append(f"multi_person.floor_z_m: must be a finite height, got {g['multi_person.floor_z_m']}")
+    ghost_check = None
+    if g["multi_person.ghost_check"]:
+        ghost_check = GhostCheck(floor_z_m=g["multi_person.floor_z_m"] if g["multi_person.floor_check"] else None)
+    elif g["multi_person.floor_check"]:
+        problems.append("multi_person.floor_check: needs multi_person.ghost_check true")
     tracking = smoothing = None
     try:
         tracking = TrackerConfig(
@@ -261,6 +276,7 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         multi_person=g["multi_person.enabled"],
         max_ray_distance_m=g["multi_person.max_ray_distance_m"],
         track_hint_bonus_m=g["multi_person.track_hint_bonus_m"],
+        ghost_check=ghost_check,
         tracking=tracking,
         smoothing=smoothing,
     )

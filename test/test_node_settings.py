@@ -67,3 +67,15 @@ def test_multi_person_tracking_and_smoothing_settings(tmp_path: Path) -> None:
         assert needle in text
     with pytest.raises(ValueError, match=r"smoothing\.enabled needs tracking\.enabled"):
         settings_from_values(_values(tmp_path, **{"tracking.enabled": False, "smoothing.enabled": True}))
+
+
+def test_ghost_check_parameters_reach_the_pipeline_config(tmp_path: Path) -> None:
+    s = settings_from_values(_values(tmp_path))
+    assert s.ghost_check is not None and s.ghost_check.floor_z_m is None  # size check on, floor test off
+    s = settings_from_values(_values(tmp_path, **{"multi_person.floor_check": True, "multi_person.floor_z_m": -0.2}))
+    assert s.ghost_check.floor_z_m == -0.2
+    assert settings_from_values(_values(tmp_path, **{"multi_person.ghost_check": False})).ghost_check is None
+    with pytest.raises(ValueError, match=r"multi_person\.floor_check: needs multi_person\.ghost_check"):
+        settings_from_values(_values(tmp_path, **{"multi_person.ghost_check": False, "multi_person.floor_check": True}))
+    with pytest.raises(ValueError, match=r"multi_person\.floor_z_m: must be a finite height"):
+        settings_from_values(_values(tmp_path, **{"multi_person.floor_z_m": float("nan")}))
