@@ -55,8 +55,9 @@ def _demo_bag(args: argparse.Namespace, out: Path) -> Path:
 
         bag = out / "demo.mcap"
         print(f"  [missing] demo bag resource/bags/demo.mcap: not installed; generating {bag} the same way "
-              "(rumpl make-bag --frames 300 --cameras 4 --dropout cam2:120-170 --seed 0)")
-        cfg = SyntheticBagConfig(frames=300, cameras=4, seed=0, dropouts=(parse_dropout("cam2:120-170"),))
+              "(rumpl make-bag --frames 300 --cameras 4 --trial 02_07 --dropout cam2:120-170 --seed 0)")
+        cfg = SyntheticBagConfig(frames=300, cameras=4, seed=0, trial="02_07",
+                                 dropouts=(parse_dropout("cam2:120-170"),))
         write_scene_bag(synthesize_scene(cfg), bag, overwrite=True)
         return bag
 
