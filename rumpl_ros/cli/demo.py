@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -56,9 +57,16 @@ def _demo_bag(args: argparse.Namespace, out: Path) -> Path:
         bag = out / "demo.mcap"
         print(f"  [missing] demo bag resource/bags/demo.mcap: not installed; generating {bag} the same way "
               "(rumpl make-bag --frames 300 --cameras 4 --trial 02_07 --dropout cam2:120-170 --seed 0)")
+        from rumpl_ros.bag.errors import BagError
+
         cfg = SyntheticBagConfig(frames=300, cameras=4, seed=0, trial="02_07",
                                  dropouts=(parse_dropout("cam2:120-170"),))
-        write_scene_bag(synthesize_scene(cfg), bag, overwrite=True)
+        try:
+            scene = synthesize_scene(cfg)
+        except BagError as exc:  # no CMU data here
+            print(f"  [note] {exc}: using the built-in motion instead")
+            scene = synthesize_scene(replace(cfg, trial="", motion="builtin"))
+        write_scene_bag(scene, bag, overwrite=True)
         return bag
 
 

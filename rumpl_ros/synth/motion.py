@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..datasets import shared_data_dir
 from ..skeleton import NUM_JOINTS, joint_index
 from .asf_amc import AsfSkeleton, amc_forward_kinematics, read_amc, read_asf
 from .bvh import BvhData, bvh_forward_kinematics, read_bvh
@@ -46,7 +47,21 @@ __all__ = [
 ]
 
 #: Default location of the CMU data (``cmu_mocap/`` of the shared data folder).
-DEFAULT_CMU_ROOT = Path(os.environ.get("RUMPL_CMU_ROOT", "/work/shared/data/cmu_mocap"))
+
+
+def _default_cmu_root() -> Path:
+    """``$RUMPL_CMU_ROOT``, else ``cmu_mocap`` in the shared data folder (``$RUMPL_SHARED_DATA``, see
+    :func:`rumpl_ros.datasets.shared_data_dir`); a path that does not exist when neither is found."""
+    env = os.environ.get("RUMPL_CMU_ROOT")
+    if env:
+        return Path(env).expanduser()
+    shared = shared_data_dir()
+    if shared is None:  # keep the path that was looked for, so messages can name it
+        shared = Path(os.environ.get("RUMPL_SHARED_DATA") or "/work/shared/data")
+    return shared / "cmu_mocap"
+
+
+DEFAULT_CMU_ROOT = _default_cmu_root()
 
 #: Source (Y up, rest facing +Z, left +X) -> world (REP-103, z up): ``p_w = SOURCE_TO_WORLD @ p_src``.
 SOURCE_TO_WORLD: np.ndarray = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -445,7 +460,8 @@ def load_cmu_corpus(
     from the first of ASF/AMC, MotionBuilder BVH, 3dsMax BVH, iClone BVH (01_01 comes from AMC).
 
     Args:
-        root: the ``cmu_mocap`` folder (default ``DEFAULT_CMU_ROOT``, env ``RUMPL_CMU_ROOT``).
+        root: the ``cmu_mocap`` folder (default ``DEFAULT_CMU_ROOT``: env ``RUMPL_CMU_ROOT``,
+            else ``cmu_mocap`` in the shared data folder).
         subjects: subject ids to keep (``"1"`` and ``"01"`` are the same); ``None`` keeps all.
         target_fps: subsample to this rate (see :func:`resample_motion`); ``None`` keeps the source rate.
         cache_dir: if given, each trial's result is stored there as ``.npz`` (keyed by file, size,
