@@ -8,7 +8,13 @@ Measures, in one run, at 2 / 4 / 8 views and 1 / 8 persons per call:
 Ratios are against triangulation measured in the same run (these machines are noisy).
 A "lift" is one person; with 8 persons per call, one call gives 8 lifts.
 
-    python bench/lifter_speed.py [--model resource/models/rumpl_default.ts] [--threads 2] [--seconds 1]
+A second table splits the default lifter's call into its stages (ms per call, medians
+of interleaved repeats): undistortion + world rays (``views_to_arrays``), robust
+triangulation + features (``build_inputs``), the network (``lift_inputs``), and the
+whole ``lift``; beside it the exported TorchScript module's network time
+(``Lifter(fast=False)``), measured in the same run.
+
+    python bench/lifter_speed.py [--model resource/models/rumpl_default.ts] [--threads 1] [--seconds 1]
 """
 
 from __future__ import annotations
@@ -59,22 +65,70 @@ def _rate(fn, lifts_per_call: int, seconds: float) -> float:
     return n * lifts_per_call / (time.perf_counter() - t0)
 
 
+def _median_ms(fns: dict[str, object], calls: int, repeats: int) -> dict[str, float]:
+    """Median ms per call of each function, timed in interleaved rounds of ``calls`` calls."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for fn in fns.values():
+        fn()
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            times[name].append((time.perf_counter() - t0) / calls * 1e3)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def _stage_table(model: Path, threads: int, seconds: float, rng: np.random.Generator) -> None:
+    """Print the default lifter's per-stage ms per call (see the module docstring)."""
+    fast, export = Lifter(model, threads=threads), Lifter(model, threads=threads, fast=False)
+    print(
+        f"\ndefault lifter stages, ms per call (medians; network of the export itself in the same run), "
+        f"fast network in use: {fast.fast_path}"
+    )
+    print("| views | persons | rays | triangulation + features | network | lift | export network | network speed-up |")
+    print("|---|---|---|---|---|---|---|---|")
+    for v in (2, 4, 8):
+        for p in (1, 8):
+            persons = _persons(v, p, rng)
+            arrays = views_to_arrays(persons)
+            inp = build_inputs(*arrays)
+            fns = {
+                "rays": lambda persons=persons: views_to_arrays(persons),
+                "inputs": lambda arrays=arrays: build_inputs(*arrays),
+                "network": lambda inp=inp: fast.lift_inputs(inp),
+                "lift": lambda persons=persons: fast.lift(persons),
+                "export": lambda inp=inp: export.lift_inputs(inp),
+            }
+            calls = max(1, int(seconds * 40 / p))
+            ms = _median_ms(fns, calls, repeats=9)
+            print(
+                f"| {v} | {p} | {ms['rays']:.2f} | {ms['inputs']:.2f} | {ms['network']:.2f} | {ms['lift']:.2f} "
+                f"| {ms['export']:.2f} | {ms['export'] / ms['network']:.2f}x |"
+            )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=None, help="TorchScript model to time as 'default' (else a fresh export)")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument(
+        "--threads", type=int, default=1, help="torch threads (2 collapses when another process holds a core)"
+    )
     ap.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
     ap.add_argument("--presets", default="default,paper", help="presets to time")
+    ap.add_argument("--no-stages", action="store_true", help="skip the per-stage table")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     tmp = Path(tempfile.mkdtemp())
     lifters = {}
+    paths = {}
     for name in args.presets.split(","):
         path = Path(args.model) if (name == "default" and args.model) else tmp / f"{name}.ts"
         if not path.exists():
             export_model(RumplLifter(preset(name)), path)
         lifters[name] = Lifter(path, threads=args.threads)
+        paths[name] = path
     rows = []
     for v in (2, 4, 8):
         for p in (1, 8):
@@ -95,6 +149,8 @@ def main() -> int:
     for r in rows:
         cells = " | ".join(f"{r[n]:.0f} ({r[n] / r['triangulation']:.2f}x)" for n in names)
         print(f"| {r['views']} | {r['persons']} | {r['triangulation']:.0f} | {cells} |")
+    if not args.no_stages and "default" in paths:
+        _stage_table(paths["default"], args.threads, args.seconds, rng)
     return 0
 
 

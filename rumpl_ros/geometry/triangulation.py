@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .camera import Camera
-from .projection import pixels_to_normalized, project_points_world
+from .projection import pixels_to_normalized_many, project_points_world
 
 __all__ = [
     "DEFAULT_CONF_THRESHOLD",
@@ -566,7 +566,7 @@ def triangulate_pixels(
     conf = np.asarray(confidence, dtype=np.float64)
     if conf.shape != (p, v, j):
         raise ValueError(f"confidence: expected ({p}, {v}, {j}), got {conf.shape}")
-    norm = np.stack([pixels_to_normalized(cam, px[:, i]) for i, cam in enumerate(cameras)], axis=1)
+    norm = np.swapaxes(pixels_to_normalized_many(cameras, np.swapaxes(px, 0, 1)), 0, 1)  # (P, V, J, 2)
     proj = np.stack([cam.projection_matrix for cam in cameras])
     flat_norm = norm.transpose(0, 2, 1, 3).reshape(p * j, v, 2)
     flat_conf = conf.transpose(0, 2, 1).reshape(p * j, v)
