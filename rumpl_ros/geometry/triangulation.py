@@ -205,7 +205,8 @@ def _reprojector(P: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     a (3, 3V) or (N, 3, 3V) matrix so each call is ``X @ M + t``.
     """
     v = P.shape[-3]
-    M = np.moveaxis(P[..., :3], -1, -3).reshape(*P.shape[:-3], 3, 3 * v)  # M[j, 3 v + i] = P[v, i, j]
+    axes = (2, 0, 1) if P.ndim == 3 else (0, 3, 1, 2)  # (..., V, i, j) -> (..., j, V, i)
+    M = P[..., :3].transpose(axes).reshape(*P.shape[:-3], 3, 3 * v)  # M[j, 3 v + i] = P[v, i, j]
     t = P[..., 3].reshape(*P.shape[:-3], 1, 3 * v)
 
     def apply(X: np.ndarray) -> np.ndarray:

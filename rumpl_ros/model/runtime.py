@@ -289,10 +289,11 @@ class _FastLifter(nn.Module):
     """``network.RumplLifter`` for inference, rebuilt from an export's weights and config.
 
     Same inputs, output and arithmetic as the exported module, minus work whose result
-    is never read: the last VFT block runs for the fusion token only, the ray and
-    confidence embeddings are one matrix product, the all-true PFT mask is dropped,
-    and attention is plain matmul + softmax (no SDPA dispatch for 5- or 17-token
-    sequences). ``Lifter`` checks it against the export at load and falls back to the
+    is never read: the last VFT block runs for the fusion token only (with one VFT
+    block, see ``_FusionBlock``), masked view tokens are not zeroed (nothing attends
+    to them), the ray and confidence embeddings are one matrix product, the
+    all-true PFT mask is dropped, and attention is plain matmul + softmax (no SDPA
+    dispatch for 5- or 17-token sequences). ``Lifter`` checks it against the export at load and falls back to the
     export on any mismatch.
     """
 
@@ -333,9 +334,10 @@ class _FastLifter(nn.Module):
         """Inputs and output as ``network.RumplLifter.forward``."""
         b, v, j = ray_features.shape[0], ray_features.shape[1], ray_features.shape[2]
         d = self.dim
-        x = torch.cat([ray_features, confidence.unsqueeze(-1)], -1).reshape(b * v * j, -1)
-        tokens = torch.addmm(self.embed_b, x, self.embed_t).reshape(b, v, j, d) * token_mask.unsqueeze(-1)
-        views = tokens.permute(0, 2, 1, 3).reshape(b * j, v, d)
+        # View tokens per (person, joint) sequence. The export zeroes masked tokens; they are never
+        # attended to (keys masked, their own rows unused), so that product is left out here.
+        x = torch.cat([ray_features, confidence.unsqueeze(-1)], -1).permute(0, 2, 1, 3).reshape(b * j * v, -1)
+        views = torch.addmm(self.embed_b, x, self.embed_t).reshape(b * j, v, d)
         view_add = torch.zeros(b * j, v).masked_fill_(~token_mask.permute(0, 2, 1).reshape(b * j, v), float("-inf"))
         if self.single_vft:
             fused = self.fusion_block(views, view_add)
