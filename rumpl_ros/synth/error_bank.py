@@ -44,7 +44,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ..skeleton import COCO17_LEFT_RIGHT_PAIRS, COCO17_NAMES, NUM_JOINTS
-from .noise import person_height_m, person_height_px, self_occlusion
+from .noise import (
+    ErrorModelConfig,
+    face_visibility_cos,
+    joint_spread,
+    person_height_m,
+    person_height_px,
+    self_occlusion,
+)
 from .scene import Rig, camera_centres
 
 __all__ = [
@@ -473,15 +480,26 @@ class BankSamplerConfig:
             calibration and synchronisation; real rigs do not: the hand-made
             model's calibrated 0.0109 reproduces the real per-view common shift
             (docs/mhp.md compares both).
+        hidden_face: ``handmade``: face keypoints turned away from the camera
+            follow the hand-made model (back-face test of
+            :func:`~rumpl_ros.synth.noise.face_visibility_cos`; dropped with
+            probability ``0.60 s``, extra Gaussian error of ``8.5 s`` times the
+            model's spread of that keypoint, confidence logit ``-2.6 s`` for
+            hiddenness ``s``), as real OpenPose does; MediaPipe
+            reports all 33 landmarks, hidden faces included, with small errors on
+            the renders' featureless heads. ``bank``: keep the bank's.
     """
 
     remove_bias: bool = True
     confidence: str = "openpose"
     view_shift: float = 0.0
+    hidden_face: str = "handmade"
     frame_margin: float = 0.03
     height_per_chain: float = 1.10
 
     def __post_init__(self) -> None:
+        if self.hidden_face not in ("handmade", "bank"):
+            raise ValueError(f"BankSamplerConfig.hidden_face: expected 'handmade' or 'bank', got {self.hidden_face!r}")
         if self.confidence not in ("openpose", "detector"):
             raise ValueError(
                 f"BankSamplerConfig.confidence: expected 'openpose' or 'detector', got {self.confidence!r}"
@@ -613,9 +631,34 @@ class BankErrorModel:
             confidence = self._to_openpose(rng, confidence)
         if self.cfg.view_shift > 0:
             pixels += (self.cfg.view_shift * h)[..., None, None] * rng.standard_normal((b, v, 1, 2))
+        if self.cfg.hidden_face == "handmade":
+            dropped |= self._hide_faces(rng, rig, joints, res, h, pixels, confidence)
         pixels[dropped] = np.nan
         confidence[dropped] = 0.0
         return pixels, confidence
+
+    def _hide_faces(
+        self,
+        rng: np.random.Generator,
+        rig: Rig,
+        joints: np.ndarray,
+        res: np.ndarray,
+        h: np.ndarray,
+        pixels: np.ndarray,
+        confidence: np.ndarray,
+    ) -> np.ndarray:
+        """Hand-made hidden-face behaviour on the face keypoints (in place); returns the extra drops (B, V, 17)."""
+        hm = ErrorModelConfig()
+        thr = np.asarray(hm.face_hidden_cos)
+        s = np.clip((thr - face_visibility_cos(rig, joints)) / (thr + 1.0), 0.0, 1.0)  # (B, V, 5)
+        # The hand-made model's extra spread of a hidden face keypoint, added to the bank's residual.
+        std = hm.spread_scale * joint_spread(hm.sigma_exponent)[:5] * hm.face_hidden_scale * s * h[..., None]
+        pixels[..., :5, :] += std[..., None] * rng.standard_normal((*s.shape, 2))
+        c = np.clip(confidence[..., :5], 1e-6, 1 - 1e-6)
+        confidence[..., :5] = 1.0 / (1.0 + np.exp(-(np.log(c / (1 - c)) + hm.face_hidden_logit * s)))
+        drop = np.zeros(confidence.shape, dtype=bool)
+        drop[..., :5] = rng.random(s.shape) < hm.face_hidden_drop_prob * s
+        return drop
 
     def _to_openpose(self, rng: np.random.Generator, conf: np.ndarray) -> np.ndarray:
         """Map bank confidences onto the real OpenPose score distribution by rank (ties at random)."""

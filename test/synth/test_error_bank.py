@@ -149,7 +149,7 @@ def _measure_sampler(model: BankErrorModel, seed: int, poses: int = 400, views: 
 
 
 def test_sampler_matches_the_bank(bank) -> None:
-    model = BankErrorModel(bank, BankSamplerConfig(remove_bias=False, confidence="detector"))
+    model = BankErrorModel(bank, BankSamplerConfig(remove_bias=False, confidence="detector", hidden_face="bank"))
     _, _, px, pixels, conf, err, occ = _measure_sampler(model, seed=1)
     seen = np.any(np.isfinite(pixels[..., 0]), axis=-1)  # views with the person detected
     assert np.mean(seen) == pytest.approx(1 - MISS, abs=0.03)
@@ -173,8 +173,8 @@ def test_sampler_matches_the_bank(bank) -> None:
 
 
 def test_openpose_confidence_mapping_keeps_the_order(bank) -> None:
-    raw = BankErrorModel(bank, BankSamplerConfig(confidence="detector"))
-    mapped = BankErrorModel(bank, BankSamplerConfig(confidence="openpose"))
+    raw = BankErrorModel(bank, BankSamplerConfig(confidence="detector", hidden_face="bank"))
+    mapped = BankErrorModel(bank, BankSamplerConfig(confidence="openpose", hidden_face="bank"))
     _, _, _, _, c_raw, _, _ = _measure_sampler(raw, seed=2)
     _, _, _, _, c_map, _, _ = _measure_sampler(mapped, seed=2)
     ok = c_raw > 0
@@ -204,6 +204,24 @@ def test_view_shift_moves_whole_views(bank) -> None:
 
     a, b = common(plain), common(shifted)
     assert b == pytest.approx(np.hypot(a, 0.03), rel=0.15)
+
+
+def test_hidden_faces_follow_the_hand_made_model(bank) -> None:
+    from rumpl_ros.synth.noise import face_visibility_cos
+
+    keep = BankErrorModel(bank, BankSamplerConfig(hidden_face="bank", confidence="detector"))
+    hide = BankErrorModel(bank, BankSamplerConfig(hidden_face="handmade", confidence="detector"))
+    joints, rig, _, p_keep, c_keep, _, _ = _measure_sampler(keep, seed=11)
+    _, _, _, p_hide, c_hide, _, _ = _measure_sampler(hide, seed=11)
+    cos = face_visibility_cos(rig, joints)  # (B, V, 5)
+    seen = np.isfinite(p_keep[..., :5, 0])
+    front, back = seen & (cos > 0.3), seen & (cos < -0.7)
+    assert front.sum() > 100 and back.sum() > 100
+    kept = np.isfinite(p_hide[..., :5, 0])
+    assert kept[front].mean() > 0.98  # faces towards the camera stay
+    assert 0.25 < kept[back].mean() < 0.65  # turned away: dropped with probability up to 0.60
+    both = back & kept
+    assert np.median(c_hide[..., :5][both]) < 0.5 * np.median(c_keep[..., :5][both])
 
 
 def test_sampler_is_seeded(bank) -> None:
