@@ -541,7 +541,12 @@ class BankErrorModel:
             residual = residual - b.bias[b.view_bin.astype(np.intp)].astype(np.float32)
         self._residual = residual
         self._confidence = b.confidence.astype(np.float32)
-        self._conf_sorted = np.sort(self._confidence.ravel())
+        # Rank table of the float16 confidences (non-negative float16 order = bit-pattern order):
+        # entries below each value and entries equal to it.
+        bits = np.clip(b.confidence, 0, 1).astype(np.float16).ravel().view(np.uint16)
+        self._conf_count = np.bincount(bits, minlength=1 << 16)
+        self._conf_below = np.cumsum(self._conf_count) - self._conf_count
+        self._conf_total = int(bits.size)
         # Views sorted by bin; bins without views borrow from the same azimuth at the other elevation, else all.
         order = np.argsort(b.view_bin, kind="stable")
         counts = np.bincount(b.view_bin, minlength=NUM_BINS)
@@ -662,10 +667,7 @@ class BankErrorModel:
 
     def _to_openpose(self, rng: np.random.Generator, conf: np.ndarray) -> np.ndarray:
         """Map bank confidences onto the real OpenPose score distribution by rank (ties at random)."""
-        ref = self._conf_sorted
-        c = conf.astype(np.float32)
-        lo = np.searchsorted(ref, c, side="left")
-        hi = np.searchsorted(ref, c, side="right")
-        p = (lo + rng.random(c.shape) * (hi - lo)) / ref.size
+        bits = conf.astype(np.float16).view(np.uint16)  # the bank's own float16 values
+        p = (self._conf_below[bits] + rng.random(conf.shape) * self._conf_count[bits]) / self._conf_total
         qs, scores = zip(*OPENPOSE_BODY_CONF_QUANTILES, strict=True)
         return np.interp(p, qs, scores)
