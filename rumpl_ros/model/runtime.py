@@ -204,6 +204,11 @@ class _FastBlock(nn.Module):
         self.head_dim = self.dim // heads
         self.eps = eps
         self.scale = 1.0 / math.sqrt(self.head_dim)
+        # For ``flat``: the query columns pre-multiplied by the attention scale.
+        col_scale = torch.ones(3 * self.dim)
+        col_scale[: self.dim] = self.scale
+        self.qkv_scaled_t = (self.qkv_t * col_scale).contiguous()
+        self.qkv_scaled_b = self.qkv_b * col_scale
 
     def _linear(self, x: Tensor, w_t: Tensor, b: Tensor) -> Tensor:
         shape = x.shape[:-1] + (w_t.shape[1],)  # noqa: RUF005 (TorchScript has no tuple unpacking)
@@ -227,6 +232,20 @@ class _FastBlock(nn.Module):
             att = att + mask_add[:, None, None, :]
         out = torch.matmul(torch.softmax(att, dim=-1), qkv[2]).transpose(1, 2).reshape(n, s, self.dim)
         return self._mlp(x + self._linear(out, self.proj_t, self.proj_b))
+
+    def flat(self, x: Tensor, n: int, s: int) -> Tensor:
+        """``forward`` without a mask on flattened tokens: x (N * S, D) -> (N * S, D).
+
+        The attention scale is folded into the query weights (float32 rounding apart, the same).
+        """
+        h = F.layer_norm(x, (self.dim,), self.n1_w, self.n1_b, self.eps)
+        qkv = torch.addmm(self.qkv_scaled_b, h, self.qkv_scaled_t).reshape(n, s, 3, self.heads, self.head_dim)
+        qkv = qkv.permute(2, 0, 3, 1, 4)
+        att = torch.softmax(torch.matmul(qkv[0], qkv[1].transpose(-1, -2)), dim=-1)
+        out = torch.matmul(att, qkv[2]).transpose(1, 2).reshape(n * s, self.dim)
+        x = x + torch.addmm(self.proj_b, out, self.proj_t)
+        h = F.layer_norm(x, (self.dim,), self.n2_w, self.n2_b, self.eps)
+        return x + torch.addmm(self.fc2_b, F.gelu(torch.addmm(self.fc1_b, h, self.fc1_t)), self.fc2_t)
 
     def finish_row(self, x0: Tensor, attended: Tensor) -> Tensor:
         """Rest of the block for one token: x0 (N, D) input, attended (N, D) attention output before ``proj``."""
@@ -349,11 +368,11 @@ class _FastLifter(nn.Module):
             fused = self.vft_last.first_row(seq, mask_add)
         fused = F.layer_norm(fused, (d,), self.vft_norm_w, self.vft_norm_b, self.eps)
         init = torch.addmm(self.init_b, torch.cat([init_joints, init_state], -1).reshape(b * j, -1), self.init_t)
-        x = fused.reshape(b, j, d) + self.joint_embed + init.reshape(b, j, d)
+        x = (fused.reshape(b, j, d) + self.joint_embed + init.reshape(b, j, d)).reshape(b * j, d)
         for blk in self.pft:
-            x = blk(x, None)
+            x = blk.flat(x, b, j)
         x = F.layer_norm(x, (d,), self.pft_norm_w, self.pft_norm_b, self.eps)
-        x = F.layer_norm(x, (d,), self.head_norm_w, self.head_norm_b, self.eps)
+        x = F.layer_norm(x, (d,), self.head_norm_w, self.head_norm_b, self.eps).reshape(b, j, d)
         delta = torch.bmm(x.transpose(0, 1), self.head_w).transpose(0, 1) + self.head_b
         triangulated = init_state[..., 0:1]
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
