@@ -216,22 +216,28 @@ class CameraBatch:
         self._poly_index = np.array(self.polynomial, dtype=np.intp)
         self._intrinsics = tuple(self.intrinsics[:, k] for k in range(5))  # each (C, 1)
         self._coefficients = tuple(self.coefficients[:, k] for k in range(8))  # each (len(polynomial), 1)
+        self._rational = bool(np.any(coeffs[:, 5:8]))
+        self._tangential = bool(np.any(coeffs[:, 2:4]))
 
 
-def _distort_polynomial(xy: np.ndarray, coefficients: Sequence[np.ndarray]) -> np.ndarray:
-    """``distort_normalized`` for plumb_bob / rational_polynomial, per-camera coefficients.
+def _distort_polynomial_xy(xy: np.ndarray, batch: CameraBatch) -> tuple[np.ndarray, np.ndarray]:
+    """``distort_normalized`` for the batch's plumb_bob / rational_polynomial cameras.
 
-    ``xy`` (C, M, 2) undistorted normalised points; ``coefficients``: the 8 OpenCV
-    ``k1 k2 p1 p2 k3 k4 k5 k6``, each (C, 1) (plumb_bob padded with zeros: the radial
-    term is divided by exactly 1).
+    ``xy`` (len(polynomial), M, 2) undistorted normalised points -> distorted ``(x, y)``, each
+    (len(polynomial), M). The rational denominator and the tangential terms are left out where
+    every camera's coefficients for them are zero (they would add and divide by exact zeros and ones).
     """
     x, y = xy[..., 0], xy[..., 1]
-    k1, k2, p1, p2, k3, k4, k5, k6 = coefficients
+    k1, k2, p1, p2, k3, k4, k5, k6 = batch._coefficients
     r2 = x * x + y * y
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.stack([xd, yd], axis=-1)
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    if batch._rational:
+        radial = radial / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd, yd = x * radial, y * radial
+    if batch._tangential:
+        xd = xd + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = yd + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return xd, yd
 
 
 def _opencv_undistort(camera: Camera, target: np.ndarray) -> np.ndarray:
@@ -269,18 +275,22 @@ def pixels_to_normalized_many(cameras: Sequence[Camera] | CameraBatch, pixels: n
     target = np.stack([x, y], axis=-1)  # (C, M, 2) distorted normalised coordinates
     out = target.copy()
     ok = np.isfinite(flat).all(axis=-1)
+    all_ok = ok.all(axis=1)
     for i in batch.distorted:
         cam = batch.cameras[i]
-        sel = np.flatnonzero(ok[i])
-        if sel.size == 0:
+        sel: slice | np.ndarray = slice(None) if all_ok[i] else np.flatnonzero(ok[i])
+        t = target[i, sel]
+        if len(t) == 0:
             continue
-        und = _opencv_undistort(cam, target[i, sel])
-        out[i, sel] = _refine_undistorted(cam, und, target[i, sel]) if cam.distortion_model == "equidistant" else und
+        und = _opencv_undistort(cam, t)
+        out[i, sel] = _refine_undistorted(cam, und, t) if cam.distortion_model == "equidistant" else und
     if batch.polynomial:
         idx = batch._poly_index
         with np.errstate(invalid="ignore", over="ignore"):
-            res = _distort_polynomial(out[idx], batch._coefficients) - target[idx]
-            bad = ~(np.max(np.abs(res), axis=-1) < batch.tolerance) & ok[idx]
+            xd, yd = _distort_polynomial_xy(out[idx], batch)
+            t = target[idx]
+            tol = batch.tolerance
+            bad = ~((np.abs(xd - t[..., 0]) < tol) & (np.abs(yd - t[..., 1]) < tol)) & ok[idx]
         for row in np.flatnonzero(bad.any(axis=1)):
             i, cols = batch.polynomial[row], np.flatnonzero(bad[row])
             out[i, cols] = _refine_undistorted(batch.cameras[i], out[i, cols], target[i, cols])

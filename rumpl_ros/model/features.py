@@ -133,7 +133,9 @@ def build_inputs(
     b, v, j, _ = dirs.shape
     mask = np.asarray(joint_mask, dtype=bool)
     conf = np.where(mask, np.asarray(confidence, dtype=np.float64), 0.0)
-    dirs = np.where(mask[..., None], np.nan_to_num(dirs), 0.0)
+    if not np.isfinite(dirs).all():  # (the runtime's rays are finite: skip the copy)
+        dirs = np.nan_to_num(dirs)
+    dirs = np.where(mask[..., None], dirs, 0.0)
     origins = np.asarray(cam_centres, dtype=np.float64)
 
     pn = np.asarray(points_norm, dtype=np.float64).transpose(0, 2, 1, 3).reshape(b * j, v, 2)

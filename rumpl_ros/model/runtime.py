@@ -173,7 +173,9 @@ def views_to_arrays(persons: Sequence[PersonViews]) -> RayArrays:
     with np.errstate(invalid="ignore"):
         dirs_raw = d / np.sqrt(np.sum(d * d, axis=-1, keepdims=True))
     mask = np.isfinite(norm).all(axis=-1) & np.isfinite(cf_all) & (cf_all > 0)
-    dirs = np.where(mask[..., None], np.nan_to_num(dirs_raw), 0.0)
+    if not np.isfinite(dirs_raw[mask]).all():  # only on overflow: keep nan_to_num's values
+        dirs_raw = np.nan_to_num(dirs_raw)
+    dirs = np.where(mask[..., None], dirs_raw, 0.0)
     conf = np.where(mask, np.clip(cf_all, 0.0, 1.0), 0.0)
     norm = np.where(mask[..., None], norm, np.nan)
     return RayArrays(dirs, lay.centres.copy(), conf, mask, norm, lay.projections.copy(), lay.focal_px.copy())
@@ -508,7 +510,7 @@ class Lifter:
                 torch.from_numpy(inp.init_joints),
                 torch.from_numpy(inp.init_state),
             )
-        world = out.double().numpy() * POSITION_SCALE_M + inp.centre_world[:, None, :]
+        world = out.numpy().astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
         return np.where(inp.observed[..., None], world, np.nan)
 
     def lift_arrays(self, arrays: RayArrays) -> LiftResult:
