@@ -145,7 +145,11 @@ def build_inputs(
     else:
         proj = np.broadcast_to(proj[:, None], (b, j, v, 3, 4)).reshape(b * j, v, 3, 4)
     w = conf.transpose(0, 2, 1).reshape(b * j, v)
-    focal = np.broadcast_to(np.asarray(focal_px, dtype=np.float64)[:, None], (b, j, v)).reshape(b * j, v)
+    focal_pv = np.asarray(focal_px, dtype=np.float64)
+    if b == 1:
+        focal = np.broadcast_to(focal_pv[0], (j, v))
+    else:
+        focal = np.broadcast_to(focal_pv[:, None], (b, j, v)).reshape(b * j, v)
     tri_pts, tri_valid = tri(pn, proj, w, focal)
     tri_pts = tri_pts.reshape(b, j, 3)
     tri_valid = tri_valid.reshape(b, j) & np.all(np.isfinite(tri_pts), axis=-1)
@@ -156,20 +160,21 @@ def build_inputs(
     wj = np.where(tri_valid, conf_min + 1e-6, 0.0)
     wsum = wj.sum(axis=1)
     tri_finite = np.where(tri_valid[..., None], tri_pts, 0.0)  # valid points are finite
-    centre = np.einsum("bj,bjk->bk", wj, tri_finite) / np.maximum(wsum, 1e-12)[:, None]
+    centre = np.matmul(wj[:, None, :], tri_finite)[:, 0] / np.maximum(wsum, 1e-12)[:, None]
     no_tri = wsum <= 0
     if no_tri.any():
         centre[no_tri] = _single_view_centre(dirs[no_tri], origins[no_tri], mask[no_tri])
         centre = np.nan_to_num(centre)
 
     o = (origins - centre[:, None, :]) / POSITION_SCALE_M  # (B, V, 3)
-    o_b = np.broadcast_to(o[:, :, None, :], dirs.shape)
+    o_b = o[:, :, None, :]  # (B, V, 1, 3), broadcast over joints
     observed = mask.any(axis=1)
     single = observed & ~tri_valid
     # Single-ray guess: nearest point to the centre (0) on the most confident ray.
     best = np.argmax(conf, axis=1)  # (B, J)
-    d_best = np.take_along_axis(dirs, best[:, None, :, None], axis=1)[:, 0]  # (B, J, 3)
-    o_best = o[np.arange(b)[:, None], best]
+    persons = np.arange(b)[:, None]
+    d_best = dirs[persons, best, np.arange(j)[None, :]]  # (B, J, 3)
+    o_best = o[persons, best]
     guess = o_best - np.sum(o_best * d_best, axis=-1, keepdims=True) * d_best
     init = np.where(tri_valid[..., None], (tri_finite - centre[:, None, :]) / POSITION_SCALE_M, 0.0)
     init = np.where(single[..., None], guess, init)
@@ -189,7 +194,9 @@ def build_inputs(
     feats[..., 12:13] = along
     feats[..., 13] = tri_valid[:, None, :]
     feats[~mask] = 0.0
-    state = np.stack([tri_valid, single], axis=-1).astype(np.float32)
+    state = np.empty((b, j, 2), dtype=np.float32)
+    state[..., 0] = tri_valid
+    state[..., 1] = single
     return LifterInputs(
         ray_features=feats,
         confidence=conf.astype(np.float32),
