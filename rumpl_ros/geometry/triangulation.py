@@ -442,8 +442,11 @@ def _robust_fit(
     rows = np.stack([xs[..., 0:1] * P2 - P[..., 0, :], xs[..., 1:2] * P2 - P[..., 1, :]], axis=-2)
     G = np.matmul(np.swapaxes(rows, -1, -2), rows)  # (N, V, 4, 4)
     G16 = G.reshape(n, v, 16)
-    wp = np.where(usable, w, 0.0) ** weight_power if weight_power else usable.astype(np.float64)
-    wp = np.where(usable, wp, 0.0)
+    if weight_power == 1.0:  # (w ** 1.0 == w)
+        wp = np.where(usable, w, 0.0)
+    else:
+        wp = np.where(usable, w, 0.0) ** weight_power if weight_power else usable.astype(np.float64)
+        wp = np.where(usable, wp, 0.0)
     # Unit-row (angular error x depth) weights: |x r3 - r1|^2 = 1 + x^2 for an orthonormal R.
     unit = np.where(usable, 1.0 / (1.0 + np.sum(xs * xs, axis=-1)), 0.0)  # (N, V)
     c_rel = wp * wp * unit
@@ -459,7 +462,7 @@ def _robust_fit(
     X_h = np.where(ok_h[..., None], X_h, 0.0)
     reproject = _reprojector(P)
     err = _fit_errors(reproject(X_h), x, J, usable, metric)  # (N, H, V); only usable views are read
-    trunc = np.minimum(np.where(np.isnan(err), np.inf, err), thr_h)
+    trunc = np.minimum(err if metric else np.where(np.isnan(err), np.inf, err), thr_h)  # metric errors: never NaN
     cost = np.where(usable[:, None], trunc * trunc, 0.0).sum(axis=-1)
     cost = np.where(ok_h, cost, np.inf)
     best = np.argmin(cost, axis=1)
