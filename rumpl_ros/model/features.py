@@ -164,6 +164,7 @@ def build_inputs(
     no_tri = wsum <= 0
     if no_tri.any():
         centre[no_tri] = _single_view_centre(dirs[no_tri], origins[no_tri], mask[no_tri])
+    if not np.isfinite(centre).all():  # no ray at all (or overflow)
         centre = np.nan_to_num(centre)
 
     o = (origins - centre[:, None, :]) / POSITION_SCALE_M  # (B, V, 3)

@@ -84,7 +84,7 @@ class _Layout(NamedTuple):
     cameras stay the same objects (the entry holds them, so their ids stay unique).
     """
 
-    persons: tuple[tuple[Camera, ...], ...]
+    cameras: tuple[tuple[Camera, ...], ...]  # each person's cameras (held: keeps their ids unique)
     batch: CameraBatch  # the distinct cameras
     person_idx: np.ndarray  # (S,) person of each observed (person, view) slot
     view_idx: np.ndarray  # (S,) view of each slot
@@ -312,10 +312,10 @@ class _FastLifter(nn.Module):
     Same inputs, output and arithmetic as the exported module, minus work whose result
     is never read: the last VFT block runs for the fusion token only (with one VFT
     block, see ``_FusionBlock``), masked view tokens are not zeroed (nothing attends
-    to them), the ray and confidence embeddings are one matrix product, the
-    all-true PFT mask is dropped, and attention is plain matmul + softmax (no SDPA
-    dispatch for 5- or 17-token sequences). ``Lifter`` checks it against the export at load and falls back to the
-    export on any mismatch.
+    to them), the ray and confidence embeddings are one matrix product, the PFT runs
+    on flattened tokens without its all-true mask, and attention is plain matmul +
+    softmax (no SDPA dispatch for 5- or 17-token sequences). ``Lifter`` checks it
+    against the export at load and falls back to the export on any mismatch.
     """
 
     def __init__(self, weights: dict[str, Tensor], config: dict[str, Any]) -> None:
@@ -336,6 +336,7 @@ class _FastLifter(nn.Module):
         self.vft = nn.ModuleList([_FastBlock(weights, f"vft.{i}", heads, eps) for i in range(vft_depth - 1)])
         self.vft_last = _FastBlock(weights, f"vft.{vft_depth - 1}", heads, eps)
         self.single_vft = vft_depth == 1
+        # Built for every depth (TorchScript compiles both branches of ``forward``); used only with one VFT block.
         self.fusion_block = _FusionBlock(self.vft_last, get("fusion_token"))
         self.pft = nn.ModuleList([_FastBlock(weights, f"pft.{i}", heads, eps) for i in range(pft_depth)])
         self.vft_norm_w, self.vft_norm_b = get("vft_norm.weight"), get("vft_norm.bias")
@@ -415,10 +416,10 @@ def _fast_module(module: torch.jit.ScriptModule, meta: dict[str, Any]) -> torch.
             for views in (1, 2, 5):
                 probe = _probe_inputs(views, seed=views)
                 if not torch.allclose(fast(*probe), module(*probe), rtol=0.0, atol=1e-6):
-                    log.warning("fast lifter path does not reproduce %s; using the export as is", meta.get("format"))
+                    log.warning("fast lifter network does not reproduce the export; using the export as is")
                     return None
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-        log.warning("fast lifter path unavailable (%s); using the export as is", str(exc).splitlines()[0])
+        log.warning("fast lifter network unavailable (%s); using the export as is", str(exc).splitlines()[0])
         return None
     return fast
 
