@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +66,7 @@ def _rate(fn, lifts_per_call: int, seconds: float) -> float:
     return n * lifts_per_call / (time.perf_counter() - t0)
 
 
-def _median_ms(fns: dict[str, object], calls: int, repeats: int) -> dict[str, float]:
+def _median_ms(fns: dict[str, Callable[[], object]], calls: int, repeats: int) -> dict[str, float]:
     """Median ms per call of each function, timed in interleaved rounds of ``calls`` calls."""
     times: dict[str, list[float]] = {k: [] for k in fns}
     for fn in fns.values():
