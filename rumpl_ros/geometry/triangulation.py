@@ -439,8 +439,9 @@ def _robust_fit(
     # Per-view DLT rows (N, V, 2, 4), residual = depth * normalised reprojection offset, and their
     # Gram matrices (N, V, 4, 4): a fit weights view v by a scalar c_v and minimises X_h^T (sum c_v G_v) X_h.
     P2 = P[..., 2, :]
-    rows = np.stack([xs[..., 0:1] * P2 - P[..., 0, :], xs[..., 1:2] * P2 - P[..., 1, :]], axis=-2)
-    G = np.matmul(np.swapaxes(rows, -1, -2), rows)  # (N, V, 4, 4)
+    r1 = xs[..., 0:1] * P2 - P[..., 0, :]  # (N, V, 4)
+    r2 = xs[..., 1:2] * P2 - P[..., 1, :]
+    G = r1[..., :, None] * r1[..., None, :] + r2[..., :, None] * r2[..., None, :]  # (N, V, 4, 4)
     G16 = G.reshape(n, v, 16)
     if weight_power == 1.0:  # (w ** 1.0 == w)
         wp = np.where(usable, w, 0.0)
