@@ -18,7 +18,7 @@ It also scores the run with ``rumpl_ros.evaluation.multi_person``: association F
 AP / PCP / MPJPE of the lifter and of the triangulation of the same associations (AP with a person
 that lacks a true joint counted as no hit, ``missing="fail"``; everyone is seen here, so it rarely matters).
 
-    python bench/multi_person.py [--frames 200] [--threads 2] [--clock wall|cpu] [--model FILE.ts]
+    python bench/multi_person.py [--frames 200] [--threads 1] [--clock wall|cpu] [--model FILE.ts]
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--people", type=int, default=6)
     ap.add_argument("--cameras", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (2 can collapse on a loaded 2-core machine)")
     ap.add_argument("--warmup", type=int, default=10, help="leading frames left out of the timings")
     ap.add_argument("--model", default=None, help="TorchScript model (default: the shipped one)")
     ap.add_argument("--seed", type=int, default=0)
