@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 __all__ = ["add_parser", "run"]
 
@@ -22,6 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--views", default="1,2,3,4,5", help="comma-separated view counts")
     p.add_argument("--samples", type=int, default=2000, help="samples per view count")
     p.add_argument("--seed", type=int, default=0, help="seed of rigs and 2D errors")
+    p.add_argument("--noise-model", choices=("handmade", "bank"), default="handmade",
+                   help="2D error model of the synthetic test data: the hand-made model or the shipped MHP "
+                        "error bank (docs/mhp.md)")
+    p.add_argument("--view-shift", type=float, default=None,
+                   help="with --noise-model bank: per-view common shift, fraction of person height "
+                        "(0.0109 = the hand-made model's calibrated value; default: the sampler's, 0)")
     p.add_argument("--real", action="store_true", help="also evaluate on the Pose2Sim demo recording")
     p.add_argument("--out", default="runs/eval", help="folder for the table, JSON and plots")
     p.add_argument("--json", action="store_true", help="print the JSON summary")
@@ -35,16 +42,19 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.model.runtime import Lifter
     from rumpl_ros.synth import motion
 
+    noise_cfg = _noise_model(args)  # option errors before the slow loading
     lifter = Lifter(args.model, threads=2)
     motions = motion.load_cmu_corpus(None, target_fps=30, cache_dir=".cache/motion")
     test_subjects = set(motion.split_subjects().test)
     poses = np.concatenate([m.joints_world_m for m in motions if m.subject in test_subjects])
     views = [int(v) for v in args.views.split(",")]
-    results = evaluate_synthetic(lifter, poses, views=views, samples=args.samples, seed=args.seed)
+    results = evaluate_synthetic(lifter, poses, views=views, samples=args.samples, seed=args.seed,
+                                 noise_cfg=noise_cfg)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = format_table(results)
-    summary: dict = {"model": str(lifter.path), "synthetic": results}
+    summary: dict = {"model": str(lifter.path), "noise_model": args.noise_model, "view_shift": args.view_shift,
+                     "synthetic": results}
     if args.real:
         from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
 
@@ -57,3 +67,15 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps(summary, indent=1) if args.json else table)
     print(f"\nwritten: {out / 'results.md'}, {out / 'results.json'}, {out / 'mpjpe_vs_views.png'}")
     return 0
+
+
+def _noise_model(args: argparse.Namespace) -> Any:
+    """The synthetic test data's 2D error model (``None``: the hand-made default)."""
+    if args.noise_model == "handmade":
+        if args.view_shift is not None:
+            raise SystemExit("rumpl eval-model: --view-shift needs --noise-model bank")
+        return None
+    from rumpl_ros.synth.error_bank import BankErrorModel, BankSamplerConfig, default_bank_path
+
+    options = BankSamplerConfig() if args.view_shift is None else BankSamplerConfig(view_shift=args.view_shift)
+    return BankErrorModel(default_bank_path(), options)

@@ -62,11 +62,16 @@ def evaluate_synthetic(
     views: Sequence[int] = (1, 2, 3, 4, 5),
     samples: int = 2000,
     seed: int = 0,
+    noise_cfg: Any = None,
 ) -> dict[int, dict[str, dict[str, float]]]:
-    """Seeded evaluation for each view count on the given (test-subject) poses."""
+    """Seeded evaluation for each view count on the given (test-subject) poses.
+
+    ``noise_cfg``: the 2D error model (``None``: the hand-made default; or a
+    ``synth.error_bank.BankErrorModel``), as ``SyntheticBatchGenerator`` takes it.
+    """
     from rumpl_ros.synth.dataset import SyntheticBatchGenerator
 
-    gen = SyntheticBatchGenerator(np.asarray(poses_world))
+    gen = SyntheticBatchGenerator(np.asarray(poses_world), noise_cfg=noise_cfg)
     results = {}
     for v in views:
         batch = gen.sample(np.random.default_rng(seed * 1000 + v), samples, num_views=v)
