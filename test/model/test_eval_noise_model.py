@@ -17,9 +17,9 @@ def test_view_shift_needs_the_bank(tmp_path, capsys) -> None:
 
 
 def test_bank_test_data_is_softer_than_the_hand_made_model() -> None:
-    """The bank without its per-view shift has about 0.6x the hand-made median error but a heavier tail (docs/mhp.md), so the
-    2-view robust triangulation of the same poses and rigs must come out better (measured 0.91x); with the calibrated
-    shift added back it must be worse than without."""
+    """The bank without its per-view shift has about 0.6x the hand-made median error but a heavier
+    tail (docs/mhp.md), so the 2-view robust triangulation of the same poses and rigs must come out
+    better (measured 0.91x); with the calibrated shift added back it must be worse than without."""
     root = shared_data_dir()
     if root is None or not (root / "cmu_mocap").is_dir():
         pytest.skip("CMU mocap data not found (set RUMPL_SHARED_DATA to the shared data folder)")
