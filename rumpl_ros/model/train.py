@@ -28,7 +28,15 @@ from .config import LifterConfig, preset
 from .features import POSITION_SCALE_M, LifterInputs, build_inputs
 from .network import RumplLifter
 
-__all__ = ["TrainConfig", "batch_to_inputs", "load_train_config", "train"]
+__all__ = [
+    "TrainConfig",
+    "batch_to_inputs",
+    "export_pose_pools",
+    "load_train_config",
+    "pose_pools",
+    "resolve_device",
+    "train",
+]
 
 log = logging.getLogger("rumpl.train")
 
@@ -66,6 +74,13 @@ class TrainConfig:
             ``resource/error_bank/mhp_bank.npz``).
         noise_bank_options: fields of ``synth.error_bank.BankSamplerConfig``
             (``remove_bias``, ``confidence``, ``view_shift``, ...); None: its defaults.
+        device: torch device of the network: ``cpu``, ``cuda`` or ``auto`` (CUDA when
+            available); batches are always generated on the CPU by the data workers.
+        poses_file: an ``.npz`` with the pose pools ``train`` and ``val`` (N, 17, 3 world
+            metres), written by ``rumpl train --export-poses``; when set, the CMU data is not
+            read (for machines without it, e.g. a rented GPU).
+        max_minutes: wall-clock budget of this invocation; when it runs out the run
+            validates, checkpoints and stops (resume continues the same schedule). None: no limit.
     """
 
     model: Any = "default"
@@ -90,6 +105,9 @@ class TrainConfig:
     noise_model: str = "handmade"
     noise_bank: str | None = None
     noise_bank_options: dict[str, Any] | None = None
+    device: str = "cpu"
+    poses_file: str | None = None
+    max_minutes: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def lifter_config(self) -> LifterConfig:
@@ -123,28 +141,35 @@ def batch_to_inputs(batch: Any) -> LifterInputs:
     return build_inputs(*batch_to_arrays(batch))
 
 
-def to_tensors(inp: LifterInputs) -> tuple[torch.Tensor, ...]:
-    return (
-        torch.from_numpy(inp.ray_features),
-        torch.from_numpy(inp.confidence),
-        torch.from_numpy(inp.token_mask),
-        torch.from_numpy(inp.init_joints),
-        torch.from_numpy(inp.init_state),
-    )
+def to_tensors(inp: LifterInputs, device: torch.device | str = "cpu") -> tuple[torch.Tensor, ...]:
+    arrays = (inp.ray_features, inp.confidence, inp.token_mask, inp.init_joints, inp.init_state)
+    return tuple(torch.from_numpy(a).to(device, non_blocking=True) for a in arrays)
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu`` / ``cuda`` / ``auto`` -> a torch device; asking for CUDA without one is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r}: CUDA is not available here (use 'cpu' or 'auto')")
+    if name != "cpu" and not name.startswith("cuda"):
+        raise ValueError(f"device: expected 'cpu', 'cuda' or 'auto', got {name!r}")
+    return torch.device(name)
 
 
 def predict_world(model: torch.nn.Module, inp: LifterInputs) -> np.ndarray:
     """Run the network and undo recentring: (B, J, 3) world metres, NaN where unobserved."""
+    device = next(model.parameters()).device
     with torch.inference_mode():
-        out = model(*to_tensors(inp)).double().numpy()
+        out = model(*to_tensors(inp, device)).double().cpu().numpy()
     world = out * POSITION_SCALE_M + inp.centre_world[:, None, :]
     return np.where(inp.observed[..., None], world, np.nan)
 
 
 def _loss(pred: torch.Tensor, inp: LifterInputs, joints_world: np.ndarray) -> torch.Tensor:
     target = (joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
-    tgt = torch.from_numpy(target.astype(np.float32))
-    w = torch.from_numpy(inp.observed.astype(np.float32))
+    tgt = torch.from_numpy(target.astype(np.float32)).to(pred.device)
+    w = torch.from_numpy(inp.observed.astype(np.float32)).to(pred.device)
     err = torch.linalg.vector_norm(pred - tgt, dim=-1) * POSITION_SCALE_M
     return (err * w).sum() / w.sum().clamp_min(1.0)
 
@@ -213,14 +238,9 @@ def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
 def _make_data(cfg: TrainConfig):
     """Pose pools (train / val subjects) and the synthetic batch generator class."""
     from rumpl_ros.synth import augment as aug_mod
-    from rumpl_ros.synth import dataset, motion
+    from rumpl_ros.synth import dataset
 
-    root = Path(cfg.data_root) if cfg.data_root else None
-    motions = motion.load_cmu_corpus(root, target_fps=cfg.target_fps, cache_dir=cfg.cache_dir)
-    split = motion.split_subjects()
-    train_subjects, val_subjects = set(split.train), set(split.val)
-    train_poses = np.concatenate([m.joints_world_m for m in motions if m.subject in train_subjects])
-    val_poses = np.concatenate([m.joints_world_m for m in motions if m.subject in val_subjects])
+    train_poses, val_poses = pose_pools(cfg)
     augment = None
     if cfg.augment:
         acfg = aug_mod.AugmentConfig()
@@ -239,6 +259,40 @@ def _make_data(cfg: TrainConfig):
     train_gen = dataset.SyntheticBatchGenerator(train_poses, noise_cfg=noise, augment=augment)
     val_gen = dataset.SyntheticBatchGenerator(val_poses)
     return train_gen, val_gen, len(train_poses), len(val_poses)
+
+
+def pose_pools(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(train, val) COCO-17 world poses (N, 17, 3) metres: from ``cfg.poses_file`` or the CMU split."""
+    if cfg.poses_file:
+        try:
+            with np.load(cfg.poses_file) as data:
+                train, val = data["train"], data["val"]
+        except (OSError, KeyError, ValueError) as exc:
+            raise ValueError(f"poses_file {cfg.poses_file}: cannot read the 'train' and 'val' pools: {exc}") from None
+        for name, pool in (("train", train), ("val", val)):
+            if pool.ndim != 3 or pool.shape[1:] != (17, 3) or not len(pool):
+                raise ValueError(f"poses_file {cfg.poses_file}: '{name}' must be (N, 17, 3), got {pool.shape}")
+        return train, val
+    from rumpl_ros.synth import motion
+
+    root = Path(cfg.data_root) if cfg.data_root else None
+    motions = motion.load_cmu_corpus(root, target_fps=cfg.target_fps, cache_dir=cfg.cache_dir)
+    split = motion.split_subjects()
+    train_subjects, val_subjects = set(split.train), set(split.val)
+    train_poses = np.concatenate([m.joints_world_m for m in motions if m.subject in train_subjects])
+    val_poses = np.concatenate([m.joints_world_m for m in motions if m.subject in val_subjects])
+    return train_poses, val_poses
+
+
+def export_pose_pools(cfg: TrainConfig, path: str | Path) -> tuple[int, int]:
+    """Write the pose pools of ``cfg`` (training and validation subjects only) to ``path`` (.npz, float32).
+
+    Always read from the motion data (``cfg.poses_file`` is ignored: it is what this writes).
+    """
+    train, val = pose_pools(dataclasses.replace(cfg, poses_file=None))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, train=train.astype(np.float32), val=val.astype(np.float32))
+    return len(train), len(val)
 
 
 def _sample_views(rng: np.random.Generator, cfg: TrainConfig) -> int:
@@ -268,8 +322,9 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
+        self.device = resolve_device(cfg.device)
         self.model_cfg = cfg.lifter_config()
-        self.model = RumplLifter(self.model_cfg)
+        self.model = RumplLifter(self.model_cfg).to(self.device)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.step, self.history, self.best = 0, [], float("inf")
         self.rng = np.random.default_rng(cfg.seed)
@@ -301,9 +356,14 @@ class Trainer:
                     running.append(self._train_step(*next(batches)))
                     bar.update(1)
                     bar.set_postfix(loss_mm=f"{np.mean(running[-50:]):.1f}")
-                    if self.step % cfg.eval_every == 0 or self.step == cfg.steps:
+                    out_of_time = cfg.max_minutes is not None and time.perf_counter() - t0 > 60.0 * cfg.max_minutes
+                    if self.step % cfg.eval_every == 0 or self.step == cfg.steps or out_of_time:
                         self._validate(val_sets, float(np.mean(running)), time.perf_counter() - t0)
                         running = []
+                    if out_of_time:
+                        log.info("max_minutes=%g reached at step %d of %d: checkpointed, stopping (resume continues)",
+                                 cfg.max_minutes, self.step, cfg.steps)
+                        break
             finally:
                 batches.close()
         return self.out / "best.pt"
@@ -312,7 +372,7 @@ class Trainer:
         """One optimiser step; returns the loss in millimetres."""
         for group in self.opt.param_groups:
             group["lr"] = _lr_at(self.step, self.cfg)
-        loss = _loss(self.model(*to_tensors(inp)), inp, joints_world)
+        loss = _loss(self.model(*to_tensors(inp, self.device)), inp, joints_world)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
@@ -325,7 +385,8 @@ class Trainer:
         self.history.append({"step": self.step, "train_loss_mm": train_loss_mm, "elapsed_s": elapsed_s,
                              "lr": _lr_at(self.step, self.cfg), **metrics})
         score = metrics.get("v2_lifter_kpstar", float("inf"))
-        state = {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(), "step": self.step,
+        state = {"model": _on_cpu(self.model.state_dict()), "optimizer": _on_cpu(self.opt.state_dict()),
+                 "step": self.step,
                  "history": self.history, "best": min(self.best, score), "rng": self.rng.bit_generator.state,
                  "model_config": self.model_cfg.to_dict(), "train_config": _plain(dataclasses.asdict(self.cfg))}
         if score < self.best:
@@ -370,6 +431,17 @@ def _batch_stream(train_gen: Any, cfg: TrainConfig, rng: np.random.Generator, st
     finally:
         for w in workers:
             w.terminate()
+
+
+def _on_cpu(obj: Any) -> Any:
+    """A state dict with every tensor on the CPU (checkpoints load anywhere)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu()
+    if isinstance(obj, dict):
+        return {k: _on_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_on_cpu(v) for v in obj)
+    return obj
 
 
 def _plain(obj: Any) -> Any:

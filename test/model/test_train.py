@@ -50,3 +50,55 @@ def test_unknown_config_keys_are_rejected(tmp_path: Path) -> None:
     bad.write_text("stepz: 3\n")
     with pytest.raises(ValueError, match=r"bad\.yaml: unknown training config keys \['stepz'\]"):
         load_train_config(bad)
+
+
+def test_pose_pool_file_trains_without_the_motion_data(tiny_config: Path, tmp_path: Path) -> None:
+    """``rumpl train --export-poses`` then ``poses_file``: the way to train on a machine without the CMU data."""
+    import numpy as np
+
+    from rumpl_ros.cli.main import main
+    from rumpl_ros.model.train import pose_pools
+
+    pools = tmp_path / "pools.npz"
+    assert main(["train", "--config", str(tiny_config), "--export-poses", str(pools)]) == 0
+    train_ref, val_ref = pose_pools(load_train_config(tiny_config))
+    cfg_text = tiny_config.read_text().replace("data_root:", "# data_root:")
+    cfg = tmp_path / "from_pools.yaml"
+    cfg.write_text(cfg_text + f"data_root: {tmp_path / 'no_such_folder'}\nposes_file: {pools}\nsteps: 2\n"
+                   "device: auto\n")
+    loaded = load_train_config(cfg)
+    train_p, val_p = pose_pools(loaded)
+    assert train_p.shape == train_ref.shape and val_p.shape == val_ref.shape
+    assert np.allclose(train_p, train_ref, atol=1e-6) and np.allclose(val_p, val_ref, atol=1e-6)
+    train(loaded, tmp_path / "run", progress=False)  # would fail on the missing data_root if it were read
+    ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    assert ckpt["step"] == 2
+    assert all(t.device.type == "cpu" for t in ckpt["model"].values())  # checkpoints load anywhere
+
+
+def test_bad_pose_pool_file_and_device_are_named(tmp_path: Path) -> None:
+    import numpy as np
+
+    from rumpl_ros.model.train import TrainConfig, pose_pools, resolve_device
+
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, train=np.zeros((4, 17, 3)))
+    with pytest.raises(ValueError, match=r"bad\.npz: cannot read the 'train' and 'val' pools"):
+        pose_pools(TrainConfig(poses_file=str(bad)))
+    np.savez(bad, train=np.zeros((4, 17, 2)), val=np.zeros((4, 17, 3)))
+    with pytest.raises(ValueError, match=r"'train' must be \(N, 17, 3\)"):
+        pose_pools(TrainConfig(poses_file=str(bad)))
+    with pytest.raises(ValueError, match="expected 'cpu', 'cuda' or 'auto'"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="CUDA is not available"):
+            resolve_device("cuda")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def test_max_minutes_checkpoints_and_stops_early(tiny_config: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    train(load_train_config(tiny_config, steps=50, max_minutes=1e-6), out, progress=False)
+    ckpt = torch.load(out / "last.pt", weights_only=False)
+    assert ckpt["step"] == 1  # stopped after the first step, with a checkpoint to resume from
+    assert [h["step"] for h in json.loads((out / "history.json").read_text())] == [1]
