@@ -240,8 +240,8 @@ def builtin_motion(frames: int, fps: float = 30.0) -> Any:
     return Motion(out.astype(np.float32), float(fps), "builtin", "01", "builtin")
 
 
-def _choose_clip(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random.Generator) -> tuple[Any, int]:
-    """A (motion, start) whose clip of ``cfg.frames`` stays within ``max_travel_m`` of its centre, if any."""
+def _long_enough_trials(motions: Sequence[Any], cfg: SyntheticBagConfig) -> list[Any]:
+    """The motions of ``cfg.trial`` (all when '') with at least ``cfg.frames`` frames; BagError if none."""
     pool = [m for m in motions if not cfg.trial or m.name == cfg.trial]
     if not pool:
         raise BagError(f"trial {cfg.trial!r} not found among subjects {', '.join(cfg.subjects)} "
@@ -251,6 +251,12 @@ def _choose_clip(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random
         best = max(pool, key=lambda m: len(m.joints_world_m))
         raise BagError(f"no trial has {cfg.frames} frames at {cfg.fps:g} fps; the longest, {best.name}, has "
                        f"{len(best.joints_world_m)} (use fewer --frames or a higher --fps)")
+    return long_enough
+
+
+def _choose_clip(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random.Generator) -> tuple[Any, int]:
+    """A (motion, start) whose clip of ``cfg.frames`` stays within ``max_travel_m`` of its centre, if any."""
+    long_enough = _long_enough_trials(motions, cfg)
     candidates: list[tuple[float, Any, int]] = []
     for m in long_enough:
         pelvis = 0.5 * (m.joints_world_m[:, 11, :2] + m.joints_world_m[:, 12, :2]).astype(np.float64)
@@ -400,15 +406,7 @@ _PATH_TRIES = 30
 
 def _crowd_clips(motions: Sequence[Any], cfg: SyntheticBagConfig, rng: np.random.Generator) -> list[tuple[Any, int]]:
     """``cfg.people`` (motion, start) pairs, distinct trials while there are enough, random starts."""
-    pool = [m for m in motions if not cfg.trial or m.name == cfg.trial]
-    if not pool:
-        raise BagError(f"trial {cfg.trial!r} not found among subjects {', '.join(cfg.subjects)} "
-                       f"(have: {', '.join(m.name for m in motions)})")
-    long_enough = [m for m in pool if len(m.joints_world_m) >= cfg.frames]
-    if not long_enough:
-        best = max(pool, key=lambda m: len(m.joints_world_m))
-        raise BagError(f"no trial has {cfg.frames} frames at {cfg.fps:g} fps; the longest, {best.name}, has "
-                       f"{len(best.joints_world_m)} (use fewer --frames or a higher --fps)")
+    long_enough = _long_enough_trials(motions, cfg)
     order = rng.permutation(len(long_enough))
     out = []
     for i in range(cfg.people):

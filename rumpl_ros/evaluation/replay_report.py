@@ -73,6 +73,16 @@ def _pair(truth: Sequence[np.ndarray], preds: Sequence[np.ndarray]) -> list[int 
     return out
 
 
+def _nearest_within(sorted_stamps: np.ndarray, stamp_ns: int, slop_ns: int) -> int | None:
+    """Index of the stamp in ``sorted_stamps`` (ascending, ns) nearest ``stamp_ns``, if within ``slop_ns``."""
+    if not sorted_stamps.size:
+        return None
+    pos = int(np.searchsorted(sorted_stamps, stamp_ns))
+    near = [q for q in (pos - 1, pos) if 0 <= q < sorted_stamps.size]
+    best = min(near, key=lambda q: abs(int(sorted_stamps[q]) - stamp_ns))
+    return best if abs(int(sorted_stamps[best]) - stamp_ns) <= slop_ns else None
+
+
 def match_ground_truth(
     frames: Sequence[SkeletonFrame],
     truth: Sequence[SkeletonFrame],
@@ -101,13 +111,8 @@ def match_ground_truth(
             continue
         if not gt.skeletons:
             continue
-        k = None
-        if stamps.size:
-            pos = int(np.searchsorted(stamps, gt.stamp_ns))
-            near = [q for q in (pos - 1, pos) if 0 <= q < stamps.size]
-            best = min(near, key=lambda q: abs(int(stamps[q]) - gt.stamp_ns))
-            if abs(int(stamps[best]) - gt.stamp_ns) <= slop_ns:
-                k = index[best]
+        best = _nearest_within(stamps, gt.stamp_ns, slop_ns)
+        k = None if best is None else index[best]
         true_joints = [np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in gt.skeletons]
         preds = [] if k is None else [np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in frames[k].skeletons]
         tris = () if k is None or triangulated is None else triangulated[k]
@@ -338,13 +343,8 @@ def match_multi_person(
         outside = span_ns is not None and not span_ns[0] - slop_ns <= gt.stamp_ns <= span_ns[1] + slop_ns
         if not gt.skeletons or outside:
             continue
-        k = None
-        if sorted_stamps.size:
-            pos = int(np.searchsorted(sorted_stamps, gt.stamp_ns))
-            near = [q for q in (pos - 1, pos) if 0 <= q < sorted_stamps.size]
-            best = min(near, key=lambda q: abs(int(sorted_stamps[q]) - gt.stamp_ns))
-            if abs(int(sorted_stamps[best]) - gt.stamp_ns) <= slop_ns:
-                k = int(order[best])
+        best = _nearest_within(sorted_stamps, gt.stamp_ns, slop_ns)
+        k = None if best is None else int(order[best])
         true = _stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in gt.skeletons])
         ids = tuple(int(s.person_id) for s in gt.skeletons)
         if k is None:
