@@ -175,14 +175,7 @@ def pixels_to_normalized(camera: Camera, pixels: np.ndarray) -> np.ndarray:
             out[ok] = target
         else:
             # OpenCV ignores the skew K[0, 1]: hand it distorted normalised points and an identity K.
-            src = np.ascontiguousarray(target.reshape(-1, 1, 2))
-            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-            if camera.distortion_model == "equidistant":
-                und = cv2.fisheye.undistortPoints(src, _EYE3, camera.D, criteria=criteria)
-            else:
-                und = _undistort_iter(src, _EYE3, camera.D, criteria)
-            und = np.asarray(und, dtype=np.float64).reshape(-1, 2)
-            out[ok] = _refine_undistorted(camera, und, target)
+            out[ok] = _refine_undistorted(camera, _opencv_undistort(camera, target), target)
     return out.reshape(*lead, 2)
 
 
