@@ -35,7 +35,7 @@ Times are integer nanoseconds, lengths metres, pixels raw (distorted) image coor
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -585,17 +585,8 @@ def write_scene_bag(scene: SyntheticScene, path: str | Path, fmt: str = "keypoin
         truth = Skeleton3D(scene.joints_world_m[f], np.ones(NUM_JOINTS), np.ones(NUM_JOINTS, dtype=bool), 0)
         gt = skeleton_frame_to_pointcloud2(SkeletonFrame(stamp, scene.world_frame, (truth,)), factory)
         queue.append((stamp + 500_000, 3, GROUND_TRUTH_TOPIC, gt))
-    queue.sort(key=lambda item: (item[0], item[1]))
-    with BagWriter(path, typestore, overwrite=overwrite) as bag:
-        bag.add_topic("/tf_static", TF_MESSAGE_TYPE, qos=LATCHED)
-        for cam in scene.cameras:
-            bag.add_topic(f"/{cam.name}/camera_info", CAMERA_INFO_TYPE, qos=RELIABLE)
-            bag.add_topic(keypoints_topic(cam.name, fmt), _FORMAT_TYPES[fmt], qos=RELIABLE)
-        bag.add_topic(GROUND_TRUTH_TOPIC, "sensor_msgs/msg/PointCloud2", qos=RELIABLE)
-        for log_ns, _order, topic, msg in queue:
-            bag.write(topic, log_ns, msg)
-        counts = dict(bag.counts)
-    return counts
+    return _write_queue(path, typestore, scene, fmt, lambda cam: [keypoints_topic(cam.name, fmt)], queue,
+                        overwrite=overwrite)
 
 
 def _body_topic(camera: str, track_id: str) -> str:
@@ -633,18 +624,31 @@ def _write_crowd_bag(scene: SyntheticScene, path: str | Path, fmt: str, typestor
         truth = tuple(Skeleton3D(scene.people_joints_world_m[f, p], ones, valid, p) for p in range(n))
         gt = skeleton_frame_to_pointcloud2(SkeletonFrame(stamp, scene.world_frame, truth), factory)
         queue.append((stamp + 500_000, 3, GROUND_TRUTH_TOPIC, gt))
+
+    def topics(cam: Camera) -> list[str]:
+        if fmt == "hri_skeleton2d":
+            return [_body_topic(cam.name, str(tid)) for tid in range(n)]
+        return [keypoints_topic(cam.name, fmt)]
+
+    return _write_queue(path, typestore, scene, fmt, topics, queue, overwrite=overwrite)
+
+
+def _write_queue(path: str | Path, typestore: Any, scene: SyntheticScene, fmt: str,
+                 keypoint_topics: Callable[[Camera], list[str]], queue: list[tuple[int, int, str, Any]], *,
+                 overwrite: bool) -> dict[str, int]:
+    """Write the (log time, order, topic, message) queue in time order; returns message counts per topic.
+
+    Topics are registered as /tf_static, then per camera its camera_info and ``keypoint_topics(cam)``,
+    then the ground truth (a fixed order, so the same scene gives the same file).
+    """
     queue.sort(key=lambda item: (item[0], item[1]))
     with BagWriter(path, typestore, overwrite=overwrite) as bag:
         bag.add_topic("/tf_static", TF_MESSAGE_TYPE, qos=LATCHED)
         for cam in scene.cameras:
             bag.add_topic(f"/{cam.name}/camera_info", CAMERA_INFO_TYPE, qos=RELIABLE)
-            if fmt == "hri_skeleton2d":
-                for tid in range(n):
-                    bag.add_topic(_body_topic(cam.name, str(tid)), _FORMAT_TYPES[fmt], qos=RELIABLE)
-            else:
-                bag.add_topic(keypoints_topic(cam.name, fmt), _FORMAT_TYPES[fmt], qos=RELIABLE)
+            for topic in keypoint_topics(cam):
+                bag.add_topic(topic, _FORMAT_TYPES[fmt], qos=RELIABLE)
         bag.add_topic(GROUND_TRUTH_TOPIC, "sensor_msgs/msg/PointCloud2", qos=RELIABLE)
         for log_ns, _order, topic, msg in queue:
             bag.write(topic, log_ns, msg)
-        counts = dict(bag.counts)
-    return counts
+        return dict(bag.counts)
