@@ -268,10 +268,13 @@ class _FusionBlock(nn.Module):
     With one VFT block the fusion token entering it is the constant learned token,
     so its query, key and value are constants, and the attention score of a view
     token is linear in that token's LayerNorm: ``LN(x) . a_h + c_h`` per head ``h``.
-    The fusion output needs no keys and no per-token values either: the
-    attention-weighted mean of the view tokens' LayerNorms goes through each head's
-    value projection once. Same function as ``_FastBlock.first_row`` (float32
-    rounding apart), a third of its matrix work for 4 views.
+    The fusion output needs no keys and no per-token values either: per head, the
+    attention-weighted sum of the view tokens' LayerNorms goes through that head's
+    value projection and the output projection, folded at load into one (H * D, D)
+    matrix; the value bias and the fusion token's own value enter through the
+    fusion token's attention weight ``a_0`` (the view weights sum to ``1 - a_0``).
+    Same function as ``_FastBlock.first_row`` (float32 rounding apart). Works on the
+    view tokens in the export's (person, view, joint) order, so nothing is permuted.
     """
 
     def __init__(self, block: _FastBlock, fusion: Tensor) -> None:
@@ -279,43 +282,52 @@ class _FusionBlock(nn.Module):
         d, h, dh = block.dim, block.heads, block.head_dim
         self.dim, self.heads, self.head_dim, self.eps = d, h, dh, block.eps
         self.n1_w, self.n1_b = block.n1_w, block.n1_b
-        self.block = block
+        self.n2_w, self.n2_b = block.n2_w, block.n2_b
+        self.fc1_t, self.fc1_b = block.fc1_t, block.fc1_b
+        self.fc2_t, self.fc2_b = block.fc2_t, block.fc2_b
         w_t, b = block.qkv_t.double(), block.qkv_b.double()  # (D, 3D), (3D,)
         f = F.layer_norm(fusion.reshape(1, d).double(), (d,), self.n1_w.double(), self.n1_b.double(), self.eps)
         q0, k0, v0 = (f @ w_t + b).reshape(3, h, dh)
         wk = w_t[:, d : 2 * d].reshape(d, h, dh)
         self.score_w = (torch.einsum("dhe,he->dh", wk, q0) * block.scale).float().contiguous()  # (D, H)
         self.score_b = (torch.einsum("he,he->h", b[d : 2 * d].reshape(h, dh), q0) * block.scale).float()
-        self.self_score = ((q0 * k0).sum(-1) * block.scale).float()  # (H,)
-        self.v0 = v0.float().contiguous()  # (H, dh)
-        self.value_t = w_t[:, 2 * d :].reshape(d, h, dh).permute(1, 0, 2).float().contiguous()  # (H, D, dh)
-        self.value_b = b[2 * d :].reshape(h, dh).float()
-        self.fusion = fusion.reshape(1, d).contiguous()
+        self.self_score = ((q0 * k0).sum(-1) * block.scale).float().reshape(1, 1, 1, h)  # (1, 1, 1, H)
+        wv = w_t[:, 2 * d :].reshape(d, h, dh).permute(1, 0, 2)  # (H, D, dh)
+        bv = b[2 * d :].reshape(h, dh)
+        wp = block.proj_t.double().reshape(h, dh, d)  # (H, dh, D): head h's rows of the output projection
+        self.value_proj = torch.bmm(wv, wp).reshape(h * d, d).float().contiguous()  # (H * D, D)
+        c_bias = torch.einsum("he,hed->hd", bv, wp)  # (H, D) value bias through the projection
+        c_self = torch.einsum("he,hed->hd", v0, wp)  # (H, D) fusion token's value through the projection
+        self.self_proj = (c_self - c_bias).float().contiguous()  # (H, D), weighted by a_0
+        self.row_b = (fusion.reshape(d).double() + block.proj_b.double() + c_bias.sum(0)).float().reshape(1, d)
 
-    def forward(self, tokens: Tensor, mask_add: Tensor) -> Tensor:
-        """tokens (N, V, D) view tokens; mask_add (N, V) 0 / -inf -> (N, D) fusion-token output."""
-        n, v = tokens.shape[0], tokens.shape[1]
-        ln = F.layer_norm(tokens, (self.dim,), self.n1_w, self.n1_b, self.eps)  # (N, V, D)
-        scores = torch.addmm(self.score_b, ln.reshape(n * v, self.dim), self.score_w).reshape(n, v, self.heads)
-        scores = scores + mask_add[:, :, None]
-        att = torch.softmax(torch.cat([self.self_score.expand(n, 1, self.heads), scores], 1), dim=1)  # (N, 1+V, H)
-        w_views = att[:, 1:]
-        mean_ln = torch.bmm(w_views.transpose(1, 2), ln)  # (N, H, D): attention-weighted LayerNorms
-        values = torch.bmm(mean_ln.transpose(0, 1), self.value_t).transpose(0, 1)  # (N, H, dh)
-        out = values + att[:, 0, :, None] * self.v0 + w_views.sum(1)[:, :, None] * self.value_b
-        return self.block.finish_row(self.fusion, out.reshape(n, self.dim))
+    def forward(self, views: Tensor, token_mask: Tensor) -> Tensor:
+        """views (B * V * J, D) view tokens in (person, view, joint) order; token_mask (B, V, J) -> (B * J, D)."""
+        b, v, j = token_mask.shape[0], token_mask.shape[1], token_mask.shape[2]
+        d, h = self.dim, self.heads
+        ln = F.layer_norm(views, (d,), self.n1_w, self.n1_b, self.eps)  # (B V J, D)
+        scores = torch.addmm(self.score_b, ln, self.score_w).reshape(b, v, j, h)
+        scores = scores.masked_fill(~token_mask.unsqueeze(-1), float("-inf"))
+        att = torch.softmax(torch.cat([self.self_score.expand(b, 1, j, h), scores], 1), dim=1)  # (B, 1+V, J, H)
+        weighted = torch.einsum("bvjh,bvjd->bjhd", att[:, 1:], ln.reshape(b, v, j, d))  # (B, J, H, D)
+        x = torch.addmm(self.row_b, att[:, 0].reshape(b * j, h), self.self_proj)
+        x = torch.addmm(x, weighted.reshape(b * j, h * d), self.value_proj)  # fusion token after attention
+        hid = F.layer_norm(x, (d,), self.n2_w, self.n2_b, self.eps)
+        return torch.addmm(x, F.gelu(torch.addmm(self.fc1_b, hid, self.fc1_t)), self.fc2_t) + self.fc2_b
 
 
 class _FastLifter(nn.Module):
     """``network.RumplLifter`` for inference, rebuilt from an export's weights and config.
 
     Same inputs, output and arithmetic as the exported module, minus work whose result
-    is never read: the last VFT block runs for the fusion token only (with one VFT
-    block, see ``_FusionBlock``), masked view tokens are not zeroed (nothing attends
-    to them), the ray and confidence embeddings are one matrix product, the PFT runs
-    on flattened tokens without its all-true mask, and attention is plain matmul +
-    softmax (no SDPA dispatch for 5- or 17-token sequences). ``Lifter`` checks it
-    against the export at load and falls back to the export on any mismatch.
+    is never read and with input-independent products folded at load: the last VFT
+    block runs for the fusion token only (with one VFT block, see ``_FusionBlock``),
+    masked view tokens are not zeroed (nothing attends to them), the ray and
+    confidence embeddings are one matrix product, the joint embedding and the start
+    embedding's bias are one constant, the PFT runs on flattened tokens without its
+    all-true mask, and attention is plain matmul + softmax (no SDPA dispatch for 5- or
+    17-token sequences). ``Lifter`` checks it against the export at load and falls
+    back to the export on any mismatch.
     """
 
     def __init__(self, weights: dict[str, Tensor], config: dict[str, Any]) -> None:
@@ -342,13 +354,13 @@ class _FastLifter(nn.Module):
         self.vft_norm_w, self.vft_norm_b = get("vft_norm.weight"), get("vft_norm.bias")
         self.pft_norm_w, self.pft_norm_b = get("pft_norm.weight"), get("pft_norm.bias")
         self.head_norm_w, self.head_norm_b = get("head_norm.weight"), get("head_norm.bias")
-        self.joint_embed = get("joint_embed")
-        self.init_t, self.init_b = get("init_embed.weight").t().contiguous(), get("init_embed.bias")
+        self.init_t = get("init_embed.weight").t().contiguous()
+        self.joint_b = (get("joint_embed").reshape(-1, d) + get("init_embed.bias")).unsqueeze(0)  # (1, J, D)
         self.head_w, self.head_b = get("head_weight"), get("head_bias")
         self.dim = d
         self.eps = eps
-        self.scale_tri = float(config["correction_scale_tri"])
         self.scale_other = float(config["correction_scale_other"])
+        self.scale_step = float(config["correction_scale_tri"]) - self.scale_other
 
     def forward(
         self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
@@ -356,30 +368,31 @@ class _FastLifter(nn.Module):
         """Inputs and output as ``network.RumplLifter.forward``."""
         b, v, j = ray_features.shape[0], ray_features.shape[1], ray_features.shape[2]
         d = self.dim
-        # View tokens per (person, joint) sequence. The export zeroes masked tokens; they are never
-        # attended to (keys masked, their own rows unused), so that product is left out here.
-        x = torch.cat([ray_features, confidence.unsqueeze(-1)], -1).permute(0, 2, 1, 3).reshape(b * j * v, -1)
-        views = torch.addmm(self.embed_b, x, self.embed_t).reshape(b * j, v, d)
-        view_add = torch.zeros(b * j, v).masked_fill_(~token_mask.permute(0, 2, 1).reshape(b * j, v), float("-inf"))
-        if self.single_vft:
-            fused = self.fusion_block(views, view_add)
-        else:
+        # View tokens. The export zeroes masked tokens; they are never attended to (keys masked,
+        # their own rows unused), so that product is left out here.
+        x = torch.cat([ray_features, confidence.unsqueeze(-1)], -1)
+        if self.single_vft:  # tokens in (person, view, joint) order, as given
+            views = torch.addmm(self.embed_b, x.reshape(b * v * j, -1), self.embed_t)
+            fused = self.fusion_block(views, token_mask)
+        else:  # (person, joint) sequences of view tokens
+            x = x.permute(0, 2, 1, 3).reshape(b * j * v, -1)
+            views = torch.addmm(self.embed_b, x, self.embed_t).reshape(b * j, v, d)
+            view_add = torch.zeros(b * j, v).masked_fill_(~token_mask.permute(0, 2, 1).reshape(b * j, v), float("-inf"))
             seq = torch.cat([self.fusion.expand(b * j, 1, d), views], 1)
             mask_add = torch.cat([torch.zeros(b * j, 1), view_add], 1)
             for blk in self.vft:
                 seq = blk(seq, mask_add)
             fused = self.vft_last.first_row(seq, mask_add)
         fused = F.layer_norm(fused, (d,), self.vft_norm_w, self.vft_norm_b, self.eps)
-        init = torch.addmm(self.init_b, torch.cat([init_joints, init_state], -1).reshape(b * j, -1), self.init_t)
-        x = (fused.reshape(b, j, d) + self.joint_embed + init.reshape(b, j, d)).reshape(b * j, d)
+        x = torch.addmm(fused, torch.cat([init_joints, init_state], -1).reshape(b * j, -1), self.init_t)
+        x = (x.reshape(b, j, d) + self.joint_b).reshape(b * j, d)
         for blk in self.pft:
             x = blk.flat(x, b, j)
         x = F.layer_norm(x, (d,), self.pft_norm_w, self.pft_norm_b, self.eps)
-        x = F.layer_norm(x, (d,), self.head_norm_w, self.head_norm_b, self.eps).reshape(b, j, d)
-        delta = torch.bmm(x.transpose(0, 1), self.head_w).transpose(0, 1) + self.head_b
-        triangulated = init_state[..., 0:1]
-        scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
-        return init_joints + delta * scale
+        x = F.layer_norm(x, (d,), self.head_norm_w, self.head_norm_b, self.eps).reshape(b, j, d, 1)
+        delta = (x * self.head_w).sum(2) + self.head_b  # (B, J, 3): each joint's own linear head
+        scale = init_state[..., 0:1] * self.scale_step + self.scale_other  # triangulated or not
+        return torch.addcmul(init_joints, delta, scale)
 
 
 def _probe_inputs(max_views: int, seed: int = 0) -> tuple[Tensor, ...]:
