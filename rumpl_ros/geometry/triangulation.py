@@ -157,9 +157,9 @@ def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Minimises ``X_h^T G X_h``: solves ``G[:3, :3] X = -G[:3, 3]`` by Cramer's rule.
     Returns ``X (..., 3)`` (NaN where degenerate) and the mask of well-conditioned systems.
     """
-    a, b, c, r0 = G[..., 0, 0], G[..., 0, 1], G[..., 0, 2], G[..., 0, 3]
-    d, e, r1 = G[..., 1, 1], G[..., 1, 2], G[..., 1, 3]
-    f, r2 = G[..., 2, 2], G[..., 2, 3]  # r = G[:3, 3]; X = -M^-1 r
+    lead = G.shape[:-2]
+    g = G.reshape(-1, 16).T.copy()  # (16, M): one contiguous row per entry (the arithmetic below runs on rows)
+    a, b, c, r0, _, d, e, r1, _, _, f, r2 = g[:12]  # r = G[:3, 3]; X = -M^-1 r
     # Cofactors of the symmetric matrix [[a, b, c], [b, d, e], [c, e, f]].
     A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
     A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
@@ -167,12 +167,12 @@ def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     tr = a + d + f
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = np.isfinite(det) & (det > 1e-12 * tr * tr * tr)  # (nearly) parallel rays or too few views
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), np.nan)
-    X = np.empty((*G.shape[:-2], 3))
-    X[..., 0] = (A00 * r0 + A01 * r1 + A02 * r2) * -inv
-    X[..., 1] = (A01 * r0 + A11 * r1 + A12 * r2) * -inv
-    X[..., 2] = (A02 * r0 + A12 * r1 + A22 * r2) * -inv
-    return X, ok
+        neg_inv = np.where(ok, -1.0 / np.where(ok, det, 1.0), np.nan)
+    X = np.empty((3, g.shape[1]))
+    np.multiply(A00 * r0 + A01 * r1 + A02 * r2, neg_inv, out=X[0])
+    np.multiply(A01 * r0 + A11 * r1 + A12 * r2, neg_inv, out=X[1])
+    np.multiply(A02 * r0 + A12 * r1 + A22 * r2, neg_inv, out=X[2])
+    return X.T.reshape(*lead, 3), ok.reshape(lead)
 
 
 def _solve_weighted(c: np.ndarray, G16: np.ndarray) -> np.ndarray:
@@ -181,16 +181,24 @@ def _solve_weighted(c: np.ndarray, G16: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def _hypotheses(v: int) -> tuple[np.ndarray, np.ndarray]:
-    """View pairs (Hp, 2) and the selection matrix (Hp + 1, V) of pair and all-view hypotheses."""
+def _hypotheses(v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pair and all-view hypotheses of V views.
+
+    Returns the view pairs (Hp, 2), the selection matrix S (Hp + 1, V), its transpose
+    (contiguous) and the usable views each hypothesis needs (Hp + 1,): 2 for a pair
+    (both), 3 for the all-view one.
+    """
     pairs = np.array(list(combinations(range(v), 2)), dtype=np.intp).reshape(-1, 2)
     S = np.zeros((len(pairs) + 1, v))
     S[np.arange(len(pairs)), pairs[:, 0]] = 1.0
     S[np.arange(len(pairs)), pairs[:, 1]] = 1.0
     S[len(pairs)] = 1.0
-    pairs.setflags(write=False)
-    S.setflags(write=False)
-    return pairs, S
+    S_t = np.ascontiguousarray(S.T)
+    need = np.full(len(pairs) + 1, 2.0)
+    need[len(pairs)] = 3.0
+    for arr in (pairs, S, S_t, need):
+        arr.setflags(write=False)
+    return pairs, S, S_t, need
 
 
 def _reproject(P: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -434,7 +442,9 @@ def _robust_fit(
     J = _pixel_jacobians(pixel_scale, n, v) if (need_pixels or not metric or error_model == "pixel") else None
     idx = np.arange(n)
 
-    usable = np.isfinite(x).all(axis=-1) & np.isfinite(w) & (w > 0) & (w >= conf_threshold)
+    usable = np.isfinite(x[..., 0]) & np.isfinite(x[..., 1]) & np.isfinite(w) & (w >= conf_threshold)
+    if not conf_threshold > 0:  # (else implied by the threshold)
+        usable &= w > 0
     xs = np.where(usable[..., None], x, 0.0)
     # Per-view DLT rows (N, V, 2, 4), residual = depth * normalised reprojection offset, and their
     # Gram matrices (N, V, 4, 4): a fit weights view v by a scalar c_v and minimises X_h^T (sum c_v G_v) X_h.
@@ -449,17 +459,16 @@ def _robust_fit(
         wp = np.where(usable, w, 0.0) ** weight_power if weight_power else usable.astype(np.float64)
         wp = np.where(usable, wp, 0.0)
     # Unit-row (angular error x depth) weights: |x r3 - r1|^2 = 1 + x^2 for an orthonormal R.
-    unit = np.where(usable, 1.0 / (1.0 + np.sum(xs * xs, axis=-1)), 0.0)  # (N, V)
+    unit = np.where(usable, 1.0 / (1.0 + (xs * xs).sum(axis=-1)), 0.0)  # (N, V)
     c_rel = wp * wp * unit
 
     # Hypotheses: every view pair (unweighted), then all usable views (weighted); S: (H, V) selection.
-    pairs, S = _hypotheses(v)
+    pairs, S, S_t, need = _hypotheses(v)
     n_pairs = len(pairs)
     c_hyp = S[None] * unit[:, None, :]  # (N, H, V)
     c_hyp[:, n_pairs] = c_rel
     X_h, ok_h = _solve_gram(np.matmul(c_hyp, G16).reshape(n, len(S), 4, 4))  # (N, H, 3)
-    ok_h[:, :n_pairs] &= usable[:, pairs[:, 0]] & usable[:, pairs[:, 1]]
-    ok_h[:, n_pairs] &= usable.sum(axis=1) >= 3
+    ok_h &= np.matmul(usable.astype(np.float64), S_t) >= need  # a pair's two views usable; all-view: 3 or more
     X_h = np.where(ok_h[..., None], X_h, 0.0)
     reproject = _reprojector(P)
     err = _fit_errors(reproject(X_h), x, J, usable, metric)  # (N, H, V); only usable views are read
@@ -467,23 +476,22 @@ def _robust_fit(
     cost = np.where(usable[:, None], trunc * trunc, 0.0).sum(axis=-1)
     cost = np.where(ok_h, cost, np.inf)
     best = np.argmin(cost, axis=1)
-    has_hyp = np.isfinite(cost[idx, best])
+    has_hyp = np.isfinite(cost.min(axis=1))  # (the cost of ``best``)
     inliers = usable & (err[idx, best] < thr)  # NaN compares False
     # Too few inliers: keep the winning hypothesis' own views (a pair, or all usable views).
     own = (S[best] > 0) & usable
     few = inliers.sum(axis=1) < min_views
     inliers = np.where(few[:, None], own, inliers) & has_hyp[:, None]
-    X = X_h[idx, best]
 
     if error_model == "relative":
         X = _solve_weighted(np.where(inliers, c_rel, 0.0), G16)
     else:
-        X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X)
+        X = _refit_pixel(G, wp * wp * _pixel_scale_sq(J), P, inliers, X_h[idx, best])
     # Re-select inliers with the refitted point, then refit once more.
     err1 = _fit_errors(reproject(np.where(np.isfinite(X), X, 0.0)[:, None]), x, J, usable, metric)[:, 0]
     again = usable & (err1 < thr)
     again = np.where((again.sum(axis=1) >= min_views)[:, None], again, inliers) & has_hyp[:, None]
-    if not np.array_equal(again, inliers):
+    if (again != inliers).any():
         inliers = again
         if error_model == "relative":
             X = _solve_weighted(np.where(inliers, c_rel, 0.0), G16)
@@ -492,7 +500,7 @@ def _robust_fit(
 
     finite = np.isfinite(X).all(axis=1)
     cam = reproject(np.where(finite[:, None], X, 0.0)[:, None])  # (N, 1, V, 3)
-    in_front = np.all(~inliers | (cam[:, 0, :, 2] > 0), axis=1)
+    in_front = (~inliers | (cam[:, 0, :, 2] > 0)).all(axis=1)
     valid = has_hyp & (inliers.sum(axis=1) >= min_views) & finite & in_front
     return _RobustFit(X, inliers, valid, cam, usable, x, J)
 
