@@ -207,6 +207,7 @@ class CameraBatch:
             [UNDISTORT_TOL_PX / float(max(self.cameras[i].K[0, 0], self.cameras[i].K[1, 1])) for i in self.polynomial]
         ).reshape(-1, 1)
         self._poly_index = np.array(self.polynomial, dtype=np.intp)
+        self._all_polynomial = self.polynomial == tuple(range(len(self.cameras)))  # (no gather of their rows)
         self._intrinsics = tuple(self.intrinsics[:, k] for k in range(5))  # each (C, 1)
         self._coefficients = tuple(self.coefficients[:, k] for k in range(8))  # each (len(polynomial), 1)
         self._rational = bool(np.any(coeffs[:, 5:8]))
@@ -262,10 +263,11 @@ def pixels_to_normalized_many(cameras: Sequence[Camera] | CameraBatch, pixels: n
     if c == 0 or flat.shape[1] == 0:
         return np.full(px.shape, np.nan)
     fx, fy, cx, cy, skew = batch._intrinsics
+    target = np.empty(flat.shape)  # (C, M, 2) distorted normalised coordinates
     with np.errstate(invalid="ignore"):
         y = (flat[..., 1] - cy) / fy
-        x = (flat[..., 0] - cx - skew * y) / fx
-    target = np.stack([x, y], axis=-1)  # (C, M, 2) distorted normalised coordinates
+        target[..., 1] = y
+        target[..., 0] = (flat[..., 0] - cx - skew * y) / fx
     out = target.copy()
     ok = np.isfinite(flat).all(axis=-1)
     all_ok = ok.all(axis=1)
@@ -280,10 +282,11 @@ def pixels_to_normalized_many(cameras: Sequence[Camera] | CameraBatch, pixels: n
     if batch.polynomial:
         idx = batch._poly_index
         with np.errstate(invalid="ignore", over="ignore"):
-            xd, yd = _distort_polynomial_xy(out[idx], batch)
-            t = target[idx]
+            whole = batch._all_polynomial
+            xd, yd = _distort_polynomial_xy(out if whole else out[idx], batch)
+            t = target if whole else target[idx]
             tol = batch.tolerance
-            bad = ~((np.abs(xd - t[..., 0]) < tol) & (np.abs(yd - t[..., 1]) < tol)) & ok[idx]
+            bad = ~((np.abs(xd - t[..., 0]) < tol) & (np.abs(yd - t[..., 1]) < tol)) & (ok if whole else ok[idx])
         for row in np.flatnonzero(bad.any(axis=1)):
             i, cols = batch.polynomial[row], np.flatnonzero(bad[row])
             out[i, cols] = _refine_undistorted(batch.cameras[i], out[i, cols], target[i, cols])

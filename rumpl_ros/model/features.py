@@ -146,13 +146,17 @@ def build_inputs(
         proj = np.broadcast_to(proj[:, None], (b, j, v, 3, 4)).reshape(b * j, v, 3, 4)
     w = conf.transpose(0, 2, 1).reshape(b * j, v)
     focal_pv = np.asarray(focal_px, dtype=np.float64)
-    if b == 1:
+    if b == 1 and triangulator is None:  # one person: (V,) focal lengths shared by all joints
+        focal = focal_pv[0]
+    elif b == 1:
         focal = np.broadcast_to(focal_pv[0], (j, v))
     else:
         focal = np.broadcast_to(focal_pv[:, None], (b, j, v)).reshape(b * j, v)
     tri_pts, tri_valid = tri(pn, proj, w, focal)
     tri_pts = tri_pts.reshape(b, j, 3)
-    tri_valid = tri_valid.reshape(b, j) & np.all(np.isfinite(tri_pts), axis=-1)
+    tri_valid = tri_valid.reshape(b, j)
+    if triangulator is not None:  # (the default's valid points are finite)
+        tri_valid = tri_valid & np.isfinite(tri_pts).all(axis=-1)
 
     # Recentring: confidence-weighted mean of triangulated joints (weight = min confidence over views).
     conf_min = np.where(mask, conf, np.inf).min(axis=1)
@@ -176,7 +180,7 @@ def build_inputs(
     persons = np.arange(b)[:, None]
     d_best = dirs[persons, best, np.arange(j)[None, :]]  # (B, J, 3)
     o_best = o[persons, best]
-    guess = o_best - np.sum(o_best * d_best, axis=-1, keepdims=True) * d_best
+    guess = o_best - (o_best * d_best).sum(axis=-1, keepdims=True) * d_best
     init = np.where(tri_valid[..., None], (tri_finite - centre[:, None, :]) / POSITION_SCALE_M, 0.0)
     init = np.where(single[..., None], guess, init)
 
@@ -189,7 +193,7 @@ def build_inputs(
     feats[..., 6] = oy * dz - oz * dy  # Plücker moment o x d (as np.cross)
     feats[..., 7] = oz * dx - ox * dz
     feats[..., 8] = ox * dy - oy * dx
-    along = np.sum((init[:, None, :, :] - o_b) * dirs, axis=-1, keepdims=True)  # depth of the estimate on the ray
+    along = ((init[:, None, :, :] - o_b) * dirs).sum(axis=-1, keepdims=True)  # depth of the estimate on the ray
     foot = o_b + along * dirs
     feats[..., 9:12] = np.arcsinh((foot - init[:, None, :, :]) * (POSITION_SCALE_M / OFFSET_SCALE_M))
     feats[..., 12:13] = along

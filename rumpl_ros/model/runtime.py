@@ -92,9 +92,12 @@ class _Layout(NamedTuple):
     rank: np.ndarray  # (S,) position of the slot among its camera's slots
     per_camera: int  # most slots of one camera
     rotations: np.ndarray  # (P, V, 3, 3) world-to-optical rotation (identity for padding)
+    rot_xy: np.ndarray  # (P, V, 2, 3) its first two rows (world direction of [x, y, 1] is x R0 + y R1 + R2)
+    rot_z: np.ndarray  # (P, V, 1, 3) its third row
     centres: np.ndarray  # (P, V, 3) camera centres, world metres (0 for padding)
     projections: np.ndarray  # (P, V, 3, 4) [R | t] ([I | 0] for padding)
     focal_px: np.ndarray  # (P, V) mean focal length, pixels (1 for padding)
+    direct: bool  # one person, each view its own camera: the slots are the views in order (no regrouping)
 
 
 _LAYOUTS: dict[tuple[tuple[int, ...], ...], _Layout] = {}
@@ -124,9 +127,11 @@ def _build_layout(cameras: tuple[tuple[Camera, ...], ...]) -> _Layout:
     centre = np.stack([*(c.centre_world for c in distinct), np.zeros(3)])
     proj = np.stack([*(c.projection_matrix for c in distinct), np.eye(3, 4)])
     focal = np.array([*(0.5 * (c.K[0, 0] + c.K[1, 1]) for c in distinct), 1.0])
+    rotations = rot[slot_cam]
     layout = _Layout(
         cameras, CameraBatch(distinct), ii, kk, cc, rank, int(counts.max(initial=0)),
-        rot[slot_cam], centre[slot_cam], proj[slot_cam], focal[slot_cam],
+        rotations, np.ascontiguousarray(rotations[..., :2, :]), np.ascontiguousarray(rotations[..., 2:3, :]),
+        centre[slot_cam], proj[slot_cam], focal[slot_cam], p == 1 and len(distinct) == v,
     )  # fmt: skip
     for arr in layout[2:]:
         if isinstance(arr, np.ndarray):
@@ -158,26 +163,32 @@ def views_to_arrays(persons: Sequence[PersonViews]) -> RayArrays:
     lay = _layout(persons)
     p, v = lay.focal_px.shape
     j = NUM_JOINTS
-    px_all = np.full((p, v, j, 2), np.nan)
-    cf_all = np.zeros((p, v, j))
-    for i, person in enumerate(persons):
-        n = len(person.cameras)
-        px_all[i, :n] = np.asarray(person.pixels, dtype=np.float64).reshape(n, j, 2)
-        cf_all[i, :n] = np.asarray(person.confidence, dtype=np.float64).reshape(n, j)
-    grouped = np.full((len(lay.batch.cameras), lay.per_camera, j, 2), np.nan)
-    grouped[lay.camera_idx, lay.rank] = px_all[lay.person_idx, lay.view_idx]
-    norm = np.full((p, v, j, 2), np.nan)
-    norm[lay.person_idx, lay.view_idx] = pixels_to_normalized_many(lay.batch, grouped)[lay.camera_idx, lay.rank]
-    homog = np.concatenate([norm, np.ones((p, v, j, 1))], axis=-1)
-    d = np.matmul(homog, lay.rotations)  # (P, V, J, 3): R.T @ [x, y, 1] per ray
+    if lay.direct:  # one person: its views are the cameras, in order
+        person = persons[0]
+        px = np.asarray(person.pixels, dtype=np.float64).reshape(v, 1, j, 2)
+        cf_all = np.asarray(person.confidence, dtype=np.float64).reshape(1, v, j)
+        norm = pixels_to_normalized_many(lay.batch, px).reshape(1, v, j, 2)
+    else:
+        px_all = np.full((p, v, j, 2), np.nan)
+        cf_all = np.zeros((p, v, j))
+        for i, person in enumerate(persons):
+            n = len(person.cameras)
+            px_all[i, :n] = np.asarray(person.pixels, dtype=np.float64).reshape(n, j, 2)
+            cf_all[i, :n] = np.asarray(person.confidence, dtype=np.float64).reshape(n, j)
+        grouped = np.full((len(lay.batch.cameras), lay.per_camera, j, 2), np.nan)
+        grouped[lay.camera_idx, lay.rank] = px_all[lay.person_idx, lay.view_idx]
+        norm = np.full((p, v, j, 2), np.nan)
+        norm[lay.person_idx, lay.view_idx] = pixels_to_normalized_many(lay.batch, grouped)[lay.camera_idx, lay.rank]
+    d = np.matmul(norm, lay.rot_xy) + lay.rot_z  # (P, V, J, 3): R.T @ [x, y, 1] per ray
     with np.errstate(invalid="ignore"):
-        dirs_raw = d / np.sqrt(np.sum(d * d, axis=-1, keepdims=True))
-    mask = np.isfinite(norm).all(axis=-1) & np.isfinite(cf_all) & (cf_all > 0)
-    if not np.isfinite(dirs_raw[mask]).all():  # only on overflow: keep nan_to_num's values
-        dirs_raw = np.nan_to_num(dirs_raw)
-    dirs = np.where(mask[..., None], dirs_raw, 0.0)
-    conf = np.where(mask, np.clip(cf_all, 0.0, 1.0), 0.0)
-    norm = np.where(mask[..., None], norm, np.nan)
+        dirs_raw = d / np.sqrt((d * d).sum(axis=-1, keepdims=True))
+    mask = np.isfinite(norm[..., 0]) & np.isfinite(norm[..., 1]) & np.isfinite(cf_all) & (cf_all > 0)
+    mask3 = mask[..., None]
+    dirs = np.where(mask3, dirs_raw, 0.0)
+    if not np.isfinite(dirs).all():  # only on overflow: keep nan_to_num's values
+        dirs = np.where(mask3, np.nan_to_num(dirs_raw), 0.0)
+    conf = np.where(mask, np.minimum(cf_all, 1.0), 0.0)  # (confidences under the mask are > 0)
+    norm = np.where(mask3, norm, np.nan)
     return RayArrays(dirs, lay.centres.copy(), conf, mask, norm, lay.projections.copy(), lay.focal_px.copy())
 
 
@@ -566,5 +577,5 @@ def joint_confidence(confidence: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return np.zeros((c.shape[0], c.shape[2]))
     top = -np.sort(-c, axis=1)
     n = mask.sum(axis=1)
-    two = top[:, :2].mean(axis=1) if c.shape[1] >= 2 else top[:, 0]
+    two = (top[:, 0] + top[:, 1]) / 2 if c.shape[1] >= 2 else top[:, 0]  # (as ``mean``)
     return np.clip(np.where(n >= 2, two, 0.5 * top[:, 0]), 0.0, 1.0)
