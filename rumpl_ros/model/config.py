@@ -27,6 +27,13 @@ class LifterConfig:
             = 4 m): 0.0125 = 5 cm, so centimetre corrections need no tiny weights.
         correction_scale_other: the same for single-view and unseen joints
             (0.125 = 50 cm: their depth can be far off).
+        split_head: separate regression heads for joints with a triangulated start and
+            for the rest. With one shared head, Adam's per-weight step normalisation is
+            set by the ten times larger gradients of the single-view joints, and the
+            centimetre corrections of triangulated joints are not learnt.
+        init_input_scale: factor on the recentred starting estimate before its embedding
+            (1.0: network position units of 4 m; 10.0: 40 cm units), so the embedding
+            can resolve centimetre structure without first growing its weights.
     """
 
     dim: int = 128
@@ -39,6 +46,8 @@ class LifterConfig:
     ln_eps: float = 1e-6
     correction_scale_tri: float = 0.0125
     correction_scale_other: float = 0.125
+    split_head: bool = False
+    init_input_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:
@@ -49,6 +58,8 @@ class LifterConfig:
             raise ValueError("vft_depth and pft_depth must be >= 1")
         if self.mlp_ratio <= 0:
             raise ValueError("mlp_ratio must be positive")
+        if not self.init_input_scale > 0:
+            raise ValueError(f"init_input_scale must be positive, got {self.init_input_scale}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -15,13 +15,15 @@ Differences from the reference implementation (see docs/model.md):
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .config import LifterConfig
 
-__all__ = ["Block", "RumplLifter"]
+__all__ = ["Block", "RumplLifter", "upgrade_state_dict"]
 
 
 class Attention(nn.Module):
@@ -81,8 +83,11 @@ class RumplLifter(nn.Module):
         (B, J, 3) float32 joints in network units (recentred, divided by
         ``features.POSITION_SCALE_M``): the starting estimate plus the head's
         correction times ``correction_scale_tri`` (triangulated joints) or
-        ``correction_scale_other`` (the rest).
+        ``correction_scale_other`` (the rest). With ``split_head`` the two kinds of joint
+        have their own heads (``head_tri_*`` for triangulated starts).
     """
+
+    __constants__: ClassVar[list[str]] = ["split_head"]
 
     def __init__(self, cfg: LifterConfig) -> None:
         super().__init__()
@@ -101,11 +106,18 @@ class RumplLifter(nn.Module):
         self.head_norm = nn.LayerNorm(d, eps=cfg.ln_eps)
         self.head_weight = nn.Parameter(torch.zeros(cfg.num_joints, d, 3))
         self.head_bias = nn.Parameter(torch.zeros(cfg.num_joints, 3))
+        self.split_head = bool(cfg.split_head)
+        if self.split_head:
+            self.head_tri_weight = nn.Parameter(torch.zeros(cfg.num_joints, d, 3))
+            self.head_tri_bias = nn.Parameter(torch.zeros(cfg.num_joints, 3))
         self.scale_tri = cfg.correction_scale_tri
         self.scale_other = cfg.correction_scale_other
+        self.init_scale = float(cfg.init_input_scale)
         nn.init.trunc_normal_(self.fusion_token, std=0.02)
         nn.init.trunc_normal_(self.joint_embed, std=0.02)
         nn.init.trunc_normal_(self.head_weight, std=1e-4)
+        if self.split_head:
+            nn.init.trunc_normal_(self.head_tri_weight, std=1e-4)
 
     def forward(
         self,
@@ -127,12 +139,43 @@ class RumplLifter(nn.Module):
             seq = blk(seq, mask)
         fused = self.vft_norm(seq[:, 0]).reshape(b, j, -1)
         # Pose Fusion Transformer over the joints.
-        x = fused + self.joint_embed + self.init_embed(torch.cat([init_joints, init_state], dim=-1))
+        start = torch.cat([init_joints * self.init_scale, init_state], dim=-1)
+        x = fused + self.joint_embed + self.init_embed(start)
         joint_mask = torch.ones(b, j, dtype=torch.bool, device=x.device)
         for blk in self.pft:
             x = blk(x, joint_mask)
         x = self.head_norm(self.pft_norm(x))
         delta = torch.einsum("bjd,jdk->bjk", x, self.head_weight) + self.head_bias
         triangulated = init_state[..., 0:1]
+        if self.split_head:
+            delta_tri = torch.einsum("bjd,jdk->bjk", x, self.head_tri_weight) + self.head_tri_bias
+            delta = triangulated * delta_tri + (1.0 - triangulated) * delta
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
         return init_joints + delta * scale
+
+
+def upgrade_state_dict(state: dict[str, Any], source: LifterConfig, target: LifterConfig) -> dict[str, Tensor]:
+    """Weights of a ``source``-config network mapped onto ``target`` (same sizes) with the same outputs.
+
+    Used to start a run from a checkpoint of an earlier layout: a new triangulated-joint
+    head (``split_head``) starts as a copy of the shared head, and a changed
+    ``init_input_scale`` is undone in the first columns of ``init_embed``.
+
+    Raises:
+        ValueError: the sizes (dim, depths, heads, joints, features) differ.
+    """
+    sizes = ("dim", "heads", "vft_depth", "pft_depth", "mlp_ratio", "num_joints", "ray_features")
+    diff = [k for k in sizes if getattr(source, k) != getattr(target, k)]
+    if diff:
+        raise ValueError(f"cannot map weights between different network sizes: {diff}")
+    out = {k: v.clone() for k, v in state.items()}
+    if target.split_head and not source.split_head:
+        out["head_tri_weight"] = out["head_weight"].clone()
+        out["head_tri_bias"] = out["head_bias"].clone()
+    if source.split_head and not target.split_head:
+        raise ValueError("cannot drop a split head: the two heads cannot be merged into one")
+    if source.init_input_scale != target.init_input_scale:
+        w = out["init_embed.weight"].clone()
+        w[:, :3] *= source.init_input_scale / target.init_input_scale
+        out["init_embed.weight"] = w
+    return out

@@ -26,7 +26,7 @@ from rumpl_ros.skeleton import KPSTAR_INDICES
 
 from .config import LifterConfig, preset
 from .features import POSITION_SCALE_M, LifterInputs, build_inputs
-from .network import RumplLifter
+from .network import RumplLifter, upgrade_state_dict
 
 __all__ = [
     "TrainConfig",
@@ -81,6 +81,12 @@ class TrainConfig:
             read (for machines without it, e.g. a rented GPU).
         max_minutes: wall-clock budget of this invocation; when it runs out the run
             validates, checkpoints and stops (resume continues the same schedule). None: no limit.
+        tri_loss_weight: loss weight of joints with a triangulated start (others: 1). Their
+            corrections are ten times smaller (``correction_scale_tri``), so with weight 1
+            their gradient is drowned by the single-view joints'.
+        init_from: a training checkpoint whose weights start a new run (step 0, fresh
+            optimiser), mapped onto this run's model config with
+            ``network.upgrade_state_dict`` (e.g. adding ``split_head``); ignored on resume.
     """
 
     model: Any = "default"
@@ -108,6 +114,8 @@ class TrainConfig:
     device: str = "cpu"
     poses_file: str | None = None
     max_minutes: float | None = None
+    tri_loss_weight: float = 1.0
+    init_from: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def lifter_config(self) -> LifterConfig:
@@ -166,12 +174,21 @@ def predict_world(model: torch.nn.Module, inp: LifterInputs) -> np.ndarray:
     return np.where(inp.observed[..., None], world, np.nan)
 
 
-def _loss(pred: torch.Tensor, inp: LifterInputs, joints_world: np.ndarray) -> torch.Tensor:
+def _loss(
+    pred: torch.Tensor, inp: LifterInputs, joints_world: np.ndarray, tri_weight: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(weighted loss to optimise, plain mean joint error), both in metres."""
     target = (joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
     tgt = torch.from_numpy(target.astype(np.float32)).to(pred.device)
-    w = torch.from_numpy(inp.observed.astype(np.float32)).to(pred.device)
+    observed = inp.observed.astype(np.float32)
+    w = torch.from_numpy(observed).to(pred.device)
     err = torch.linalg.vector_norm(pred - tgt, dim=-1) * POSITION_SCALE_M
-    return (err * w).sum() / w.sum().clamp_min(1.0)
+    plain = (err * w).sum() / w.sum().clamp_min(1.0)
+    if tri_weight == 1.0:
+        return plain, plain
+    weights = observed * (1.0 + (tri_weight - 1.0) * inp.init_state[..., 0])
+    wt = torch.from_numpy(weights.astype(np.float32)).to(pred.device)
+    return (err * wt).sum() / wt.sum().clamp_min(1.0), plain
 
 
 def _lr_at(step: int, cfg: TrainConfig) -> float:
@@ -336,7 +353,19 @@ class Trainer:
             self.step, self.history, self.best = ckpt["step"], ckpt["history"], ckpt["best"]
             self.rng.bit_generator.state = ckpt["rng"]
             log.info("resumed from %s at step %d", last, self.step)
+        elif cfg.init_from:
+            self._init_weights(Path(cfg.init_from))
         (self.out / "train_config.yaml").write_text(yaml.safe_dump(_plain(dataclasses.asdict(cfg)), sort_keys=False))
+
+    def _init_weights(self, path: Path) -> None:
+        try:
+            ckpt = torch.load(path, map_location="cpu", weights_only=False)
+            source = LifterConfig.from_dict(ckpt["model_config"])
+            state = upgrade_state_dict(ckpt["model"], source, self.model_cfg)
+            self.model.load_state_dict(state)
+        except (OSError, RuntimeError, KeyError, ValueError, EOFError) as exc:
+            raise ValueError(f"init_from {path}: cannot start from this checkpoint: {exc}") from None
+        log.info("weights from %s (step %s)", path, ckpt.get("step"))
 
     def run(self, *, progress: bool = True) -> Path:
         from tqdm import tqdm
@@ -372,13 +401,13 @@ class Trainer:
         """One optimiser step; returns the loss in millimetres."""
         for group in self.opt.param_groups:
             group["lr"] = _lr_at(self.step, self.cfg)
-        loss = _loss(self.model(*to_tensors(inp, self.device)), inp, joints_world)
+        loss, plain = _loss(self.model(*to_tensors(inp, self.device)), inp, joints_world, self.cfg.tri_loss_weight)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
         self.opt.step()
         self.step += 1
-        return float(loss.detach()) * 1000.0
+        return float(plain.detach()) * 1000.0
 
     def _validate(self, val_sets: dict[int, Any], train_loss_mm: float, elapsed_s: float) -> None:
         metrics = evaluate_sets(self.model, val_sets)

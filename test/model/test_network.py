@@ -83,3 +83,40 @@ def test_presets_have_expected_sizes() -> None:
     with pytest.raises(KeyError, match="unknown lifter preset"):
         preset("huge")
     assert np.isfinite(n)
+
+
+def test_split_head_and_input_scale_upgrade_keeps_outputs_and_scripts() -> None:
+    import dataclasses
+
+    from rumpl_ros.model.network import upgrade_state_dict
+
+    old = _model()
+    new_cfg = dataclasses.replace(CFG, split_head=True, init_input_scale=10.0)
+    new = RumplLifter(new_cfg).eval()
+    new.load_state_dict(upgrade_state_dict(old.state_dict(), CFG, new_cfg))
+    x = _inputs(3, 4, seed=5)
+    torch.testing.assert_close(new(*x), old(*x), atol=1e-6, rtol=0)
+    # The two heads act on their own joints: changing the triangulated head moves only those.
+    with torch.no_grad():
+        new.head_tri_weight.add_(torch.randn_like(new.head_tri_weight))
+    moved = (new(*x) - old(*x)).abs().amax(dim=-1) > 1e-6
+    triangulated = x[4][..., 0] > 0.5
+    assert torch.equal(moved, triangulated)
+    scripted = torch.jit.script(new)
+    torch.testing.assert_close(scripted(*x), new(*x), atol=1e-6, rtol=0)
+
+
+def test_upgrade_refuses_other_sizes_and_dropping_a_split_head() -> None:
+    import dataclasses
+
+    from rumpl_ros.model.network import upgrade_state_dict
+
+    state = _model().state_dict()
+    with pytest.raises(ValueError, match="dim"):
+        upgrade_state_dict(state, CFG, dataclasses.replace(CFG, dim=64))
+    split = dataclasses.replace(CFG, split_head=True)
+    split_state = upgrade_state_dict(state, CFG, split)
+    with pytest.raises(ValueError, match="split head"):
+        upgrade_state_dict(split_state, split, CFG)
+    with pytest.raises(ValueError, match="init_input_scale"):
+        LifterConfig(init_input_scale=0.0)

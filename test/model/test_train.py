@@ -102,3 +102,46 @@ def test_max_minutes_checkpoints_and_stops_early(tiny_config: Path, tmp_path: Pa
     ckpt = torch.load(out / "last.pt", weights_only=False)
     assert ckpt["step"] == 1  # stopped after the first step, with a checkpoint to resume from
     assert [h["step"] for h in json.loads((out / "history.json").read_text())] == [1]
+
+
+def test_init_from_maps_weights_and_tri_loss_weight_weights_triangulated_joints(
+    tiny_config: Path, tmp_path: Path
+) -> None:
+    import numpy as np
+
+    from rumpl_ros.model.train import Trainer, _loss, _make_data, batch_to_inputs
+
+    src = tmp_path / "src"
+    train(load_train_config(tiny_config, steps=2), src, progress=False)
+    text = tiny_config.read_text().replace(
+        "model: small", "model: {dim: 64, heads: 4, vft_depth: 1, pft_depth: 2, split_head: true, init_input_scale: 8}"
+    )
+    cfg_path = tmp_path / "split.yaml"
+    cfg_path.write_text(text + f"init_from: {src / 'last.pt'}\ntri_loss_weight: 4.0\n")
+    cfg = load_train_config(cfg_path)
+    trainer = Trainer(cfg, tmp_path / "dst")
+    assert trainer.step == 0
+    source = Trainer(load_train_config(tiny_config), src)  # resumes the source run's weights
+    gen = _make_data(cfg)[1]
+    batch = gen.sample(np.random.default_rng(0), 8, num_views=2)
+    inp = batch_to_inputs(batch)
+    from rumpl_ros.model.train import to_tensors
+
+    with torch.no_grad():
+        a = trainer.model.eval()(*to_tensors(inp))
+        b = source.model.eval()(*to_tensors(inp))
+    torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+    # Weighted loss: errors only on triangulated joints count four times as much.
+    tri = inp.init_state[..., 0] > 0.5
+    assert tri.any() and (~tri & inp.observed).any()
+    from rumpl_ros.model.features import POSITION_SCALE_M
+
+    target = (batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
+    pred = torch.from_numpy(target.astype(np.float32))
+    pred[..., 0] += torch.from_numpy(np.where(tri, 0.01 / POSITION_SCALE_M, 0.0).astype(np.float32))  # 1 cm
+    weighted, plain = _loss(pred, inp, batch.joints_world, 4.0)
+    n_tri, n_obs = int((tri & inp.observed).sum()), int(inp.observed.sum())
+    assert float(plain) == pytest.approx(0.01 * n_tri / n_obs, rel=1e-4)
+    assert float(weighted) == pytest.approx(0.01 * 4 * n_tri / (4 * n_tri + n_obs - n_tri), rel=1e-4)
+    with pytest.raises(ValueError, match="init_from"):
+        Trainer(load_train_config(cfg_path, init_from=str(tmp_path / "missing.pt")), tmp_path / "dst2")
