@@ -151,6 +151,13 @@ def _pixel_jacobians(pixel_scale: object, n: int, v: int) -> np.ndarray:
     return np.broadcast_to(f[..., None, None] * np.eye(2), (n, v, 2, 2))
 
 
+# Rows of a flat Gram matrix (see ``_solve_gram``): cofactor products, adjugate entries, right-hand side.
+_COF_L1, _COF_L2 = np.array([5, 2, 1, 0, 1, 0]), np.array([10, 6, 6, 10, 2, 5])
+_COF_R1, _COF_R2 = np.array([6, 1, 2, 2, 0, 1]), np.array([6, 10, 5, 2, 6, 1])
+_ADJ_ROWS = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])  # adj(M) row-major, indices into the cofactors
+_RHS_ROWS = np.array([3, 7, 11] * 3)
+
+
 def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares point from summed row Gram matrices ``G (..., 4, 4)`` (``X_h = [X, 1]``).
 
@@ -159,19 +166,15 @@ def _solve_gram(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     lead = G.shape[:-2]
     g = G.reshape(-1, 16).T.copy()  # (16, M): one contiguous row per entry (the arithmetic below runs on rows)
-    a, b, c, r0, _, d, e, r1, _, _, f, r2 = g[:12]  # r = G[:3, 3]; X = -M^-1 r
-    # Cofactors of the symmetric matrix [[a, b, c], [b, d, e], [c, e, f]].
-    A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
-    A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * A00 + b * A01 + c * A02
-    tr = a + d + f
+    # Cofactors A00 A01 A02 A11 A12 A22 of the symmetric M = [[a, b, c], [b, d, e], [c, e, f]]
+    # (g rows 0 1 2 / 5 6 / 10; r = G[:3, 3] is rows 3 7 11), e.g. A00 = d f - e e, A01 = c e - b f.
+    A = g[_COF_L1] * g[_COF_L2] - g[_COF_R1] * g[_COF_R2]  # (6, M)
+    det = (g[0:3] * A[0:3]).sum(axis=0)  # a A00 + b A01 + c A02
+    tr = g[0] + g[5] + g[10]
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = np.isfinite(det) & (det > 1e-12 * tr * tr * tr)  # (nearly) parallel rays or too few views
         neg_inv = np.where(ok, -1.0 / np.where(ok, det, 1.0), np.nan)
-    X = np.empty((3, g.shape[1]))
-    np.multiply(A00 * r0 + A01 * r1 + A02 * r2, neg_inv, out=X[0])
-    np.multiply(A01 * r0 + A11 * r1 + A12 * r2, neg_inv, out=X[1])
-    np.multiply(A02 * r0 + A12 * r1 + A22 * r2, neg_inv, out=X[2])
+    X = (A[_ADJ_ROWS] * g[_RHS_ROWS]).reshape(3, 3, -1).sum(axis=1) * neg_inv  # X = -adj(M) r / det
     return X.T.reshape(*lead, 3), ok.reshape(lead)
 
 
