@@ -281,11 +281,11 @@ class _FusionBlock(nn.Module):
     token is linear in that token's LayerNorm: ``LN(x) . a_h + c_h`` per head ``h``.
     The fusion output needs no keys and no per-token values either: per head, the
     attention-weighted sum of the view tokens' LayerNorms goes through that head's
-    value projection and the output projection, folded at load into one (H * D, D)
-    matrix; the value bias and the fusion token's own value enter through the
-    fusion token's attention weight ``a_0`` (the view weights sum to ``1 - a_0``).
-    Same function as ``_FastBlock.first_row`` (float32 rounding apart). Works on the
-    view tokens in the export's (person, view, joint) order, so nothing is permuted.
+    value projection once; the value bias and the fusion token's own value enter
+    through the fusion token's attention weight ``a_0`` (the view weights sum to
+    ``1 - a_0``), the value bias through the output projection into a constant.
+    Same function as ``_FastBlock.first_row`` (float32 rounding apart). Takes the
+    view tokens in the export's (person, view, joint) order.
     """
 
     def __init__(self, block: _FastBlock, fusion: Tensor) -> None:
@@ -294,6 +294,7 @@ class _FusionBlock(nn.Module):
         self.dim, self.heads, self.head_dim, self.eps = d, h, dh, block.eps
         self.n1_w, self.n1_b = block.n1_w, block.n1_b
         self.n2_w, self.n2_b = block.n2_w, block.n2_b
+        self.proj_t = block.proj_t
         self.fc1_t, self.fc1_b = block.fc1_t, block.fc1_b
         self.fc2_t, self.fc2_b = block.fc2_t, block.fc2_b
         w_t, b = block.qkv_t.double(), block.qkv_b.double()  # (D, 3D), (3D,)
@@ -303,14 +304,11 @@ class _FusionBlock(nn.Module):
         self.score_w = (torch.einsum("dhe,he->dh", wk, q0) * block.scale).float().contiguous()  # (D, H)
         self.score_b = (torch.einsum("he,he->h", b[d : 2 * d].reshape(h, dh), q0) * block.scale).float()
         self.self_score = ((q0 * k0).sum(-1) * block.scale).float().reshape(1, 1, 1, h)  # (1, 1, 1, H)
-        wv = w_t[:, 2 * d :].reshape(d, h, dh).permute(1, 0, 2)  # (H, D, dh)
-        bv = b[2 * d :].reshape(h, dh)
-        wp = block.proj_t.double().reshape(h, dh, d)  # (H, dh, D): head h's rows of the output projection
-        self.value_proj = torch.bmm(wv, wp).reshape(h * d, d).float().contiguous()  # (H * D, D)
-        c_bias = torch.einsum("he,hed->hd", bv, wp)  # (H, D) value bias through the projection
-        c_self = torch.einsum("he,hed->hd", v0, wp)  # (H, D) fusion token's value through the projection
-        self.self_proj = (c_self - c_bias).float().contiguous()  # (H, D), weighted by a_0
-        self.row_b = (fusion.reshape(d).double() + block.proj_b.double() + c_bias.sum(0)).float().reshape(1, d)
+        self.value_t = w_t[:, 2 * d :].reshape(d, h, dh).permute(1, 0, 2).float().contiguous()  # (H, D, dh)
+        bv = b[2 * d :]
+        self.self_value = (v0 - bv.reshape(h, dh)).float().contiguous()  # (H, dh), weighted by a_0
+        # Fusion token (residual) + output projection bias + value bias through the projection.
+        self.row_b = (fusion.reshape(d).double() + block.proj_b.double() + bv @ block.proj_t.double()).float()
 
     def forward(self, views: Tensor, token_mask: Tensor) -> Tensor:
         """views (B * V * J, D) view tokens in (person, view, joint) order; token_mask (B, V, J) -> (B * J, D)."""
@@ -320,9 +318,11 @@ class _FusionBlock(nn.Module):
         scores = torch.addmm(self.score_b, ln, self.score_w).reshape(b, v, j, h)
         scores = scores.masked_fill(~token_mask.unsqueeze(-1), float("-inf"))
         att = torch.softmax(torch.cat([self.self_score.expand(b, 1, j, h), scores], 1), dim=1)  # (B, 1+V, J, H)
-        weighted = torch.einsum("bvjh,bvjd->bjhd", att[:, 1:], ln.reshape(b, v, j, d))  # (B, J, H, D)
-        x = torch.addmm(self.row_b, att[:, 0].reshape(b * j, h), self.self_proj)
-        x = torch.addmm(x, weighted.reshape(b * j, h * d), self.value_proj)  # fusion token after attention
+        w_views = att[:, 1:].permute(0, 2, 3, 1).reshape(b * j, h, v)
+        weighted = torch.bmm(w_views, ln.reshape(b, v, j, d).transpose(1, 2).reshape(b * j, v, d))  # (BJ, H, D)
+        values = torch.bmm(weighted.transpose(0, 1), self.value_t).transpose(0, 1)  # (BJ, H, dh)
+        out = torch.addcmul(values, att[:, 0].reshape(b * j, h, 1), self.self_value)
+        x = torch.addmm(self.row_b, out.reshape(b * j, d), self.proj_t)  # fusion token after attention
         hid = F.layer_norm(x, (d,), self.n2_w, self.n2_b, self.eps)
         return torch.addmm(x, F.gelu(torch.addmm(self.fc1_b, hid, self.fc1_t)), self.fc2_t) + self.fc2_b
 
