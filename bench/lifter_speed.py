@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Lifter throughput: lifts per second for the default and paper configs and for triangulation.
+"""Lifter throughput: lifts per second for the default, small and paper configs and for triangulation.
 
 Measures, in one run, at 2 / 4 / 8 views and 1 / 8 persons per call:
   * ``triangulation``: the robust triangulation baseline alone (undistort + rays + triangulate);
@@ -12,7 +12,11 @@ A second table splits the default lifter's call into its stages (ms per call, me
 of interleaved repeats): undistortion + world rays (``views_to_arrays``), robust
 triangulation + features (``build_inputs``), the network (``lift_inputs``), and the
 whole ``lift``; beside it the exported TorchScript module's network time
-(``Lifter(fast=False)``), measured in the same run.
+(``Lifter(fast=False)``) and the ``small`` preset's (fast) network time, measured in
+the same run. ``network 2 thr`` is the default network with 2 torch threads, timed in
+rounds alternating with the 1-thread ``network`` rounds (``--threads`` sets the
+others); ``collapsed`` where a 2-thread round took over 10x the 1-thread one (OpenMP
+workers waiting on a core that another process holds) and the rest were skipped.
 
     python bench/lifter_speed.py [--model resource/models/rumpl_default.ts] [--threads 1] [--seconds 1]
 """
@@ -20,6 +24,7 @@ whole ``lift``; beside it the exported TorchScript module's network time
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from collections.abc import Callable
@@ -80,15 +85,42 @@ def _median_ms(fns: dict[str, Callable[[], object]], calls: int, repeats: int) -
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
-def _stage_table(model: Path, threads: int, seconds: float, rng: np.random.Generator) -> None:
+def _threads_ms(fn: Callable[[], object], calls: int, repeats: int, threads: int) -> tuple[float, float]:
+    """Median ms per call of ``fn`` with ``threads`` and with 2 torch threads, in alternating rounds.
+
+    NaN for the 2-thread time where one of its rounds took over 10x the other's (then stops).
+    """
+    times: dict[int, list[float]] = {threads: [], 2: []}
+    collapsed = False
+    for _ in range(repeats):
+        for n in (threads, 2):
+            torch.set_num_threads(n)
+            fn()
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            times[n].append((time.perf_counter() - t0) / calls * 1e3)
+        torch.set_num_threads(threads)
+        if times[2][-1] > 10 * times[threads][-1]:
+            collapsed = True
+            break
+    one = float(np.median(times[threads]))
+    return (one, float("nan")) if collapsed else (one, float(np.median(times[2])))
+
+
+def _stage_table(model: Path, small: Path | None, threads: int, seconds: float, rng: np.random.Generator) -> None:
     """Print the default lifter's per-stage ms per call (see the module docstring)."""
     fast, export = Lifter(model, threads=threads), Lifter(model, threads=threads, fast=False)
+    small_lifter = Lifter(small, threads=threads) if small is not None else None
     print(
         f"\ndefault lifter stages, ms per call (medians; network of the export itself in the same run), "
         f"fast network in use: {fast.fast_path}"
     )
-    print("| views | persons | rays | triangulation + features | network | lift | export network | network speed-up |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| views | persons | rays | triangulation + features | network | lift | export network | network speed-up "
+        "| small network | network 2 thr |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for v in (2, 4, 8):
         for p in (1, 8):
             persons = _persons(v, p, rng)
@@ -101,11 +133,16 @@ def _stage_table(model: Path, threads: int, seconds: float, rng: np.random.Gener
                 "lift": lambda persons=persons: fast.lift(persons),
                 "export": lambda inp=inp: export.lift_inputs(inp),
             }
+            if small_lifter is not None:
+                fns["small"] = lambda inp=inp: small_lifter.lift_inputs(inp)
             calls = max(1, int(seconds * 40 / p))
             ms = _median_ms(fns, calls, repeats=9)
+            _, two = _threads_ms(lambda inp=inp: fast.lift_inputs(inp), calls, 5, threads)
+            small_ms = f"{ms['small']:.2f}" if "small" in ms else "-"
+            two_ms = "collapsed" if math.isnan(two) else f"{two:.2f}"
             print(
                 f"| {v} | {p} | {ms['rays']:.2f} | {ms['inputs']:.2f} | {ms['network']:.2f} | {ms['lift']:.2f} "
-                f"| {ms['export']:.2f} | {ms['export'] / ms['network']:.2f}x |"
+                f"| {ms['export']:.2f} | {ms['export'] / ms['network']:.2f}x | {small_ms} | {two_ms} |"
             )
 
 
@@ -116,7 +153,7 @@ def main() -> int:
         "--threads", type=int, default=1, help="torch threads (2 collapses when another process holds a core)"
     )
     ap.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
-    ap.add_argument("--presets", default="default,paper", help="presets to time")
+    ap.add_argument("--presets", default="default,small,paper", help="presets to time")
     ap.add_argument("--no-stages", action="store_true", help="skip the per-stage table")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -151,7 +188,7 @@ def main() -> int:
         cells = " | ".join(f"{r[n]:.0f} ({r[n] / r['triangulation']:.2f}x)" for n in names)
         print(f"| {r['views']} | {r['persons']} | {r['triangulation']:.0f} | {cells} |")
     if not args.no_stages and "default" in paths:
-        _stage_table(paths["default"], args.threads, args.seconds, rng)
+        _stage_table(paths["default"], paths.get("small"), args.threads, args.seconds, rng)
     return 0
 
 
