@@ -19,6 +19,7 @@ __all__ = ["build_parser", "main"]
 SUBCOMMANDS: tuple[str, ...] = (
     "demo",
     "train",
+    "train_prior",
     "export",
     "evaluate",  # eval-model
     "make_bag",

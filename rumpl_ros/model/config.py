@@ -34,6 +34,10 @@ class LifterConfig:
         init_input_scale: factor on the recentred starting estimate before its embedding
             (1.0: network position units of 4 m; 10.0: 40 cm units), so the embedding
             can resolve centimetre structure without first growing its weights.
+        prior_width: hidden width of the pose-prior refiner (0: none). The refiner is an
+            MLP over the whole triangulated start (positions, triangulated flags, per-joint
+            confidence sums and view counts) that adds a correction to the triangulated
+            joints; it is trained after the transformer (``model.prior``).
     """
 
     dim: int = 128
@@ -48,6 +52,7 @@ class LifterConfig:
     correction_scale_other: float = 0.125
     split_head: bool = False
     init_input_scale: float = 1.0
+    prior_width: int = 0
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:
@@ -58,6 +63,8 @@ class LifterConfig:
             raise ValueError("vft_depth and pft_depth must be >= 1")
         if self.mlp_ratio <= 0:
             raise ValueError("mlp_ratio must be positive")
+        if self.prior_width < 0:
+            raise ValueError(f"prior_width must be >= 0, got {self.prior_width}")
         if not self.init_input_scale > 0:
             raise ValueError(f"init_input_scale must be positive, got {self.init_input_scale}")
 

@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from .config import LifterConfig
 
-__all__ = ["Block", "RumplLifter", "upgrade_state_dict"]
+__all__ = ["Block", "PosePrior", "RumplLifter", "upgrade_state_dict"]
 
 
 class Attention(nn.Module):
@@ -69,6 +69,46 @@ class Block(nn.Module):
         return x
 
 
+class PosePrior(nn.Module):
+    """Pose-prior refiner: an MLP over a person's whole triangulated start.
+
+    Reads, per person, the recentred triangulated joints (zero where not triangulated),
+    the triangulated flags, each joint's confidence sum over the views and its view count,
+    and returns a correction (in units of ``correction_scale_tri``) for the triangulated
+    joints (zero for the rest). The last layer starts at zero, so adding a refiner to a
+    trained lifter leaves its outputs unchanged until the refiner is trained.
+    """
+
+    def __init__(self, num_joints: int, width: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(6 * num_joints, width)
+        self.fc2 = nn.Linear(width, width)
+        self.out = nn.Linear(width, 3 * num_joints)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def features(self, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor) -> Tensor:
+        """(B, 6 J) refiner input from the network inputs (see ``RumplLifter.forward``)."""
+        b, j = init_joints.shape[0], init_joints.shape[1]
+        tri = init_state[..., 0]
+        present = token_mask.to(confidence.dtype)
+        return torch.cat([
+            (init_joints * tri.unsqueeze(-1)).reshape(b, 3 * j),
+            tri,
+            (confidence * present).sum(1),
+            present.sum(1),
+        ], dim=-1)
+
+    def correct(self, feats: Tensor, triangulated: Tensor) -> Tensor:
+        """(B, J, 3) correction, zero where ``triangulated`` (B, J) is 0."""
+        b, j = triangulated.shape[0], triangulated.shape[1]
+        out = self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(b, j, 3)
+        return out * triangulated.unsqueeze(-1)
+
+    def forward(self, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor) -> Tensor:
+        return self.correct(self.features(confidence, token_mask, init_joints, init_state), init_state[..., 0])
+
+
 class RumplLifter(nn.Module):
     """Multi-view ray lifter.
 
@@ -84,10 +124,11 @@ class RumplLifter(nn.Module):
         ``features.POSITION_SCALE_M``): the starting estimate plus the head's
         correction times ``correction_scale_tri`` (triangulated joints) or
         ``correction_scale_other`` (the rest). With ``split_head`` the two kinds of joint
-        have their own heads (``head_tri_*`` for triangulated starts).
+        have their own heads (``head_tri_*`` for triangulated starts). With ``prior_width``
+        > 0 the pose-prior refiner's correction is added to the triangulated joints.
     """
 
-    __constants__: ClassVar[list[str]] = ["split_head"]
+    __constants__: ClassVar[list[str]] = ["split_head", "use_prior"]
 
     def __init__(self, cfg: LifterConfig) -> None:
         super().__init__()
@@ -110,6 +151,9 @@ class RumplLifter(nn.Module):
         if self.split_head:
             self.head_tri_weight = nn.Parameter(torch.zeros(cfg.num_joints, d, 3))
             self.head_tri_bias = nn.Parameter(torch.zeros(cfg.num_joints, 3))
+        self.use_prior = cfg.prior_width > 0
+        if self.use_prior:
+            self.prior = PosePrior(cfg.num_joints, cfg.prior_width)
         self.scale_tri = cfg.correction_scale_tri
         self.scale_other = cfg.correction_scale_other
         self.init_scale = float(cfg.init_input_scale)
@@ -151,7 +195,10 @@ class RumplLifter(nn.Module):
             delta_tri = torch.einsum("bjd,jdk->bjk", x, self.head_tri_weight) + self.head_tri_bias
             delta = triangulated * delta_tri + (1.0 - triangulated) * delta
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
-        return init_joints + delta * scale
+        out = init_joints + delta * scale
+        if self.use_prior:
+            out = out + self.prior(confidence, token_mask, init_joints, init_state) * self.scale_tri
+        return out
 
 
 def upgrade_state_dict(state: dict[str, Any], source: LifterConfig, target: LifterConfig) -> dict[str, Tensor]:
@@ -169,6 +216,11 @@ def upgrade_state_dict(state: dict[str, Any], source: LifterConfig, target: Lift
     if diff:
         raise ValueError(f"cannot map weights between different network sizes: {diff}")
     out = {k: v.clone() for k, v in state.items()}
+    if target.prior_width != source.prior_width:
+        out = {k: v for k, v in out.items() if not k.startswith("prior.")}
+        if target.prior_width:  # a fresh refiner: zero output, so the outputs stay the same
+            fresh = PosePrior(target.num_joints, target.prior_width).state_dict()
+            out.update({f"prior.{k}": v for k, v in fresh.items()})
     if target.split_head and not source.split_head:
         out["head_tri_weight"] = out["head_weight"].clone()
         out["head_tri_bias"] = out["head_bias"].clone()

@@ -1,0 +1,52 @@
+"""``rumpl train-prior``: fit the pose-prior refiner of a trained lifter (minutes on a CPU).
+
+The transformer of CHECKPOINT stays frozen; its outputs on freshly drawn synthetic persons
+(the checkpoint's own training data settings, or --config) are recorded once, and a
+whole-body MLP learns what it leaves on the triangulated joints. Writes OUT/best.pt
+(export it with ``rumpl export``) and OUT/prior.json (validation before and after).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from rumpl_ros.model.prior import PriorTrainConfig
+
+    d = PriorTrainConfig()
+    p = sub.add_parser("train-prior", help="fit the pose-prior refiner of a trained lifter", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", help="training checkpoint (best.pt or last.pt of rumpl train)")
+    p.add_argument("--out", default="runs/prior", help="output folder (best.pt, prior.json)")
+    p.add_argument("--config", default=None,
+                   help="training YAML whose pose pools / augmentation / 2D errors to draw from "
+                        "(default: the checkpoint's own training config)")
+    p.add_argument("--width", type=int, default=d.width, help="hidden width of the refiner MLP")
+    p.add_argument("--samples", type=int, default=d.samples, help="synthetic persons drawn for the fit")
+    p.add_argument("--steps", type=int, default=d.steps, help="optimiser steps")
+    p.add_argument("--batch-size", type=int, default=d.batch_size, help="persons per step")
+    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
+    p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rumpl_ros.model.errors import ModelFileError
+    from rumpl_ros.model.prior import PriorTrainConfig, train_prior
+    from rumpl_ros.model.train import load_train_config
+
+    try:
+        cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
+                               lr=args.lr, seed=args.seed, threads=args.threads)
+        data_cfg = load_train_config(args.config) if args.config else None
+        best = train_prior(args.checkpoint, args.out, cfg, data_config=data_cfg)
+    except (ValueError, ModelFileError) as exc:
+        print(f"rumpl train-prior: {exc}")
+        return 2
+    print(f"checkpoint with refiner: {best}")
+    print(f"validation before/after: {best.parent / 'prior.json'}")
+    return 0

@@ -1,0 +1,246 @@
+"""Train the pose-prior refiner (``network.PosePrior``) of a trained lifter.
+
+The transformer is frozen: its outputs on a fixed set of synthetic persons (CMU training
+subjects, fresh random rigs, the same scene sampler, augmentation and 2D error model as
+the lifter's training) are computed once, and only the refiner is fitted to what the
+transformer leaves on the triangulated joints. That takes minutes on a CPU where a
+transformer run takes an hour, and it learns the whole-body correction that the
+transformer's per-joint head did not learn in its CPU budget (measured: docs/model.md).
+
+Units: the loss is the mean Euclidean error in metres over the triangulated joints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from .export import load_checkpoint_model
+from .features import POSITION_SCALE_M
+from .network import RumplLifter, upgrade_state_dict
+from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors
+
+__all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "train_prior"]
+
+log = logging.getLogger("rumpl.prior")
+
+
+@dataclass(frozen=True)
+class PriorTrainConfig:
+    """Settings of ``rumpl train-prior``.
+
+    Attributes:
+        width: hidden width of the refiner MLP (two hidden layers).
+        samples: synthetic persons drawn (once) for the fit; persons without any
+            triangulated joint are dropped.
+        views: view counts drawn, one count per chunk of ``chunk`` persons.
+        view_weights: sampling weights of ``views``.
+        steps: optimiser steps (AdamW, cosine decay).
+        batch_size: persons per step.
+        lr: peak learning rate.
+        weight_decay: AdamW weight decay.
+        seed: seed of the samples and of the fit.
+        threads: torch threads.
+        chunk: persons per generated batch.
+    """
+
+    width: int = 1024
+    samples: int = 400_000
+    views: tuple[int, ...] = (2, 3, 4, 5)
+    view_weights: tuple[float, ...] = (2.0, 1.5, 1.0, 1.0)
+    steps: int = 12_000
+    batch_size: int = 512
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+    threads: int = 2
+    chunk: int = 1024
+
+    def __post_init__(self) -> None:
+        if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 2:
+            raise ValueError("views: one weight per view count, counts >= 2 (one view triangulates nothing)")
+        if self.width < 1 or self.samples < 1 or self.steps < 1 or self.batch_size < 1 or self.chunk < 1:
+            raise ValueError("width, samples, steps, batch_size and chunk must be positive")
+
+
+class PriorSamples(NamedTuple):
+    """Fixed fitting set (torch, float32).
+
+    Attributes:
+        features: (N, 6 J) refiner inputs (``PosePrior.features``).
+        triangulated: (N, J) 1 where the joint has a triangulated start.
+        base: (N, J, 3) the lifter's output without the refiner, network units.
+        target: (N, J, 3) true joints, network units (recentred, / ``POSITION_SCALE_M``).
+    """
+
+    features: torch.Tensor
+    triangulated: torch.Tensor
+    base: torch.Tensor
+    target: torch.Tensor
+
+
+def _without_prior(model: RumplLifter) -> RumplLifter:
+    """A copy of ``model`` with no refiner (the frozen transformer)."""
+    cfg = dataclasses.replace(model.config, prior_width=0)
+    base = RumplLifter(cfg)
+    base.load_state_dict(upgrade_state_dict(model.state_dict(), model.config, cfg))
+    return base.eval()
+
+
+def collect_samples(
+    model: RumplLifter, gen: Any, cfg: PriorTrainConfig, rng: np.random.Generator, *, progress: bool = True
+) -> PriorSamples:
+    """Draw ``cfg.samples`` persons from ``gen`` and record the refiner's fitting set."""
+    from tqdm import tqdm
+
+    base_model = _without_prior(model)
+    helper = model.prior if model.use_prior else None
+    if helper is None:
+        raise ValueError("model has no refiner (prior_width = 0)")
+    p = np.asarray(cfg.view_weights, dtype=np.float64)
+    parts: list[tuple[torch.Tensor, ...]] = []
+    chunks = -(-cfg.samples // cfg.chunk)
+    with torch.inference_mode():
+        for _ in tqdm(range(chunks), desc="prior samples", unit="chunk", disable=not progress):
+            views = int(rng.choice(cfg.views, p=p / p.sum()))
+            batch = gen.sample(rng, cfg.chunk, num_views=views)
+            inp = batch_to_inputs(batch)
+            keep = inp.init_state[..., 0].any(axis=1)
+            if not keep.any():
+                continue
+            tensors = to_tensors(inp)
+            base = base_model(*tensors)
+            feats = helper.features(tensors[1], tensors[2], tensors[3], tensors[4])
+            target = (batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
+            k = torch.from_numpy(keep)
+            parts.append((feats[k], tensors[4][..., 0][k], base[k], torch.from_numpy(target.astype(np.float32))[k]))
+    if not parts:
+        raise ValueError("no sample with a triangulated joint was drawn")
+    return PriorSamples(*(torch.cat([part[i] for part in parts]) for i in range(4)))
+
+
+def fitting_error_mm(prior: torch.nn.Module | None, data: PriorSamples, scale: float) -> float:
+    """Mean error (mm) over the triangulated joints of the fitting set, with or without the refiner."""
+    with torch.inference_mode():
+        pred = data.base
+        if prior is not None:
+            pred = pred + prior.correct(data.features, data.triangulated) * scale
+        err = torch.linalg.vector_norm(pred - data.target, dim=-1) * POSITION_SCALE_M * 1000.0
+        tri = data.triangulated
+        return float((err * tri).sum() / tri.sum().clamp_min(1.0))
+
+
+def _fit(prior: torch.nn.Module, data: PriorSamples, cfg: PriorTrainConfig, scale: float, *, progress: bool) -> float:
+    """Fit the refiner; returns the last 200 steps' mean loss in millimetres."""
+    from tqdm import tqdm
+
+    opt = torch.optim.AdamW(prior.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    n = data.features.shape[0]
+    losses: list[float] = []
+    prior.train()
+    with tqdm(range(cfg.steps), desc="prior fit", unit="step", disable=not progress) as bar:
+        for step in bar:
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr * 0.5 * (1.0 + np.cos(np.pi * step / cfg.steps))
+            idx = torch.randint(0, n, (min(cfg.batch_size, n),), generator=gen)
+            tri = data.triangulated[idx]
+            pred = data.base[idx] + prior.correct(data.features[idx], tri) * scale
+            err = torch.linalg.vector_norm(pred - data.target[idx], dim=-1) * POSITION_SCALE_M
+            loss = (err * tri).sum() / tri.sum().clamp_min(1.0)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()) * 1000.0)
+            if step % 100 == 0:
+                bar.set_postfix(loss_mm=f"{np.mean(losses[-200:]):.2f}")
+    prior.eval()
+    return float(np.mean(losses[-200:]))
+
+
+def _train_config(ckpt: dict[str, Any], data_config: TrainConfig | None) -> TrainConfig:
+    if data_config is not None:
+        return data_config
+    values = dict(ckpt.get("train_config") or {})
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    values = {k: v for k, v in values.items() if k in known}
+    for key in ("views", "view_weights", "val_views"):
+        if values.get(key) is not None:
+            values[key] = tuple(values[key])
+    return TrainConfig(**values)
+
+
+def train_prior(
+    checkpoint: str | Path,
+    out_dir: str | Path,
+    cfg: PriorTrainConfig,
+    *,
+    data_config: TrainConfig | None = None,
+    progress: bool = True,
+) -> Path:
+    """Add (or refit) the refiner of a trained lifter; returns ``out_dir/best.pt``.
+
+    Args:
+        checkpoint: a ``best.pt`` / ``last.pt`` of ``rumpl train``.
+        out_dir: output folder: ``best.pt`` (same format as training checkpoints, so
+            ``rumpl export`` takes it) and ``prior.json`` (validation before and after).
+        cfg: refiner settings.
+        data_config: the pose pools, augmentation and 2D error model to draw from
+            (default: the checkpoint's own training config).
+    """
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    source, ckpt = load_checkpoint_model(checkpoint)
+    target_cfg = dataclasses.replace(source.config, prior_width=cfg.width)
+    model = RumplLifter(target_cfg)
+    model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
+    if source.config.prior_width == cfg.width and source.use_prior:  # refit from scratch
+        model.prior = type(model.prior)(target_cfg.num_joints, cfg.width)
+    model.eval()
+    train_cfg = _train_config(ckpt, data_config)
+    train_gen, val_gen, _, _ = _make_data(train_cfg)
+    val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), train_cfg.val_samples, num_views=v)
+                for v in train_cfg.val_views}
+    before = evaluate_sets(model, val_sets)
+    t0 = time.perf_counter()
+    data = collect_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)
+    log.info("prior: %d persons with triangulated joints (%.0f s)", data.features.shape[0], time.perf_counter() - t0)
+    base_mm = fitting_error_mm(None, data, target_cfg.correction_scale_tri)
+    loss_mm = _fit(model.prior, data, cfg, target_cfg.correction_scale_tri, progress=progress)
+    fitted_mm = fitting_error_mm(model.prior, data, target_cfg.correction_scale_tri)
+    log.info("prior: fitting set error on triangulated joints %.2f -> %.2f mm", base_mm, fitted_mm)
+    model.eval()
+    after = evaluate_sets(model, val_sets)
+    for v in train_cfg.val_views:
+        log.info("prior, %d views, validation KP* on triangulated joints: %.1f -> %.1f mm (triangulation %.1f)", v,
+                 before[f"v{v}_lifter_kpstar_on_tri"], after[f"v{v}_lifter_kpstar_on_tri"], after[f"v{v}_tri_kpstar"])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    entry = {"step": ckpt.get("step"), "prior": True, "train_loss_mm": loss_mm,
+             "elapsed_s": time.perf_counter() - t0, **after}
+    state = {
+        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "optimizer": None,
+        "step": ckpt.get("step"),
+        "history": [*ckpt.get("history", []), entry],
+        "best": after.get("v2_lifter_kpstar", float("nan")),
+        "model_config": target_cfg.to_dict(),
+        "train_config": ckpt.get("train_config", {}),
+        "prior_config": dataclasses.asdict(cfg),
+        "prior_source": str(checkpoint),
+    }
+    torch.save(state, out / "best.pt")
+    (out / "prior.json").write_text(json.dumps({"config": dataclasses.asdict(cfg), "source": str(checkpoint),
+                                                "samples": int(data.features.shape[0]), "train_loss_mm": loss_mm,
+                                                "fitting_error_before_mm": base_mm, "fitting_error_after_mm": fitted_mm,
+                                                "validation_before": before, "validation_after": after}, indent=1))
+    return out / "best.pt"
+

@@ -1,0 +1,78 @@
+"""Pose-prior refiner: neutral when added, only moves triangulated joints, trains, exports, loads."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.network import RumplLifter, upgrade_state_dict
+
+CFG = LifterConfig(dim=32, heads=4, vft_depth=1, pft_depth=2)
+
+
+def _inputs(b: int, v: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    feats = torch.randn(b, v, 17, CFG.ray_features, generator=g)
+    conf = torch.rand(b, v, 17, generator=g)
+    mask = torch.rand(b, v, 17, generator=g) > 0.2
+    init = torch.randn(b, 17, 3, generator=g) * 0.2
+    state = (torch.rand(b, 17, 2, generator=g) > 0.5).float()
+    return feats, conf, mask, init, state
+
+
+def test_added_refiner_is_neutral_then_moves_only_triangulated_joints() -> None:
+    torch.manual_seed(0)
+    base = RumplLifter(CFG).eval()
+    with_prior_cfg = dataclasses.replace(CFG, prior_width=48)
+    model = RumplLifter(with_prior_cfg).eval()
+    model.load_state_dict(upgrade_state_dict(base.state_dict(), CFG, with_prior_cfg))
+    x = _inputs(4, 3, seed=2)
+    torch.testing.assert_close(model(*x), base(*x), atol=0, rtol=0)
+    with torch.no_grad():
+        model.prior.out.weight.normal_(0, 0.1)
+    moved = (model(*x) - base(*x)).abs().amax(dim=-1) > 0
+    assert torch.equal(moved, x[4][..., 0] > 0.5)
+    scripted = torch.jit.script(model)
+    torch.testing.assert_close(scripted(*x), model(*x), atol=1e-6, rtol=0)
+    # Removing the refiner maps back to the plain network.
+    plain = RumplLifter(CFG).eval()
+    plain.load_state_dict(upgrade_state_dict(model.state_dict(), with_prior_cfg, CFG))
+    torch.testing.assert_close(plain(*x), base(*x), atol=0, rtol=0)
+    with pytest.raises(ValueError, match="prior_width"):
+        LifterConfig(prior_width=-1)
+
+
+def test_train_prior_fits_exports_and_loads(tmp_path: Path) -> None:
+    from rumpl_ros.datasets import shared_data_dir
+
+    root = shared_data_dir()
+    if root is None or not (root / "cmu_mocap").is_dir():
+        pytest.skip("CMU mocap data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+    from rumpl_ros.cli.main import main
+    from rumpl_ros.model.export import export_checkpoint
+    from rumpl_ros.model.runtime import Lifter
+    from rumpl_ros.model.train import load_train_config, train
+
+    cfg_path = tmp_path / "tiny.yaml"
+    cfg_path.write_text(
+        f"model: small\nsteps: 2\nbatch_size: 16\neval_every: 2\nval_samples: 32\nval_views: [2]\n"
+        f"warmup_steps: 1\nthreads: 1\ndata_workers: 0\ntarget_fps: 5\ndata_root: {root / 'cmu_mocap'}\n"
+        f"cache_dir: {tmp_path / 'cache'}\n"
+    )
+    train(load_train_config(cfg_path), tmp_path / "run", progress=False)
+    out = tmp_path / "prior"
+    assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "3000",
+                 "--steps", "600", "--width", "256", "--lr", "0.003", "--threads", "1"]) == 0
+    report = json.loads((out / "prior.json").read_text())
+    assert report["fitting_error_after_mm"] < report["fitting_error_before_mm"] - 0.4  # mm, seeded
+    ckpt = torch.load(out / "best.pt", weights_only=False)
+    assert ckpt["model_config"]["prior_width"] == 256 and ckpt["history"][-1]["prior"] is True
+    lifter = Lifter(export_checkpoint(out / "best.pt", tmp_path / "prior.ts"))
+    assert lifter.meta["model_config"]["prior_width"] == 256
+    # A missing checkpoint is a clear error, not a traceback.
+    assert main(["train-prior", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
