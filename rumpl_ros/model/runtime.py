@@ -365,9 +365,24 @@ class _FastLifter(nn.Module):
         self.vft_norm_w, self.vft_norm_b = get("vft_norm.weight"), get("vft_norm.bias")
         self.pft_norm_w, self.pft_norm_b = get("pft_norm.weight"), get("pft_norm.bias")
         self.head_norm_w, self.head_norm_b = get("head_norm.weight"), get("head_norm.bias")
-        self.init_t = get("init_embed.weight").t().contiguous()
+        init_t = get("init_embed.weight").t().contiguous()
+        init_t[:3] *= float(config.get("init_input_scale", 1.0))  # the start's input scale, folded
+        self.init_t = init_t
         self.joint_b = (get("joint_embed").reshape(-1, d) + get("init_embed.bias")).unsqueeze(0)  # (1, J, D)
         self.head_w, self.head_b = get("head_weight"), get("head_bias")
+        # Optional parts (network.RumplLifter): a head of its own for triangulated joints and the
+        # pose-prior refiner. TorchScript compiles both branches, so absent parts are empty tensors.
+        self.split_head = bool(config.get("split_head", False))
+        empty = torch.zeros(0)
+        self.head_tri_w = get("head_tri_weight") if self.split_head else empty
+        self.head_tri_b = get("head_tri_bias") if self.split_head else empty
+        self.use_prior = int(config.get("prior_width", 0)) > 0
+        names = ("fc1.weight", "fc1.bias", "fc2.weight", "fc2.bias", "out.weight", "out.bias")
+        prior = [get(f"prior.{n}") if self.use_prior else empty for n in names]
+        self.prior_w1, self.prior_b1, self.prior_w2, self.prior_b2, self.prior_w3, self.prior_b3 = (
+            w.t().contiguous() if w.dim() == 2 else w for w in prior
+        )
+        self.scale_tri = float(config["correction_scale_tri"])
         self.dim = d
         self.eps = eps
         self.scale_other = float(config["correction_scale_other"])
@@ -402,8 +417,20 @@ class _FastLifter(nn.Module):
         x = F.layer_norm(x, (d,), self.pft_norm_w, self.pft_norm_b, self.eps)
         x = F.layer_norm(x, (d,), self.head_norm_w, self.head_norm_b, self.eps).reshape(b, j, d, 1)
         delta = (x * self.head_w).sum(2) + self.head_b  # (B, J, 3): each joint's own linear head
-        scale = init_state[..., 0:1] * self.scale_step + self.scale_other  # triangulated or not
-        return torch.addcmul(init_joints, delta, scale)
+        tri = init_state[..., 0:1]
+        if self.split_head:
+            delta = torch.lerp(delta, (x * self.head_tri_w).sum(2) + self.head_tri_b, tri)
+        scale = tri * self.scale_step + self.scale_other  # triangulated or not
+        out = torch.addcmul(init_joints, delta, scale)
+        if self.use_prior:  # network.PosePrior: whole-body MLP on the triangulated start
+            present = token_mask.to(confidence.dtype)
+            feats = torch.cat([(init_joints * tri).reshape(b, 3 * j), tri.reshape(b, j),
+                               (confidence * present).sum(1), present.sum(1)], -1)
+            hid = F.gelu(torch.addmm(self.prior_b1, feats, self.prior_w1))
+            hid = F.gelu(torch.addmm(self.prior_b2, hid, self.prior_w2))
+            corr = torch.addmm(self.prior_b3, hid, self.prior_w3).reshape(b, j, 3)
+            out = torch.addcmul(out, corr, tri * self.scale_tri)
+        return out
 
 
 def _probe_inputs(max_views: int, seed: int = 0) -> tuple[Tensor, ...]:

@@ -76,3 +76,30 @@ def test_train_prior_fits_exports_and_loads(tmp_path: Path) -> None:
     assert lifter.meta["model_config"]["prior_width"] == 256
     # A missing checkpoint is a clear error, not a traceback.
     assert main(["train-prior", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
+
+
+@pytest.mark.parametrize("options", [{"prior_width": 64},
+                                     {"split_head": True, "init_input_scale": 10.0, "prior_width": 32}])
+def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Path, options: dict) -> None:
+    import numpy as np
+
+    from rumpl_ros.model.config import preset
+    from rumpl_ros.model.export import export_model
+    from rumpl_ros.model.runtime import Lifter
+
+    cfg = dataclasses.replace(preset("small"), **options)
+    torch.manual_seed(3)
+    model = RumplLifter(cfg).eval()
+    with torch.no_grad():
+        model.head_weight.normal_(0, 0.1)
+        model.prior.out.weight.normal_(0, 0.1)
+        if cfg.split_head:
+            model.head_tri_weight.normal_(0, 0.1)
+    path = export_model(model, tmp_path / "m.ts")
+    fast, plain = Lifter(path, fast=True), Lifter(path, fast=False)
+    assert fast.fast_path and not plain.fast_path
+    x = _inputs(5, 4, seed=9)
+    with torch.inference_mode():
+        a = fast._module(*x)
+        b = torch.jit.load(str(path))(*x)
+    np.testing.assert_allclose(a.numpy(), b.numpy(), atol=1e-6, rtol=0)
