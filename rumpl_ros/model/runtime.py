@@ -569,9 +569,7 @@ class Lifter:
         """Lift padded ray arrays (see ``views_to_arrays``)."""
         p = arrays.ray_dirs.shape[0]
         if p == 0 or arrays.ray_dirs.shape[1] == 0:
-            empty = np.zeros((p, NUM_JOINTS))
-            nan3 = np.full((p, NUM_JOINTS, 3), np.nan)
-            return LiftResult(nan3, empty, empty.astype(bool), nan3.copy(), empty.astype(int))
+            return _no_lift(p)
         inp = build_inputs(*arrays)
         joints = self.lift_inputs(inp)
         valid = inp.observed & np.all(np.isfinite(joints), axis=-1)
@@ -582,10 +580,19 @@ class Lifter:
         return LiftResult(joints, conf, valid, inp.triangulated_world, nviews)
 
     def lift(self, persons: Sequence[PersonViews]) -> LiftResult:
-        """Lift P persons, each with its own cameras, in one batched network call."""
+        """Lift P persons, each with its own cameras, in one batched network call (P = 0: empty arrays)."""
+        if not persons:
+            return _no_lift(0)
         if any(len(x.cameras) == 0 for x in persons):
             raise ModelError("every person needs at least one view")
         return self.lift_arrays(views_to_arrays(persons))
+
+
+def _no_lift(p: int) -> LiftResult:
+    """``LiftResult`` of ``p`` persons with nothing lifted (NaN joints, all invalid)."""
+    empty = np.zeros((p, NUM_JOINTS))
+    nan3 = np.full((p, NUM_JOINTS, 3), np.nan)
+    return LiftResult(nan3, empty, empty.astype(bool), nan3.copy(), empty.astype(int))
 
 
 def joint_confidence(confidence: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -110,3 +110,8 @@ def test_single_view_joint_is_valid_but_marked_single(zero_model: Path) -> None:
     cos = d @ ray / np.linalg.norm(d) / np.linalg.norm(ray)
     assert cos > 1 - 1e-9
     assert res.confidence[0, 9] < res.confidence[0, 10]
+
+
+def test_no_persons_give_empty_arrays(zero_model: Path) -> None:
+    res = Lifter(zero_model).lift([])
+    assert res.joints_world_m.shape == (0, 17, 3) and res.valid.shape == (0, 17) and res.num_views.shape == (0, 17)
