@@ -62,6 +62,8 @@ class TrainConfig:
         threads: torch intra-op threads.
         target_fps: motion resampling rate for the pose pool.
         augment: enable pose augmentation.
+        augment_options: fields of ``synth.augment.AugmentConfig`` (None: its defaults), e.g.
+            ``bone_overrides`` for detector-dependent bone lengths.
         data_root: CMU mocap folder (None: the shared data folder).
         cache_dir: motion cache folder.
         data_workers: background processes that generate batches and their inputs
@@ -105,6 +107,7 @@ class TrainConfig:
     threads: int = 2
     target_fps: float = 30.0
     augment: bool = True
+    augment_options: dict[str, Any] | None = None
     data_root: str | None = None
     cache_dir: str | None = ".cache/motion"
     data_workers: int = 1
@@ -260,7 +263,13 @@ def _make_data(cfg: TrainConfig):
     train_poses, val_poses = pose_pools(cfg)
     augment = None
     if cfg.augment:
-        acfg = aug_mod.AugmentConfig()
+        options = dict(cfg.augment_options or {})
+        if "bone_overrides" in options:  # YAML lists -> the tuples AugmentConfig expects
+            options["bone_overrides"] = tuple(tuple(x) for x in options["bone_overrides"])
+        for key in ("body_scale_range", "yaw_range_deg"):
+            if key in options:
+                options[key] = tuple(options[key])
+        acfg = aug_mod.AugmentConfig(**options)
 
         def augment(poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
             return aug_mod.augment_poses(poses, rng, acfg)

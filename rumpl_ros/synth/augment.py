@@ -95,6 +95,11 @@ class AugmentConfig:
             unpaired bone); about 0.06 -> factors mostly in 0.89-1.13.
         bone_asymmetry_sigma: extra per-side std of ``log(factor)`` for paired bones.
         bone_scale_clip: factors are clipped to ``[1 / clip, clip]``.
+        bone_overrides: per-bone ``(name, sigma, clip)`` replacing ``bone_scale_sigma`` and
+            ``bone_scale_clip`` for that bone (names from ``BONE_NAMES``; a pair's left and
+            right entries should agree, the left one sets the shared factor). Used for the
+            bones whose length depends on where a 2D detector puts the joint rather than on
+            the body (hip width, shoulder width, forearm, neck: docs/motion-data.md).
         p_limb_angle: probability of limb-angle noise.
         limb_angle_sigma_deg: std of each segment's rotation angle (random axis), clipped at 3 sigma.
         p_body_scale: probability of whole-body scaling.
@@ -116,6 +121,7 @@ class AugmentConfig:
     bone_scale_sigma: float = 0.06
     bone_asymmetry_sigma: float = 0.015
     bone_scale_clip: float = 1.3
+    bone_overrides: tuple[tuple[str, float, float], ...] = ()
     p_limb_angle: float = 0.5
     limb_angle_sigma_deg: float = 6.0
     p_body_scale: float = 1.0
@@ -136,6 +142,10 @@ class AugmentConfig:
         for name in ("bone_scale_sigma", "bone_asymmetry_sigma", "limb_angle_sigma_deg", "mix_max_relative_yaw_deg"):
             if getattr(self, name) < 0:
                 raise ValueError(f"AugmentConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for entry in self.bone_overrides:
+            if len(entry) != 3 or entry[0] not in BONE_NAMES or entry[1] < 0 or entry[2] < 1.0:
+                raise ValueError(f"AugmentConfig.bone_overrides: expected (bone in {BONE_NAMES}, sigma >= 0, "
+                                 f"clip >= 1), got {entry}")
         if self.bone_scale_clip < 1.0:
             raise ValueError(f"AugmentConfig.bone_scale_clip must be >= 1, got {self.bone_scale_clip}")
         lo, hi = self.body_scale_range
@@ -359,14 +369,17 @@ def mix_upper_lower(
 
 
 def _bone_factors(rng: np.random.Generator, batch: int, cfg: AugmentConfig) -> np.ndarray:
-    shared = rng.normal(size=(batch, len(BONE_NAMES))) * cfg.bone_scale_sigma
+    sigma = np.full(len(BONE_NAMES), cfg.bone_scale_sigma)
+    clip = np.full(len(BONE_NAMES), np.log(cfg.bone_scale_clip))
+    for name, bone_sigma, bone_clip in cfg.bone_overrides:
+        sigma[_BONE[name]], clip[_BONE[name]] = bone_sigma, np.log(bone_clip)
+    shared = rng.normal(size=(batch, len(BONE_NAMES))) * sigma
     asym = rng.normal(size=(batch, len(BONE_NAMES))) * cfg.bone_asymmetry_sigma
     log_f = shared.copy()
     for left, right in _BONE_PAIRS:
         log_f[:, right] = shared[:, left]  # one shared factor per pair ...
         log_f[:, left] += asym[:, left]  # ... plus a small per-side asymmetry
         log_f[:, right] += asym[:, right]
-    clip = np.log(cfg.bone_scale_clip)
     return np.exp(np.clip(log_f, -clip, clip))
 
 

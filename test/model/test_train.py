@@ -145,3 +145,22 @@ def test_init_from_maps_weights_and_tri_loss_weight_weights_triangulated_joints(
     assert float(weighted) == pytest.approx(0.01 * 4 * n_tri / (4 * n_tri + n_obs - n_tri), rel=1e-4)
     with pytest.raises(ValueError, match="init_from"):
         Trainer(load_train_config(cfg_path, init_from=str(tmp_path / "missing.pt")), tmp_path / "dst2")
+
+
+def test_augment_options_reach_the_training_generator(tiny_config: Path) -> None:
+    import numpy as np
+
+    from rumpl_ros.model.train import _make_data
+
+    wide = tiny_config.parent / "wide.yaml"
+    wide.write_text(tiny_config.read_text() + "augment_options:\n  bone_overrides:\n    - [pelvis, 0.3, 1.8]\n")
+    hips = []
+    for path in (tiny_config, wide):
+        gen = _make_data(load_train_config(path))[0]
+        joints = gen.sample(np.random.default_rng(0), 512, num_views=1).joints_world
+        hips.append(np.std(np.log(np.linalg.norm(joints[:, 11] - joints[:, 12], axis=-1))))
+    assert hips[1] > 1.5 * hips[0]
+    bad = tiny_config.parent / "bad.yaml"
+    bad.write_text(tiny_config.read_text() + "augment_options:\n  bone_overrides:\n    - [tail, 0.3, 1.8]\n")
+    with pytest.raises(ValueError, match="bone_overrides"):
+        _make_data(load_train_config(bad))

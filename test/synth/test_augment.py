@@ -208,3 +208,26 @@ def test_bad_config_and_shape() -> None:
         AugmentConfig(p_mirror=1.5)
     with pytest.raises(ValueError, match=r"poses must be \(B, 17, 3\)"):
         augment_poses(np.zeros((2, 16, 3)), np.random.default_rng(0))
+
+
+def test_bone_overrides_widen_only_the_named_bones() -> None:
+    poses = _batch(512, seed=3)
+    only_bones = {"p_mix": 0.0, "p_limb_angle": 0.0, "p_body_scale": 0.0, "p_mirror": 0.0, "p_yaw": 0.0,
+                  "p_bone_scale": 1.0}
+    base = augment_poses(poses, np.random.default_rng(9), AugmentConfig(**only_bones))
+    wide_cfg = AugmentConfig(**only_bones, bone_overrides=(("pelvis", 0.2, 1.6),
+                                                           ("left_forearm", 0.15, 1.5), ("right_forearm", 0.15, 1.5)))
+    wide = augment_poses(poses, np.random.default_rng(9), wide_cfg)
+    hip_base, hip_wide = _length(base, "left_hip", "right_hip"), _length(wide, "left_hip", "right_hip")
+    assert np.std(np.log(hip_wide)) > 2.0 * np.std(np.log(hip_base))
+    assert hip_wide.max() / np.median(hip_wide) > 1.35  # past the default clip of 1.3
+    arm_base, arm_wide = _length(base, "left_elbow", "left_wrist"), _length(wide, "left_elbow", "left_wrist")
+    assert np.std(np.log(arm_wide)) > 1.8 * np.std(np.log(arm_base))
+    # Same random draws: the bones not overridden keep their lengths exactly.
+    np.testing.assert_allclose(_length(wide, "left_knee", "left_ankle"), _length(base, "left_knee", "left_ankle"))
+    np.testing.assert_allclose(_length(wide, "left_shoulder", "left_elbow"),
+                               _length(base, "left_shoulder", "left_elbow"))
+    with pytest.raises(ValueError, match="bone_overrides"):
+        AugmentConfig(bone_overrides=(("tail", 0.1, 1.2),))
+    with pytest.raises(ValueError, match="bone_overrides"):
+        AugmentConfig(bone_overrides=(("pelvis", 0.1, 0.5),))
