@@ -8,21 +8,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_network import CFG, _inputs  # test/model is on sys.path (no __init__)
 
 from rumpl_ros.model.config import LifterConfig
 from rumpl_ros.model.network import RumplLifter, upgrade_state_dict
-
-CFG = LifterConfig(dim=32, heads=4, vft_depth=1, pft_depth=2)
-
-
-def _inputs(b: int, v: int, seed: int = 0):
-    g = torch.Generator().manual_seed(seed)
-    feats = torch.randn(b, v, 17, CFG.ray_features, generator=g)
-    conf = torch.rand(b, v, 17, generator=g)
-    mask = torch.rand(b, v, 17, generator=g) > 0.2
-    init = torch.randn(b, 17, 3, generator=g) * 0.2
-    state = (torch.rand(b, 17, 2, generator=g) > 0.5).float()
-    return feats, conf, mask, init, state
 
 
 def test_added_refiner_is_neutral_then_moves_only_triangulated_joints() -> None:
