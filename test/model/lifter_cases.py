@@ -2,9 +2,10 @@
 
 ``cases()`` builds the same batches every time (fixed seeds). The reference outputs
 in ``data/lifter_reference.npz`` were computed from these batches by the runtime
-before its speed rework (commit 045dd5e); ``test_lifter_reference.py`` checks that
-the current runtime still produces them. Regenerate only for an intended change of
-results: ``python test/model/lifter_cases.py`` (with the shipped model).
+before its speed rework (commit 045dd5e) with the model shipped then, kept as
+``data/lifter_reference_model.ts``; ``test_lifter_reference.py`` checks that the
+current runtime still produces them. Regenerate only for an intended change of
+results: ``python test/model/lifter_cases.py`` (with that model).
 
 The batches mix: plumb_bob, rational_polynomial, equidistant and zero distortion,
 skewed intrinsics, 1 to 8 views, cameras shared between persons and equal copies,
@@ -22,6 +23,8 @@ from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
 from rumpl_ros.model.runtime import PersonViews
 
 REFERENCE_FILE = Path(__file__).parent / "data" / "lifter_reference.npz"
+#: The model ``REFERENCE_FILE``'s lifts were computed with (the default model of commit 045dd5e).
+REFERENCE_MODEL = Path(__file__).parent / "data" / "lifter_reference_model.ts"
 
 _DISTORTIONS: tuple[tuple[str, np.ndarray], ...] = (
     ("plumb_bob", np.array([-0.12, 0.03, 0.001, -0.0005, 0.0])),
@@ -133,10 +136,10 @@ def input_outputs(batches: list[list[PersonViews]]) -> dict[str, np.ndarray]:
 
 
 def main() -> int:
-    """Write ``REFERENCE_FILE`` from the current runtime and the shipped model."""
+    """Write ``REFERENCE_FILE`` from the current runtime and ``REFERENCE_MODEL``."""
     from rumpl_ros.model.runtime import Lifter
 
-    lifter = Lifter(threads=1)
+    lifter = Lifter(REFERENCE_MODEL, threads=1)
     REFERENCE_FILE.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(REFERENCE_FILE, **lift_outputs(lifter, cases()), **input_outputs(cases()))
     print(f"wrote {REFERENCE_FILE}")

@@ -1,7 +1,9 @@
 """The runtime lifts the seeded reference batches exactly as before its speed rework.
 
-Reference: ``data/lifter_reference.npz`` (see ``lifter_cases.py``), computed with the
-shipped model by the runtime at commit 045dd5e. Joints must agree within 1e-5 m,
+Reference: ``data/lifter_reference.npz`` (see ``lifter_cases.py``), computed by the runtime
+at commit 045dd5e with the model shipped then, kept as ``data/lifter_reference_model.ts``
+(the transformer without the pose-prior refiner; the refiner's fast path is checked
+against the export in ``test_prior.py``). Joints must agree within 1e-5 m,
 validity, view counts and the network inputs exactly (inputs within float32 rounding).
 """
 
@@ -9,9 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from lifter_cases import REFERENCE_FILE, cases, input_outputs, lift_outputs  # test/model is on sys.path (no __init__)
+from lifter_cases import (  # test/model is on sys.path (no __init__)
+    REFERENCE_FILE,
+    REFERENCE_MODEL,
+    cases,
+    input_outputs,
+    lift_outputs,
+)
 
-from rumpl_ros import resources
 from rumpl_ros.model.runtime import Lifter
 
 TOL_M = 1e-5
@@ -25,11 +32,8 @@ def reference() -> dict[str, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def shipped_lifter() -> Lifter:
-    try:
-        path = resources.default_model_path()
-    except resources.ResourceNotFoundError:
-        pytest.skip("no shipped model")
-    return Lifter(path, threads=1)
+    """The model the reference was computed with."""
+    return Lifter(REFERENCE_MODEL, threads=1)
 
 
 def _compare(got: dict[str, np.ndarray], want: dict[str, np.ndarray], atol: float) -> None:

@@ -4,7 +4,8 @@ The held-out *test* subjects of the CMU split (never used for training or model
 selection), seeded rigs and seeded 2D errors; the lifter and the robust
 triangulation see exactly the same inputs. Fails if the lifter does not beat
 triangulation by a margin over all ground-truth joints (it also returns the
-joints a single view sees), or if it makes the triangulated joints worse.
+joints a single view sees), or if it does not improve the joints triangulation
+returns by a margin (the pose-prior refiner's work; 0.94x / 0.97x measured).
 """
 
 from __future__ import annotations
@@ -42,12 +43,13 @@ def test_lifter_beats_robust_triangulation(results, views: int) -> None:
     assert lifter > tri + 5.0, f"{views} views: PCK@150 of all joints, lifter {lifter:.1f} vs triangulation {tri:.1f}"
 
 
-@pytest.mark.parametrize("views", [2, 3])
-def test_lifter_does_not_degrade_triangulated_joints(results, views: int) -> None:
+@pytest.mark.parametrize(("views", "ratio"), [(2, 0.96), (3, 0.99)])
+def test_lifter_improves_triangulated_joints(results, views: int, ratio: float) -> None:
+    """On the joints triangulation returns, KP* MPJPE at most ``ratio`` x triangulation's."""
     lifter = results[views]["lifter_on_tri"]["mpjpe_kpstar_mm"]
     tri = results[views]["triangulation"]["mpjpe_kpstar_mm"]
     assert np.isfinite(lifter) and np.isfinite(tri)
-    assert lifter < 1.03 * tri, f"{views} views: lifter {lifter:.1f} mm vs triangulation {tri:.1f} mm (KP*)"
+    assert lifter < ratio * tri, f"{views} views: lifter {lifter:.1f} mm vs triangulation {tri:.1f} mm (KP*)"
 
 
 def test_lifter_returns_every_observed_joint(results) -> None:
