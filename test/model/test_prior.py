@@ -36,24 +36,13 @@ def test_added_refiner_is_neutral_then_moves_only_triangulated_joints() -> None:
         LifterConfig(prior_width=-1)
 
 
-def test_train_prior_fits_exports_and_loads(tmp_path: Path) -> None:
-    from rumpl_ros.datasets import shared_data_dir
-
-    root = shared_data_dir()
-    if root is None or not (root / "cmu_mocap").is_dir():
-        pytest.skip("CMU mocap data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -> None:
     from rumpl_ros.cli.main import main
     from rumpl_ros.model.export import export_checkpoint
     from rumpl_ros.model.runtime import Lifter
     from rumpl_ros.model.train import load_train_config, train
 
-    cfg_path = tmp_path / "tiny.yaml"
-    cfg_path.write_text(
-        f"model: small\nsteps: 2\nbatch_size: 16\neval_every: 2\nval_samples: 32\nval_views: [2]\n"
-        f"warmup_steps: 1\nthreads: 1\ndata_workers: 0\ntarget_fps: 5\ndata_root: {root / 'cmu_mocap'}\n"
-        f"cache_dir: {tmp_path / 'cache'}\n"
-    )
-    train(load_train_config(cfg_path), tmp_path / "run", progress=False)
+    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     out = tmp_path / "prior"
     assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "3000",
                  "--steps", "600", "--width", "256", "--lr", "0.003", "--threads", "1"]) == 0

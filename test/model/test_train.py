@@ -8,24 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from rumpl_ros.datasets import shared_data_dir
 from rumpl_ros.model.export import export_checkpoint
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.model.train import load_train_config, train
-
-
-@pytest.fixture
-def tiny_config(tmp_path: Path) -> Path:
-    root = shared_data_dir()
-    if root is None or not (root / "cmu_mocap").is_dir():
-        pytest.skip("CMU mocap data not found (set RUMPL_SHARED_DATA to the shared data folder)")
-    cfg = tmp_path / "tiny.yaml"
-    cfg.write_text(
-        f"model: small\nsteps: 4\nbatch_size: 16\neval_every: 2\nval_samples: 32\nval_views: [2]\n"
-        f"warmup_steps: 1\nthreads: 1\ndata_workers: 0\ntarget_fps: 5\ndata_root: {root / 'cmu_mocap'}\n"
-        f"cache_dir: {tmp_path / 'cache'}\n"
-    )
-    return cfg
 
 
 def test_train_writes_checkpoints_and_resumes(tiny_config: Path, tmp_path: Path) -> None:
