@@ -38,6 +38,9 @@ class LifterConfig:
             MLP over the whole triangulated start (positions, triangulated flags, per-joint
             confidence sums and view counts) that adds a correction to the triangulated
             joints; it is trained after the transformer (``model.prior``).
+        prior_max_correction_m: largest length of the refiner's correction of one joint,
+            metres (0: no bound). Longer corrections are shortened to it, keeping their
+            direction, so a start the refiner finds implausible cannot be moved far.
     """
 
     dim: int = 128
@@ -53,6 +56,7 @@ class LifterConfig:
     split_head: bool = False
     init_input_scale: float = 1.0
     prior_width: int = 0
+    prior_max_correction_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:
@@ -63,6 +67,8 @@ class LifterConfig:
             raise ValueError("vft_depth and pft_depth must be >= 1")
         if self.mlp_ratio <= 0:
             raise ValueError("mlp_ratio must be positive")
+        if self.prior_max_correction_m < 0:
+            raise ValueError(f"prior_max_correction_m must be >= 0, got {self.prior_max_correction_m}")
         if self.prior_width < 0:
             raise ValueError(f"prior_width must be >= 0, got {self.prior_width}")
         if not self.init_input_scale > 0:

@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .config import LifterConfig
+from .features import POSITION_SCALE_M
 
 __all__ = ["Block", "PosePrior", "RumplLifter", "upgrade_state_dict"]
 
@@ -152,6 +153,7 @@ class RumplLifter(nn.Module):
             self.head_tri_weight = nn.Parameter(torch.zeros(cfg.num_joints, d, 3))
             self.head_tri_bias = nn.Parameter(torch.zeros(cfg.num_joints, 3))
         self.use_prior = cfg.prior_width > 0
+        self.prior_cap = float(cfg.prior_max_correction_m) / POSITION_SCALE_M  # network units
         if self.use_prior:
             self.prior = PosePrior(cfg.num_joints, cfg.prior_width)
         self.scale_tri = cfg.correction_scale_tri
@@ -197,7 +199,11 @@ class RumplLifter(nn.Module):
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
         out = init_joints + delta * scale
         if self.use_prior:
-            out = out + self.prior(confidence, token_mask, init_joints, init_state) * self.scale_tri
+            corr = self.prior(confidence, token_mask, init_joints, init_state) * self.scale_tri
+            if self.prior_cap > 0.0:
+                length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
+                corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)
+            out = out + corr
         return out
 
 

@@ -383,6 +383,7 @@ class _FastLifter(nn.Module):
             w.t().contiguous() if w.dim() == 2 else w for w in prior
         )
         self.scale_tri = float(config["correction_scale_tri"])
+        self.prior_cap = float(config.get("prior_max_correction_m", 0.0)) / POSITION_SCALE_M  # network units
         self.dim = d
         self.eps = eps
         self.scale_other = float(config["correction_scale_other"])
@@ -428,8 +429,11 @@ class _FastLifter(nn.Module):
                                (confidence * present).sum(1), present.sum(1)], -1)
             hid = F.gelu(torch.addmm(self.prior_b1, feats, self.prior_w1))
             hid = F.gelu(torch.addmm(self.prior_b2, hid, self.prior_w2))
-            corr = torch.addmm(self.prior_b3, hid, self.prior_w3).reshape(b, j, 3)
-            out = torch.addcmul(out, corr, tri * self.scale_tri)
+            corr = torch.addmm(self.prior_b3, hid, self.prior_w3).reshape(b, j, 3) * (tri * self.scale_tri)
+            if self.prior_cap > 0.0:
+                length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
+                corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)
+            out = out + corr
         return out
 
 

@@ -56,7 +56,7 @@ def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -
     assert main(["train-prior", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
 
 
-@pytest.mark.parametrize("options", [{"prior_width": 64},
+@pytest.mark.parametrize("options", [{"prior_width": 64}, {"prior_width": 64, "prior_max_correction_m": 0.02},
                                      {"split_head": True, "init_input_scale": 10.0, "prior_width": 32}])
 def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Path, options: dict) -> None:
     import numpy as np
@@ -81,3 +81,25 @@ def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Pa
         a = fast._module(*x)
         b = torch.jit.load(str(path))(*x)
     np.testing.assert_allclose(a.numpy(), b.numpy(), atol=1e-6, rtol=0)
+
+
+def test_refiner_correction_is_bounded() -> None:
+    cfg = dataclasses.replace(CFG, prior_width=32, prior_max_correction_m=0.03)
+    torch.manual_seed(1)
+    capped = RumplLifter(cfg).eval()
+    free = RumplLifter(dataclasses.replace(cfg, prior_max_correction_m=0.0)).eval()
+    with torch.no_grad():
+        capped.prior.out.weight.normal_(0, 1.0)  # corrections of metres
+    free.load_state_dict(capped.state_dict())
+    plain = RumplLifter(CFG).eval()
+    plain.load_state_dict(upgrade_state_dict(capped.state_dict(), cfg, CFG))
+    x = _inputs(4, 3, seed=4)
+    with torch.no_grad():
+        base = plain(*x)
+        moved_capped = torch.linalg.vector_norm(capped(*x) - base, dim=-1) * 4.0
+        moved_free = torch.linalg.vector_norm(free(*x) - base, dim=-1) * 4.0
+    assert moved_free.max() > 0.1 and moved_capped.max() <= 0.03 + 1e-6
+    small = moved_free < 0.03
+    torch.testing.assert_close(moved_capped[small], moved_free[small])
+    with pytest.raises(ValueError, match="prior_max_correction_m"):
+        LifterConfig(prior_max_correction_m=-1.0)
