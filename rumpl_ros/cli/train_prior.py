@@ -30,7 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=d.batch_size, help="persons per step")
     p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
+    p.add_argument("--max-correction", type=float, default=d.max_correction_m,
+                   help="bound of one joint's correction in metres, applied when the model runs (0: none)")
     p.set_defaults(func=run)
 
 
@@ -41,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
-                               lr=args.lr, seed=args.seed, threads=args.threads)
+                               lr=args.lr, seed=args.seed, threads=args.threads,
+                               max_correction_m=args.max_correction)
         data_cfg = load_train_config(args.config) if args.config else None
         best = train_prior(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:

@@ -50,6 +50,8 @@ class PriorTrainConfig:
         seed: seed of the samples and of the fit.
         threads: torch threads.
         chunk: persons per generated batch.
+        max_correction_m: ``LifterConfig.prior_max_correction_m`` of the result (the bound
+            applies when the model runs; the fit itself is unbounded). 0: no bound.
     """
 
     width: int = 1024
@@ -63,6 +65,7 @@ class PriorTrainConfig:
     seed: int = 0
     threads: int = 2
     chunk: int = 1024
+    max_correction_m: float = 0.2
 
     def __post_init__(self) -> None:
         if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 2:
@@ -199,7 +202,7 @@ def train_prior(
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     source, ckpt = load_checkpoint_model(checkpoint)
-    target_cfg = dataclasses.replace(source.config, prior_width=cfg.width)
+    target_cfg = dataclasses.replace(source.config, prior_width=cfg.width, prior_max_correction_m=0.0)
     model = RumplLifter(target_cfg)
     model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
     if source.config.prior_width == cfg.width and source.use_prior:  # refit from scratch
@@ -217,7 +220,10 @@ def train_prior(
     loss_mm = _fit(model.prior, data, cfg, target_cfg.correction_scale_tri, progress=progress)
     fitted_mm = fitting_error_mm(model.prior, data, target_cfg.correction_scale_tri)
     log.info("prior: fitting set error on triangulated joints %.2f -> %.2f mm", base_mm, fitted_mm)
-    model.eval()
+    target_cfg = dataclasses.replace(target_cfg, prior_max_correction_m=cfg.max_correction_m)
+    bounded = RumplLifter(target_cfg)  # the same weights with the bound on
+    bounded.load_state_dict(model.state_dict())
+    model = bounded.eval()
     after = evaluate_sets(model, val_sets)
     for v in train_cfg.val_views:
         log.info("prior, %d views, validation KP* on triangulated joints: %.1f -> %.1f mm (triangulation %.1f)", v,

@@ -5,7 +5,7 @@ selection), seeded rigs and seeded 2D errors; the lifter and the robust
 triangulation see exactly the same inputs. Fails if the lifter does not beat
 triangulation by a margin over all ground-truth joints (it also returns the
 joints a single view sees), or if it does not improve the joints triangulation
-returns by a margin (the pose-prior refiner's work; 0.94x / 0.97x measured).
+returns by a margin (the pose-prior refiner's work; 0.95x / 0.98x measured here).
 """
 
 from __future__ import annotations
