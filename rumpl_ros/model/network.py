@@ -2,7 +2,8 @@
 
 Reads top to bottom as: ray/confidence embedding -> View Fusion Transformer (per
 joint, a learned fusion token attends over that joint's view tokens) -> Pose
-Fusion Transformer (17 joint tokens + anatomical embeddings) -> per-joint head.
+Fusion Transformer (17 joint tokens + anatomical embeddings) -> per-joint head ->
+(optional) pose-prior refiner over the whole triangulated start (``PosePrior``).
 
 Differences from the reference implementation (see docs/model.md):
   * padded views with attention masks: a missing (view, joint) token is masked,
