@@ -172,13 +172,8 @@ def _fit(prior: torch.nn.Module, data: PriorSamples, cfg: PriorTrainConfig, scal
 def _train_config(ckpt: dict[str, Any], data_config: TrainConfig | None) -> TrainConfig:
     if data_config is not None:
         return data_config
-    values = dict(ckpt.get("train_config") or {})
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    values = {k: v for k, v in values.items() if k in known}
-    for key in ("views", "view_weights", "val_views"):
-        if values.get(key) is not None:
-            values[key] = tuple(values[key])
-    return TrainConfig(**values)
+    known = {f.name for f in dataclasses.fields(TrainConfig)}  # keys another version wrote are left out
+    return TrainConfig.from_dict({k: v for k, v in (ckpt.get("train_config") or {}).items() if k in known})
 
 
 def train_prior(

@@ -121,6 +121,15 @@ class TrainConfig:
     init_from: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
+    @staticmethod
+    def from_dict(values: dict[str, Any]) -> TrainConfig:
+        """A config from plain values (YAML, a checkpoint's ``train_config``): lists become tuples."""
+        data = dict(values)
+        for key in ("views", "view_weights", "val_views"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        return TrainConfig(**data)
+
     def lifter_config(self) -> LifterConfig:
         if isinstance(self.model, str):
             return preset(self.model)
@@ -139,10 +148,7 @@ def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
     if unknown:
         raise ValueError(f"{path}: unknown training config keys {unknown}; known: {sorted(known)}")
     data.update({k: v for k, v in overrides.items() if v is not None})
-    for key in ("views", "view_weights", "val_views"):
-        if data.get(key) is not None:
-            data[key] = tuple(data[key])
-    return TrainConfig(**data)
+    return TrainConfig.from_dict(data)
 
 
 def batch_to_inputs(batch: Any) -> LifterInputs:
