@@ -24,6 +24,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Optional (pip: onnx, onnxruntime; see requirements.txt): the lifter network on ONNX Runtime.
+       Without them the Lifter runs the network on TorchScript and logs why. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -452,31 +452,87 @@ def _probe_inputs(max_views: int, seed: int = 0) -> tuple[Tensor, ...]:
     return feats, conf, mask, init, state
 
 
-def _fast_module(module: torch.jit.ScriptModule, meta: dict[str, Any]) -> torch.jit.ScriptModule | None:
-    """The export rebuilt as a frozen ``_FastLifter``, or None where that does not reproduce it.
+def _fast_module(
+    module: torch.jit.ScriptModule, meta: dict[str, Any]
+) -> tuple[_FastLifter, torch.jit.ScriptModule] | None:
+    """The export rebuilt as a ``_FastLifter`` (eager, and frozen TorchScript), or None where it does not reproduce it.
 
     The rebuilt module must agree with the export to 1e-6 network units (4 micrometres)
-    on random probe inputs; anything else (another architecture, missing weights) keeps
-    the export.
+    on random probe inputs (``_matches``); anything else (another architecture, missing
+    weights) keeps the export.
     """
     config = meta.get("model_config")
     if not isinstance(config, dict) or int(config.get("ray_features", 14)) != 14:
         return None
     try:
         fast = _FastLifter(dict(module.state_dict()), config).eval()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            fast = torch.jit.freeze(torch.jit.script(fast))
-        with torch.inference_mode():
-            for views in (1, 2, 5):
-                probe = _probe_inputs(views, seed=views)
-                if not torch.allclose(fast(*probe), module(*probe), rtol=0.0, atol=1e-6):
-                    log.warning("fast lifter network does not reproduce the export; using the export as is")
-                    return None
+        scripted = _script(fast)
+        if not _matches(scripted, module, atol=1e-6):
+            log.warning("fast lifter network does not reproduce the export; using the export as is")
+            return None
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         log.warning("fast lifter network unavailable (%s); using the export as is", str(exc).splitlines()[0])
         return None
-    return fast
+    return fast, scripted
+
+
+def _matches(candidate: Any, module: torch.jit.ScriptModule, atol: float) -> bool:
+    """``candidate`` (a module, or an ``OnnxNetwork`` on numpy) gives the export's outputs to ``atol`` on probes."""
+    with torch.inference_mode():
+        for views in (1, 2, 5):
+            probe = _probe_inputs(views, seed=views)
+            want = module(*probe)
+            if isinstance(candidate, nn.Module):
+                got = candidate(*probe)
+            else:
+                got = torch.from_numpy(np.asarray(candidate(*(t.numpy() for t in probe))))
+            if got.shape != want.shape or not torch.allclose(got, want, rtol=0.0, atol=atol):
+                return False
+    return True
+
+
+def _script(fast: _FastLifter) -> torch.jit.ScriptModule:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return torch.jit.freeze(torch.jit.script(fast))
+
+
+#: ``Lifter`` network backends (``backend=``).
+BACKENDS = ("auto", "onnxruntime", "torchscript")
+#: ONNX Runtime's network must give the export's outputs to this, network units (40 micrometres).
+ONNX_TOLERANCE = 1e-5
+
+
+#: ONNX graphs already converted in this process, by (model file, modification time, size).
+_ONNX_GRAPHS: dict[tuple[str, int, int], bytes] = {}
+
+
+def _onnx_module(
+    fast: _FastLifter, module: torch.jit.ScriptModule, threads: int, key: tuple[str, int, int]
+) -> tuple[Any, str]:
+    """(``OnnxNetwork``, "") of the fast network, or (None, why not).
+
+    The conversion (about a second) is done once per model file and process (``key``);
+    the session is checked against the export every time.
+    """
+    from . import onnx_network
+
+    missing = onnx_network.onnx_runtime_missing()
+    if missing is not None:
+        return None, missing
+    try:
+        graph = _ONNX_GRAPHS.get(key)
+        if graph is None:
+            graph = onnx_network.onnx_graph(fast)
+            if len(_ONNX_GRAPHS) >= 8:
+                _ONNX_GRAPHS.pop(next(iter(_ONNX_GRAPHS)))
+            _ONNX_GRAPHS[key] = graph
+        net = onnx_network.OnnxNetwork(graph, threads)
+    except Exception as exc:  # (the exporter and ORT raise many types; the export still works)
+        return None, f"conversion failed ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+    if not _matches(net, module, atol=ONNX_TOLERANCE):
+        return None, f"its outputs differ from the export by more than {ONNX_TOLERANCE} network units"
+    return net, ""
 
 
 class Lifter:
@@ -484,18 +540,32 @@ class Lifter:
 
     Args:
         model_path: the ``.ts`` file (default: the shipped model).
-        threads: torch intra-op threads (``torch.set_num_threads``); 0 keeps torch's default.
+        threads: torch intra-op threads (``torch.set_num_threads``; also ONNX Runtime's);
+            0 keeps the libraries' defaults.
         fast: run the network through ``_FastLifter`` rebuilt from the export's weights
             (checked against the export at load; the export itself where it differs).
+            False: the export as is, on TorchScript (``backend`` is then ignored).
+        backend: what runs the fast network: ``"onnxruntime"`` (converted at load, see
+            ``model.onnx_network``; an error where that is not possible), ``"torchscript"``,
+            or ``"auto"`` (ONNX Runtime where it is installed and reproduces the export,
+            else TorchScript, with the reason logged).
 
     Attributes:
-        fast_path: True when the rebuilt fast network is in use.
+        fast_path: True when the rebuilt fast network is in use (on either backend).
+        backend: what runs the network: ``"onnxruntime"``, ``"torchscript-fast"`` or
+            ``"torchscript"`` (the export as is).
 
     Raises:
         ModelFileError: missing or unreadable file, or not a RUMPL export.
+        ModelError: ``backend="onnxruntime"`` where ONNX Runtime cannot run this model.
+        ValueError: unknown ``backend``.
     """
 
-    def __init__(self, model_path: str | Path | None = None, *, threads: int = 1, fast: bool = True) -> None:
+    def __init__(
+        self, model_path: str | Path | None = None, *, threads: int = 1, fast: bool = True, backend: str = "auto"
+    ) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if model_path is None:
             from rumpl_ros.resources import default_model_path  # deferred: only for the default
 
@@ -526,8 +596,21 @@ class Lifter:
         module = module.eval()
         fast_module = _fast_module(module, meta) if fast else None
         self.fast_path = fast_module is not None
+        self._onnx: Any = None
+        if fast_module is not None and backend != "torchscript":
+            stat = path.stat()
+            key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+            self._onnx, why = _onnx_module(fast_module[0], module, threads, key)
+            if self._onnx is None and backend == "onnxruntime":
+                raise ModelError(f"{path}: cannot run the network on ONNX Runtime: {why}")
+            if self._onnx is None:
+                log.info("lifter network on TorchScript: ONNX Runtime not used (%s)", why)
+        elif backend == "onnxruntime":
+            raise ModelError(f"{path}: cannot run the network on ONNX Runtime: the fast network is not available")
+        ts_kind = "torchscript-fast" if self.fast_path else "torchscript"
+        self.backend = "onnxruntime" if self._onnx is not None else ts_kind
         if fast_module is not None:
-            self._module = fast_module
+            self._module = fast_module[1]
         else:
             with warnings.catch_warnings():  # freeze/optimize_for_inference are deprecated but still the fastest path
                 warnings.simplefilter("ignore", DeprecationWarning)
@@ -558,6 +641,10 @@ class Lifter:
         """Network forward on prepared inputs: (B, J, 3) world metres (NaN where unobserved)."""
         if inp.ray_features.shape[0] == 0:
             return np.zeros((0, NUM_JOINTS, 3))
+        if self._onnx is not None:
+            out = self._onnx(inp.ray_features, inp.confidence, inp.token_mask, inp.init_joints, inp.init_state)
+            world = out.astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
+            return np.where(inp.observed[..., None], world, np.nan)
         with torch.inference_mode():
             out = self._module(
                 torch.from_numpy(inp.ray_features),
