@@ -498,9 +498,26 @@ def _script(fast: _FastLifter) -> torch.jit.ScriptModule:
 
 
 #: ``Lifter`` network backends (``backend=``).
-BACKENDS = ("auto", "onnxruntime", "torchscript")
-#: ONNX Runtime's network must give the export's outputs to this, network units (40 micrometres).
+BACKENDS = ("auto", "native", "onnxruntime", "torchscript")
+#: The native and ONNX Runtime networks must give the export's outputs to this, network units
+#: (40 micrometres; their float32 rounding differs from TorchScript's by about 3e-7).
 ONNX_TOLERANCE = 1e-5
+
+
+def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[Any, str]:
+    """(``NativeNetwork``, "") of the fast network (the C kernel ``native/lift_net.c``), or (None, why not)."""
+    from rumpl_ros.native import network as native_network
+
+    missing = native_network.network_missing()
+    if missing is not None:
+        return None, missing
+    try:
+        net = native_network.NativeNetwork(fast)
+    except (RuntimeError, ValueError) as exc:
+        return None, str(exc)
+    if not _matches(net, module, atol=ONNX_TOLERANCE):
+        return None, f"its outputs differ from the export by more than {ONNX_TOLERANCE} network units"
+    return net, ""
 
 
 #: ONNX graphs already converted in this process, by (model file, modification time, size).
@@ -545,19 +562,20 @@ class Lifter:
         fast: run the network through ``_FastLifter`` rebuilt from the export's weights
             (checked against the export at load; the export itself where it differs).
             False: the export as is, on TorchScript (``backend`` is then ignored).
-        backend: what runs the fast network: ``"onnxruntime"`` (converted at load, see
-            ``model.onnx_network``; an error where that is not possible), ``"torchscript"``,
-            or ``"auto"`` (ONNX Runtime where it is installed and reproduces the export,
-            else TorchScript, with the reason logged).
+        backend: what runs the fast network: ``"native"`` (the C kernel
+            ``rumpl_ros/native/lift_net.c``, built at install), ``"onnxruntime"`` (converted
+            at load, see ``model.onnx_network``), ``"torchscript"``, or ``"auto"``: the first
+            of these three that is available and reproduces the export, the reasons for
+            the others logged. Naming one that cannot be used is an error.
 
     Attributes:
         fast_path: True when the rebuilt fast network is in use (on either backend).
-        backend: what runs the network: ``"onnxruntime"``, ``"torchscript-fast"`` or
-            ``"torchscript"`` (the export as is).
+        backend: what runs the network: ``"native"``, ``"onnxruntime"``, ``"torchscript-fast"``
+            or ``"torchscript"`` (the export as is).
 
     Raises:
         ModelFileError: missing or unreadable file, or not a RUMPL export.
-        ModelError: ``backend="onnxruntime"`` where ONNX Runtime cannot run this model.
+        ModelError: ``backend="native"`` or ``"onnxruntime"`` where that cannot run this model.
         ValueError: unknown ``backend``.
     """
 
@@ -596,19 +614,27 @@ class Lifter:
         module = module.eval()
         fast_module = _fast_module(module, meta) if fast else None
         self.fast_path = fast_module is not None
-        self._onnx: Any = None
+        self._net: Any = None  # the numpy network (C kernel or ONNX Runtime), where one is used
+        kind = "torchscript-fast" if self.fast_path else "torchscript"
         if fast_module is not None and backend != "torchscript":
-            stat = path.stat()
-            key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
-            self._onnx, why = _onnx_module(fast_module[0], module, threads, key)
-            if self._onnx is None and backend == "onnxruntime":
-                raise ModelError(f"{path}: cannot run the network on ONNX Runtime: {why}")
-            if self._onnx is None:
-                log.info("lifter network on TorchScript: ONNX Runtime not used (%s)", why)
-        elif backend == "onnxruntime":
-            raise ModelError(f"{path}: cannot run the network on ONNX Runtime: the fast network is not available")
-        ts_kind = "torchscript-fast" if self.fast_path else "torchscript"
-        self.backend = "onnxruntime" if self._onnx is not None else ts_kind
+            reasons = []
+            if backend in ("auto", "native"):
+                self._net, why = _native_module(fast_module[0], module)
+                kind = "native" if self._net is not None else kind
+                reasons += [] if self._net is not None else [f"C kernel: {why}"]
+            if self._net is None and backend in ("auto", "onnxruntime"):
+                stat = path.stat()
+                key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+                self._net, why = _onnx_module(fast_module[0], module, threads, key)
+                kind = "onnxruntime" if self._net is not None else kind
+                reasons += [] if self._net is not None else [f"ONNX Runtime: {why}"]
+            if self._net is None and backend != "auto":
+                raise ModelError(f"{path}: cannot run the network on {backend}: {'; '.join(reasons)}")
+            if self._net is None:
+                log.info("lifter network on TorchScript (%s)", "; ".join(reasons))
+        elif backend in ("native", "onnxruntime"):
+            raise ModelError(f"{path}: cannot run the network on {backend}: the fast network is not available")
+        self.backend = kind
         if fast_module is not None:
             self._module = fast_module[1]
         else:
@@ -641,8 +667,8 @@ class Lifter:
         """Network forward on prepared inputs: (B, J, 3) world metres (NaN where unobserved)."""
         if inp.ray_features.shape[0] == 0:
             return np.zeros((0, NUM_JOINTS, 3))
-        if self._onnx is not None:
-            out = self._onnx(inp.ray_features, inp.confidence, inp.token_mask, inp.init_joints, inp.init_state)
+        if self._net is not None:
+            out = self._net(inp.ray_features, inp.confidence, inp.token_mask, inp.init_joints, inp.init_state)
             world = out.astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
             return np.where(inp.observed[..., None], world, np.nan)
         with torch.inference_mode():

@@ -22,6 +22,7 @@ from rumpl_ros import resources
 from rumpl_ros.model import onnx_network, runtime
 from rumpl_ros.model.errors import ModelError
 from rumpl_ros.model.runtime import Lifter
+from rumpl_ros.native import network as native_network
 
 
 def test_onnx_runtime_is_installed() -> None:
@@ -36,7 +37,7 @@ def test_onnx_network_matches_export(name: str, tmp_path: Path) -> None:
     export = torch.jit.load(str(path)).eval()
     for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
         args = _inputs(b, v, seed=10 * b + v + 1)
-        got = lifter._onnx(*(a.numpy() for a in args))
+        got = lifter._net(*(a.numpy() for a in args))
         with torch.inference_mode():
             want = export(*args).numpy()
         assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
@@ -52,10 +53,10 @@ def shipped() -> Path:
         pytest.skip("no shipped model")
 
 
-def test_auto_backend_is_onnx_runtime_and_lifts_as_torchscript(shipped: Path) -> None:
-    auto, ts = Lifter(shipped), Lifter(shipped, backend="torchscript")
+def test_onnx_runtime_lifts_as_torchscript(shipped: Path) -> None:
+    auto, ts = Lifter(shipped, backend="onnxruntime"), Lifter(shipped, backend="torchscript")
     assert auto.backend == "onnxruntime"
-    assert ts.backend == "torchscript-fast" and ts._onnx is None
+    assert ts.backend == "torchscript-fast" and ts._net is None
     rng = np.random.default_rng(3)
     for v in (1, 2, 4, 8):
         cams = rig(v, seed=v + 11)
@@ -70,7 +71,9 @@ def test_auto_backend_is_onnx_runtime_and_lifts_as_torchscript(shipped: Path) ->
 
 def test_export_as_is_ignores_the_backend(shipped: Path) -> None:
     plain = Lifter(shipped, fast=False)
-    assert plain.backend == "torchscript" and not plain.fast_path and plain._onnx is None
+    assert plain.backend == "torchscript" and not plain.fast_path and plain._net is None
+    with pytest.raises(ModelError, match="fast network is not available"):
+        Lifter(shipped, fast=False, backend="onnxruntime")
 
 
 def test_unknown_backend_is_refused(shipped: Path) -> None:
@@ -83,10 +86,11 @@ def test_missing_onnx_runtime_falls_back_with_a_reason(
 ) -> None:
     """Stand-in for a machine without onnxruntime (it is installed here): the probe reports it missing."""
     monkeypatch.setattr(onnx_network, "onnx_runtime_missing", lambda: "onnxruntime is not installed")
+    monkeypatch.setattr(native_network, "network_missing", lambda: "the C network kernel is not built")
     with caplog.at_level(logging.INFO, logger="rumpl.lifter"):
         lifter = Lifter(shipped)
     assert lifter.backend == "torchscript-fast"
-    assert "onnxruntime is not installed" in caplog.text
+    assert "onnxruntime is not installed" in caplog.text and "kernel is not built" in caplog.text
     with pytest.raises(ModelError, match=r"ONNX Runtime.*onnxruntime is not installed"):
         Lifter(shipped, backend="onnxruntime")
 
@@ -101,12 +105,13 @@ def test_onnx_network_that_does_not_reproduce_the_export_is_not_used(
             return super().__call__(*args) + np.float32(2 * runtime.ONNX_TOLERANCE)
 
     monkeypatch.setattr(onnx_network, "OnnxNetwork", Shifted)
+    with pytest.raises(ModelError, match="differ from the export"):
+        Lifter(shipped, backend="onnxruntime")
+    monkeypatch.setattr(native_network, "network_missing", lambda: "the C network kernel is not built")
     with caplog.at_level(logging.INFO, logger="rumpl.lifter"):
         lifter = Lifter(shipped)
     assert lifter.backend == "torchscript-fast"
     assert "differ from the export" in caplog.text
-    with pytest.raises(ModelError, match="differ from the export"):
-        Lifter(shipped, backend="onnxruntime")
 
 
 def test_conversion_runs_once_per_model_file(shipped: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -119,7 +124,7 @@ def test_conversion_runs_once_per_model_file(shipped: Path, monkeypatch: pytest.
         return real(fast)
 
     monkeypatch.setattr(onnx_network, "onnx_graph", counted)
-    first, second = Lifter(shipped), Lifter(shipped, threads=1)
+    first, second = Lifter(shipped, backend="onnxruntime"), Lifter(shipped, threads=1, backend="onnxruntime")
     assert first.backend == second.backend == "onnxruntime"
     assert len(calls) == 1
-    assert first._onnx is not second._onnx  # a session of its own (threads may differ)
+    assert first._net is not second._net  # a session of its own (threads may differ)

@@ -1,0 +1,392 @@
+/* The lifter network (runtime._FastLifter with one VFT block) in one C call, float32.
+ *
+ * Same function as the TorchScript export of network.RumplLifter (checked against it at
+ * load by model.runtime: the Lifter uses this kernel only where it reproduces the export
+ * on probe inputs). Inputs and output as RumplLifter.forward, network units (recentred,
+ * divided by features.POSITION_SCALE_M); all arrays C-contiguous float32 (the mask: one
+ * byte per token, 0 or 1).
+ *
+ * Loaded with ctypes (rumpl_ros/native/network.py). Built by setup.py as the optional
+ * extension rumpl_ros.native._lift_net. The hot loops are compiled for AVX-512, AVX2+FMA
+ * and baseline x86-64 (gcc target_clones, chosen at load by the CPU), elsewhere once.
+ */
+#include <Python.h> /* only for the empty module init at the end */
+
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define RUMPL_LIFT_NET_ABI 1
+
+/* The forward is compiled once per target below; the helpers are inlined into each copy. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define CLONES __attribute__((target_clones("avx512f", "arch=haswell", "default")))
+#else
+#define CLONES
+#endif
+#if defined(__GNUC__)
+#define INLINE static inline __attribute__((always_inline))
+#else
+#define INLINE static inline
+#endif
+
+/* Weights of one PFT block (all float32, row-major; "_t": transposed, (in, out)). */
+enum {
+    B_N1W, B_N1B, B_QKV_T, B_QKV_B, B_PROJ_T, B_PROJ_B, B_N2W, B_N2B, B_FC1_T, B_FC1_B, B_FC2_T, B_FC2_B, B_COUNT
+};
+
+typedef struct {
+    int64_t dim, heads, joints, feats, hidden, pft_depth, split_head, prior_width;
+    double eps, scale_tri, scale_other, prior_cap;
+    /* token embedding: (F + 1, D) rows [ray features..., confidence], bias (D) */
+    const float *embed_t, *embed_b;
+    /* (matrices multiplied by gemm, the "_t" ones, are in gemm's panel layout) */
+    /* the VFT block reduced to its fusion-token output (runtime._FusionBlock) */
+    const float *f_n1_w, *f_n1_b, *f_score_w, *f_score_b, *f_self_score, *f_value_t, *f_self_value, *f_row_b,
+        *f_proj_t, *f_n2_w, *f_n2_b, *f_fc1_t, *f_fc1_b, *f_fc2_t, *f_fc2_b;
+    const float *vft_norm_w, *vft_norm_b;
+    const float *init_t, *joint_b; /* (5, D), (J, D) */
+    const float *const *pft;       /* pft_depth * B_COUNT pointers */
+    const float *pft_norm_w, *pft_norm_b, *head_norm_w, *head_norm_b;
+    const float *head_w, *head_b, *head_tri_w, *head_tri_b; /* (J, D, 3), (J, 3) */
+    const float *prior_w1, *prior_b1, *prior_w2, *prior_b2, *prior_w3, *prior_b3;
+} rumpl_net;
+
+int rumpl_lift_net_abi(void) { return RUMPL_LIFT_NET_ABI; }
+
+/* C (M, N) = [C +] A (M, K; row stride lda) . B [+ bias (N)]; C row stride ldc.
+ * B (K, N) is packed in panels of NB columns: the panel of columns n0.. is K rows of
+ * min(NB, N - n0) floats at B + n0 * K (network.py packs the weights so at load). */
+#define NB 64
+INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, const float *Bp,
+                        const float *bias, float *C, int64_t ldc, int accumulate) {
+    for (int64_t n0 = 0; n0 < N; n0 += NB) {
+        int64_t nb = N - n0 < NB ? N - n0 : NB;
+        const float *B = Bp + n0 * K;
+        const int64_t ldb = nb;
+        int64_t i = 0;
+        if (nb == NB) {
+            for (; i + 4 <= M; i += 4) {
+                float c0[NB], c1[NB], c2[NB], c3[NB];
+                for (int n = 0; n < NB; n++) {
+                    float b0 = bias ? bias[n0 + n] : 0.0f;
+                    c0[n] = b0 + (accumulate ? C[(i + 0) * ldc + n0 + n] : 0.0f);
+                    c1[n] = b0 + (accumulate ? C[(i + 1) * ldc + n0 + n] : 0.0f);
+                    c2[n] = b0 + (accumulate ? C[(i + 2) * ldc + n0 + n] : 0.0f);
+                    c3[n] = b0 + (accumulate ? C[(i + 3) * ldc + n0 + n] : 0.0f);
+                }
+                const float *a0 = A + (i + 0) * lda, *a1 = A + (i + 1) * lda, *a2 = A + (i + 2) * lda,
+                            *a3 = A + (i + 3) * lda;
+                for (int64_t k = 0; k < K; k++) {
+                    const float *b = B + k * ldb;
+                    float x0 = a0[k], x1 = a1[k], x2 = a2[k], x3 = a3[k];
+                    for (int n = 0; n < NB; n++) {
+                        c0[n] += x0 * b[n];
+                        c1[n] += x1 * b[n];
+                        c2[n] += x2 * b[n];
+                        c3[n] += x3 * b[n];
+                    }
+                }
+                for (int n = 0; n < NB; n++) {
+                    C[(i + 0) * ldc + n0 + n] = c0[n];
+                    C[(i + 1) * ldc + n0 + n] = c1[n];
+                    C[(i + 2) * ldc + n0 + n] = c2[n];
+                    C[(i + 3) * ldc + n0 + n] = c3[n];
+                }
+            }
+            for (; i < M; i++) {
+                float c0[NB];
+                for (int n = 0; n < NB; n++)
+                    c0[n] = (bias ? bias[n0 + n] : 0.0f) + (accumulate ? C[i * ldc + n0 + n] : 0.0f);
+                const float *a0 = A + i * lda;
+                for (int64_t k = 0; k < K; k++) {
+                    const float *b = B + k * ldb;
+                    float x0 = a0[k];
+                    for (int n = 0; n < NB; n++) c0[n] += x0 * b[n];
+                }
+                for (int n = 0; n < NB; n++) C[i * ldc + n0 + n] = c0[n];
+            }
+        } else {
+            for (; i < M; i++) {
+                float c0[NB];
+                for (int64_t n = 0; n < nb; n++)
+                    c0[n] = (bias ? bias[n0 + n] : 0.0f) + (accumulate ? C[i * ldc + n0 + n] : 0.0f);
+                const float *a0 = A + i * lda;
+                for (int64_t k = 0; k < K; k++) {
+                    const float *b = B + k * ldb;
+                    float x0 = a0[k];
+                    for (int64_t n = 0; n < nb; n++) c0[n] += x0 * b[n];
+                }
+                for (int64_t n = 0; n < nb; n++) C[i * ldc + n0 + n] = c0[n];
+            }
+        }
+    }
+}
+
+/* LayerNorm of M rows of D: out = (x - mean) / sqrt(var + eps) * w + b (out may be x). */
+INLINE void layer_norm(int64_t M, int64_t D, const float *x, const float *w, const float *b, float eps,
+                              float *out) {
+    for (int64_t i = 0; i < M; i++) {
+        const float *r = x + i * D;
+        float mean = 0.0f, var = 0.0f;
+        for (int64_t d = 0; d < D; d++) mean += r[d];
+        mean /= (float)D;
+        for (int64_t d = 0; d < D; d++) var += (r[d] - mean) * (r[d] - mean);
+        float inv = 1.0f / sqrtf(var / (float)D + eps);
+        float *o = out + i * D;
+        for (int64_t d = 0; d < D; d++) o[d] = (r[d] - mean) * inv * w[d] + b[d];
+    }
+}
+
+/* exp(x) for float32, |relative error| < 2e-7 on [-87, 88] (0 below, inf above); branch-free. */
+INLINE float exp_f(float x) {
+    x = x < -87.0f ? -87.0f : x;
+    x = x > 88.0f ? 88.0f : x;
+    float n = floorf(x * 1.44269504088896341f + 0.5f);
+    float r = x - n * 0.693145751953125f; /* ln 2 split in two for an exact first product */
+    r = r - n * 1.428606765330187e-06f;
+    /* e^r on |r| <= ln2 / 2: Taylor to degree 7 */
+    float p = 1.0f / 5040.0f;
+    p = p * r + 1.0f / 720.0f;
+    p = p * r + 1.0f / 120.0f;
+    p = p * r + 1.0f / 24.0f;
+    p = p * r + 1.0f / 6.0f;
+    p = p * r + 0.5f;
+    p = p * r + 1.0f;
+    p = p * r + 1.0f;
+    union {
+        float f;
+        int32_t i;
+    } s;
+    s.i = ((int32_t)n + 127) << 23;
+    return p * s.f;
+}
+
+/* erf(x), |error| < 2e-7 (Abramowitz & Stegun 7.1.26 with exp_f). */
+INLINE float erf_f(float x) {
+    float ax = fabsf(x);
+    float t = 1.0f / (1.0f + 0.3275911f * ax);
+    float poly = ((((1.061405429f * t - 1.453152027f) * t + 1.421413741f) * t - 0.284496736f) * t + 0.254829592f) * t;
+    float y = 1.0f - poly * exp_f(-ax * ax);
+    return x < 0.0f ? -y : y;
+}
+
+/* Exact (erf) GELU in place. */
+INLINE void gelu(int64_t n, float *x) {
+    for (int64_t i = 0; i < n; i++) x[i] = 0.5f * x[i] * (1.0f + erf_f(x[i] * 0.70710678118654752f));
+}
+
+/* One token set of J rows through the MLP half of a block: x += fc2(gelu(fc1(LN(x)))). */
+INLINE void mlp_residual(int64_t J, int64_t D, int64_t Hd, float *x, const float *n2w, const float *n2b,
+                         const float *fc1_t, const float *fc1_b, const float *fc2_t, const float *fc2_b, float eps,
+                         float *ln, float *hid) {
+    layer_norm(J, D, x, n2w, n2b, eps, ln);
+    gemm(J, D, Hd, ln, D, fc1_t, fc1_b, hid, Hd, 0);
+    gelu(J * Hd, hid);
+    gemm(J, Hd, D, hid, Hd, fc2_t, fc2_b, x, D, 1);
+}
+
+/* Softmax of n scores in place (max-subtracted). */
+INLINE void softmax(int64_t n, float *s) {
+    float m = s[0];
+    for (int64_t i = 1; i < n; i++) m = s[i] > m ? s[i] : m;
+    float sum = 0.0f;
+    for (int64_t i = 0; i < n; i++) {
+        s[i] = exp_f(s[i] - m);
+        sum += s[i];
+    }
+    float inv = 1.0f / sum;
+    for (int64_t i = 0; i < n; i++) s[i] *= inv;
+}
+
+/* Forward of B persons seen by V views. Returns 0, or -1 (bad sizes) / -3 (out of memory). */
+CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float *ray_features,
+                          const float *confidence, const uint8_t *mask, const float *init_joints,
+                          const float *init_state, float *out) {
+    const int64_t D = w->dim, H = w->heads, J = w->joints, F = w->feats, Hd = w->hidden, P = w->prior_width;
+    if (D <= 0 || H <= 0 || D % H || J <= 0 || F <= 0 || Hd <= 0 || B < 0 || V < 0 || P < 0) return -1;
+    const int64_t dh = D / H, T = V * J;
+    const float eps = (float)w->eps;
+    int64_t wide = 3 * D > Hd ? 3 * D : Hd;
+    wide = wide > 6 * J ? wide : 6 * J;
+    wide = wide > 2 * P ? wide : 2 * P;
+    size_t need = (size_t)(T * (F + 1) + 2 * T * D + T * H + J * (1 + V) * H + J * H * D + 4 * J * D + J * wide +
+                           J * J + 2 * dh * J + 8 * wide + 64);
+    float *buf = (float *)malloc(need * sizeof(float));
+    if (!buf) return -3;
+    float *tok_in = buf;                /* (T, F + 1) */
+    float *views = tok_in + T * (F + 1); /* (T, D) view tokens, then their LayerNorms */
+    float *lnv = views + T * D;          /* (T, D) */
+    float *scores = lnv + T * D;         /* (T, H) */
+    float *att = scores + T * H;         /* (J, H, 1 + V) */
+    float *weighted = att + J * (1 + V) * H; /* (J, H, D) */
+    float *x = weighted + J * H * D;     /* (J, D) */
+    float *y = x + J * D;                /* (J, D) */
+    float *ln = y + J * D;               /* (J, D) */
+    float *tmp = ln + J * D;             /* (J, D) */
+    float *hid = tmp + J * D;            /* (J, wide) */
+    float *sc = hid + J * wide;          /* (J, J) */
+    float *kt = sc + J * J;              /* (dh, J) one head's keys, transposed */
+    float *vh = kt + dh * J;             /* (J, dh) one head's values */
+    float *pv = vh + J * dh;             /* prior vectors (8 wide) */
+
+    for (int64_t b = 0; b < B; b++) {
+        const float *rf = ray_features + b * T * F, *cf = confidence + b * T;
+        const uint8_t *mk = mask + b * T;
+        const float *ij = init_joints + b * J * 3, *is = init_state + b * J * 2;
+        float *o = out + b * J * 3;
+        /* view tokens: [features, confidence] . embed_t + embed_b, then LN1 */
+        for (int64_t t = 0; t < T; t++) {
+            memcpy(tok_in + t * (F + 1), rf + t * F, (size_t)F * sizeof(float));
+            tok_in[t * (F + 1) + F] = cf[t];
+        }
+        gemm(T, F + 1, D, tok_in, F + 1, w->embed_t, w->embed_b, views, D, 0);
+        layer_norm(T, D, views, w->f_n1_w, w->f_n1_b, eps, lnv);
+        /* fusion attention: per (joint, head), softmax over [fusion token, present views] */
+        for (int64_t t = 0; t < T; t++)
+            for (int64_t h = 0; h < H; h++) scores[t * H + h] = 0.0f;
+        for (int64_t t = 0; t < T; t++) {
+            if (!mk[t]) continue;
+            for (int64_t h = 0; h < H; h++) {
+                /* score_w is (D, H): column h */
+                float s = 0.0f;
+                const float *r = lnv + t * D;
+                for (int64_t d = 0; d < D; d++) s += r[d] * w->f_score_w[d * H + h];
+                scores[t * H + h] = s + w->f_score_b[h];
+            }
+        }
+        for (int64_t j = 0; j < J; j++) {
+            for (int64_t h = 0; h < H; h++) {
+                float *a = att + (j * H + h) * (1 + V);
+                float m = w->f_self_score[h];
+                for (int64_t v = 0; v < V; v++)
+                    if (mk[v * J + j] && scores[(v * J + j) * H + h] > m) m = scores[(v * J + j) * H + h];
+                a[0] = exp_f(w->f_self_score[h] - m);
+                float sum = a[0];
+                for (int64_t v = 0; v < V; v++) {
+                    a[1 + v] = mk[v * J + j] ? exp_f(scores[(v * J + j) * H + h] - m) : 0.0f;
+                    sum += a[1 + v];
+                }
+                float inv = 1.0f / sum;
+                for (int64_t v = 0; v <= V; v++) a[v] *= inv;
+                /* weighted sum of the present views' LayerNorms */
+                float *wsum = weighted + (j * H + h) * D;
+                for (int64_t d = 0; d < D; d++) wsum[d] = 0.0f;
+                for (int64_t v = 0; v < V; v++) {
+                    if (!mk[v * J + j]) continue;
+                    const float *r = lnv + (v * J + j) * D;
+                    float av = a[1 + v];
+                    for (int64_t d = 0; d < D; d++) wsum[d] += av * r[d];
+                }
+            }
+        }
+        /* per head: values = weighted . value_t[h] (D, dh), + a_0 * self_value[h] */
+        for (int64_t h = 0; h < H; h++)
+            gemm(J, D, dh, weighted + h * D, H * D, w->f_value_t + h * D * dh, NULL, tmp + h * dh, D, 0);
+        for (int64_t j = 0; j < J; j++)
+            for (int64_t h = 0; h < H; h++) {
+                float a0 = att[(j * H + h) * (1 + V)];
+                for (int64_t e = 0; e < dh; e++) tmp[j * D + h * dh + e] += a0 * w->f_self_value[h * dh + e];
+            }
+        gemm(J, D, D, tmp, D, w->f_proj_t, w->f_row_b, x, D, 0);
+        mlp_residual(J, D, Hd, x, w->f_n2_w, w->f_n2_b, w->f_fc1_t, w->f_fc1_b, w->f_fc2_t, w->f_fc2_b, eps, ln, hid);
+        layer_norm(J, D, x, w->vft_norm_w, w->vft_norm_b, eps, x);
+        /* start embedding + joint embedding */
+        float start[5 * 64];
+        for (int64_t j0 = 0; j0 < J; j0 += 64) {
+            int64_t nj = J - j0 < 64 ? J - j0 : 64;
+            for (int64_t j = 0; j < nj; j++) {
+                for (int k = 0; k < 3; k++) start[j * 5 + k] = ij[(j0 + j) * 3 + k];
+                start[j * 5 + 3] = is[(j0 + j) * 2];
+                start[j * 5 + 4] = is[(j0 + j) * 2 + 1];
+            }
+            gemm(nj, 5, D, start, 5, w->init_t, NULL, x + j0 * D, D, 1);
+        }
+        for (int64_t j = 0; j < J; j++)
+            for (int64_t d = 0; d < D; d++) x[j * D + d] += w->joint_b[j * D + d];
+        /* Pose Fusion Transformer */
+        for (int64_t l = 0; l < w->pft_depth; l++) {
+            const float *const *p = w->pft + l * B_COUNT;
+            layer_norm(J, D, x, p[B_N1W], p[B_N1B], eps, ln);
+            gemm(J, D, 3 * D, ln, D, p[B_QKV_T], p[B_QKV_B], hid, 3 * D, 0); /* q (scaled), k, v */
+            for (int64_t h = 0; h < H; h++) { /* scores = q k^T (q pre-scaled), softmax, . v */
+                for (int64_t k = 0; k < J; k++)
+                    for (int64_t e = 0; e < dh; e++) {
+                        kt[e * J + k] = hid[k * 3 * D + D + h * dh + e];
+                        vh[k * dh + e] = hid[k * 3 * D + 2 * D + h * dh + e];
+                    }
+                gemm(J, dh, J, hid + h * dh, 3 * D, kt, NULL, sc, J, 0);
+                for (int64_t i = 0; i < J; i++) softmax(J, sc + i * J);
+                gemm(J, J, dh, sc, J, vh, NULL, tmp + h * dh, D, 0);
+            }
+            gemm(J, D, D, tmp, D, p[B_PROJ_T], p[B_PROJ_B], x, D, 1);
+            mlp_residual(J, D, Hd, x, p[B_N2W], p[B_N2B], p[B_FC1_T], p[B_FC1_B], p[B_FC2_T], p[B_FC2_B], eps, ln,
+                         hid);
+        }
+        layer_norm(J, D, x, w->pft_norm_w, w->pft_norm_b, eps, x);
+        layer_norm(J, D, x, w->head_norm_w, w->head_norm_b, eps, x);
+        /* per-joint heads and the correction scale */
+        const float scale_step = (float)(w->scale_tri - w->scale_other), scale_other = (float)w->scale_other;
+        for (int64_t j = 0; j < J; j++) {
+            float tri = is[j * 2];
+            for (int k = 0; k < 3; k++) {
+                float dl = w->head_b[j * 3 + k];
+                for (int64_t d = 0; d < D; d++) dl += x[j * D + d] * w->head_w[(j * D + d) * 3 + k];
+                if (w->split_head) {
+                    float dt = w->head_tri_b[j * 3 + k];
+                    for (int64_t d = 0; d < D; d++) dt += x[j * D + d] * w->head_tri_w[(j * D + d) * 3 + k];
+                    dl = dl + tri * (dt - dl);
+                }
+                o[j * 3 + k] = ij[j * 3 + k] + dl * (tri * scale_step + scale_other);
+            }
+        }
+        /* pose-prior refiner on the triangulated start */
+        if (P > 0) {
+            float *feat = pv, *h1 = pv + 6 * J + 16, *h2 = h1 + P + 16, *corr = h2 + P + 16;
+            for (int64_t j = 0; j < J; j++) {
+                float tri = is[j * 2], csum = 0.0f, cnt = 0.0f;
+                for (int k = 0; k < 3; k++) feat[j * 3 + k] = ij[j * 3 + k] * tri;
+                feat[3 * J + j] = tri;
+                for (int64_t v = 0; v < V; v++) {
+                    float present = mk[v * J + j] ? 1.0f : 0.0f;
+                    csum += cf[v * J + j] * present;
+                    cnt += present;
+                }
+                feat[4 * J + j] = csum;
+                feat[5 * J + j] = cnt;
+            }
+            gemm(1, 6 * J, P, feat, 6 * J, w->prior_w1, w->prior_b1, h1, P, 0);
+            gelu(P, h1);
+            gemm(1, P, P, h1, P, w->prior_w2, w->prior_b2, h2, P, 0);
+            gelu(P, h2);
+            gemm(1, P, 3 * J, h2, P, w->prior_w3, w->prior_b3, corr, 3 * J, 0);
+            const float cap = (float)w->prior_cap, scale_tri = (float)w->scale_tri;
+            for (int64_t j = 0; j < J; j++) {
+                float f = is[j * 2] * scale_tri;
+                float c0 = corr[j * 3] * f, c1 = corr[j * 3 + 1] * f, c2 = corr[j * 3 + 2] * f;
+                if (cap > 0.0f) {
+                    float len = sqrtf(c0 * c0 + c1 * c1 + c2 * c2);
+                    float g = cap / (len > 1e-12f ? len : 1e-12f);
+                    g = g < 1.0f ? g : 1.0f;
+                    c0 *= g, c1 *= g, c2 *= g;
+                }
+                o[j * 3] += c0, o[j * 3 + 1] += c1, o[j * 3 + 2] += c2;
+            }
+        }
+    }
+    free(buf);
+    return 0;
+}
+
+/* Forward of B persons seen by V views (see forward). Returns 0, or -1 (bad sizes) / -3 (out of memory). */
+int rumpl_lift_net_forward(const rumpl_net *w, int64_t B, int64_t V, const float *ray_features,
+                           const float *confidence, const uint8_t *mask, const float *init_joints,
+                           const float *init_state, float *out) {
+    return forward(w, B, V, ray_features, confidence, mask, init_joints, init_state, out);
+}
+
+/* Makes the file a loadable extension module for setuptools; the functions above are
+ * reached through ctypes, not through Python. */
+static struct PyModuleDef lift_net_module = {PyModuleDef_HEAD_INIT, "_lift_net", NULL, -1, NULL};
+PyMODINIT_FUNC PyInit__lift_net(void) { return PyModule_Create(&lift_net_module); }

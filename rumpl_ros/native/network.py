@@ -1,0 +1,201 @@
+"""ctypes wrapper of the C kernel ``lift_net.c``: the lifter network in one call.
+
+The kernel runs ``model.runtime._FastLifter`` (one VFT block, any PFT depth, optional
+split head and pose-prior refiner) in float32 with its weights, person by person, with
+no per-operation overhead. It is built by ``setup.py`` as the optional extension
+``rumpl_ros.native._lift_net`` (loaded with ``ctypes``; nothing of it is imported as a
+Python module). ``model.runtime.Lifter`` uses it only where it reproduces the TorchScript
+export on probe inputs (``backend="native"``; ``"auto"`` prefers it).
+
+Inputs and output are those of ``network.RumplLifter.forward`` as numpy arrays (network
+units: recentred world frame divided by ``features.POSITION_SCALE_M``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ABI", "EXTENSION", "NativeNetwork", "network_missing"]
+
+#: Module name of the built kernel.
+EXTENSION = "rumpl_ros.native._lift_net"
+#: Signature version the wrapper expects (``RUMPL_LIFT_NET_ABI`` in ``lift_net.c``).
+ABI = 1
+
+_SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width")
+_SCALARS = ("eps", "scale_tri", "scale_other", "prior_cap")
+_POINTERS = (
+    "embed_t", "embed_b",
+    "f_n1_w", "f_n1_b", "f_score_w", "f_score_b", "f_self_score", "f_value_t", "f_self_value", "f_row_b",
+    "f_proj_t", "f_n2_w", "f_n2_b", "f_fc1_t", "f_fc1_b", "f_fc2_t", "f_fc2_b",
+    "vft_norm_w", "vft_norm_b", "init_t", "joint_b", "pft",
+    "pft_norm_w", "pft_norm_b", "head_norm_w", "head_norm_b",
+    "head_w", "head_b", "head_tri_w", "head_tri_b",
+    "prior_w1", "prior_b1", "prior_w2", "prior_b2", "prior_w3", "prior_b3",
+)  # fmt: skip
+#: Per PFT block, in ``lift_net.c``'s ``B_*`` order: ``_FastBlock`` attribute names.
+_BLOCK = ("n1_w", "n1_b", "qkv_scaled_t", "qkv_scaled_b", "proj_t", "proj_b", "n2_w", "n2_b",
+          "fc1_t", "fc1_b", "fc2_t", "fc2_b")  # fmt: skip
+
+
+class _Weights(ctypes.Structure):
+    _fields_ = (
+        [(n, ctypes.c_int64) for n in _SIZES]
+        + [(n, ctypes.c_double) for n in _SCALARS]
+        + [(n, ctypes.c_void_p) for n in _POINTERS]
+    )
+
+
+_LIB: Any = None
+_WHY: str | None = None
+
+
+def _load() -> Any:
+    """The loaded kernel library, or None (the reason in ``_WHY``)."""
+    global _LIB, _WHY
+    if _LIB is not None or _WHY is not None:
+        return _LIB
+    try:
+        spec = importlib.util.find_spec(EXTENSION)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.origin:
+        _WHY = "the C network kernel is not built (no C compiler at install time?)"
+        return None
+    try:
+        lib = ctypes.CDLL(spec.origin)
+        lib.rumpl_lift_net_abi.restype = ctypes.c_int
+        abi = lib.rumpl_lift_net_abi()
+        if abi != ABI:
+            _WHY = f"the built C network kernel has ABI {abi}, this code expects {ABI} (reinstall rumpl_ros)"
+            return None
+        fn = lib.rumpl_lift_net_forward
+        fn.restype = ctypes.c_int
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 6
+    except (OSError, AttributeError) as exc:
+        _WHY = f"the C network kernel does not load ({exc})"
+        return None
+    _LIB = lib
+    return lib
+
+
+def network_missing() -> str | None:
+    """Why the C network kernel cannot be used here, or None if it can."""
+    _load()
+    return _WHY if _LIB is None else None
+
+
+#: Column panel width of ``gemm`` in ``lift_net.c`` (``NB``).
+PANEL = 64
+
+
+def _f32(t: Any) -> np.ndarray:
+    """A tensor's values as a C-contiguous float32 numpy array (a copy: the kernel's own)."""
+    return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32).copy()
+
+
+def pack_panels(w: np.ndarray) -> np.ndarray:
+    """(K, N) matrix in ``gemm``'s layout: column panels of ``PANEL`` (the last one narrower), each K rows."""
+    w = np.asarray(w, dtype=np.float32)
+    if w.ndim != 2:
+        raise ValueError(f"expected a (K, N) matrix, got shape {w.shape}")
+    return np.ascontiguousarray(np.concatenate([w[:, n0 : n0 + PANEL].ravel() for n0 in range(0, w.shape[1], PANEL)]))
+
+
+class NativeNetwork:
+    """The C kernel with the weights of a ``runtime._FastLifter`` (eager).
+
+    Raises:
+        RuntimeError: the kernel is not available (``network_missing``).
+        ValueError: a network the kernel does not run (more than one VFT block, other features).
+    """
+
+    def __init__(self, fast: Any) -> None:
+        lib = _load()
+        if lib is None:
+            raise RuntimeError(_WHY)
+        if not fast.single_vft:
+            raise ValueError("the C network kernel runs networks with one VFT block only")
+        self._fn = lib.rumpl_lift_net_forward
+        keep: list[Any] = []  # every array the struct points into (alive as long as self)
+
+        def ptr(t: Any, packed: bool = False) -> int | None:
+            if t is None or t.numel() == 0:
+                return None
+            arr = _f32(t)
+            if packed:  # a (K, N) matrix, or (H, K, N): one per head
+                arr = np.concatenate([pack_panels(m) for m in arr]) if arr.ndim == 3 else pack_panels(arr)
+            keep.append(arr)
+            return arr.ctypes.data
+
+        fb = fast.fusion_block
+        blocks = list(fast.pft)
+        table = (ctypes.c_void_p * (len(blocks) * len(_BLOCK)))(
+            *[ptr(getattr(blk, name), name.endswith("_t")) for blk in blocks for name in _BLOCK]
+        )
+        keep.append(table)
+        d = int(fast.dim)
+        w = _Weights(
+            dim=d, heads=int(fb.heads), joints=int(fast.joint_b.shape[1]), feats=int(fast.embed_t.shape[0]) - 1,
+            hidden=int(fb.fc1_t.shape[1]), pft_depth=len(blocks), split_head=int(fast.split_head),
+            prior_width=int(fast.prior_w1.shape[1]) if fast.use_prior else 0,
+            eps=float(fast.eps), scale_tri=float(fast.scale_tri), scale_other=float(fast.scale_other),
+            prior_cap=float(fast.prior_cap),
+            embed_t=ptr(fast.embed_t, True), embed_b=ptr(fast.embed_b),
+            f_n1_w=ptr(fb.n1_w), f_n1_b=ptr(fb.n1_b), f_score_w=ptr(fb.score_w), f_score_b=ptr(fb.score_b),
+            f_self_score=ptr(fb.self_score), f_value_t=ptr(fb.value_t, True), f_self_value=ptr(fb.self_value),
+            f_row_b=ptr(fb.row_b), f_proj_t=ptr(fb.proj_t, True), f_n2_w=ptr(fb.n2_w), f_n2_b=ptr(fb.n2_b),
+            f_fc1_t=ptr(fb.fc1_t, True), f_fc1_b=ptr(fb.fc1_b), f_fc2_t=ptr(fb.fc2_t, True), f_fc2_b=ptr(fb.fc2_b),
+            vft_norm_w=ptr(fast.vft_norm_w), vft_norm_b=ptr(fast.vft_norm_b),
+            init_t=ptr(fast.init_t, True), joint_b=ptr(fast.joint_b), pft=ctypes.cast(table, ctypes.c_void_p),
+            pft_norm_w=ptr(fast.pft_norm_w), pft_norm_b=ptr(fast.pft_norm_b),
+            head_norm_w=ptr(fast.head_norm_w), head_norm_b=ptr(fast.head_norm_b),
+            head_w=ptr(fast.head_w), head_b=ptr(fast.head_b),
+            head_tri_w=ptr(fast.head_tri_w) if fast.split_head else None,
+            head_tri_b=ptr(fast.head_tri_b) if fast.split_head else None,
+            prior_w1=ptr(fast.prior_w1, True), prior_b1=ptr(fast.prior_b1), prior_w2=ptr(fast.prior_w2, True),
+            prior_b2=ptr(fast.prior_b2), prior_w3=ptr(fast.prior_w3, True), prior_b3=ptr(fast.prior_b3),
+        )  # fmt: skip
+        self._weights = w
+        self._keep = keep
+        self._ref = ctypes.byref(w)
+        self.joints = int(w.joints)
+        self.feats = int(w.feats)
+
+    def __call__(
+        self,
+        ray_features: np.ndarray,
+        confidence: np.ndarray,
+        token_mask: np.ndarray,
+        init_joints: np.ndarray,
+        init_state: np.ndarray,
+    ) -> np.ndarray:
+        """(B, J, 3) float32 joints in network units (inputs as ``RumplLifter.forward``, numpy).
+
+        Raises:
+            ValueError: shapes that do not fit the network.
+        """
+        rf = np.ascontiguousarray(ray_features, dtype=np.float32)
+        b, v = rf.shape[0], rf.shape[1]
+        j, f = self.joints, self.feats
+        if rf.shape != (b, v, j, f):
+            raise ValueError(f"ray_features: expected (B, V, {j}, {f}), got {rf.shape}")
+        cf = np.ascontiguousarray(confidence, dtype=np.float32)
+        mk = np.ascontiguousarray(token_mask, dtype=np.bool_)
+        ij = np.ascontiguousarray(init_joints, dtype=np.float32)
+        st = np.ascontiguousarray(init_state, dtype=np.float32)
+        if cf.shape != (b, v, j) or mk.shape != (b, v, j) or ij.shape != (b, j, 3) or st.shape != (b, j, 2):
+            raise ValueError(
+                f"inputs do not fit ray_features {rf.shape}: confidence {cf.shape}, token_mask {mk.shape}, "
+                f"init_joints {ij.shape}, init_state {st.shape}"
+            )
+        out = np.empty((b, j, 3), dtype=np.float32)
+        rc = self._fn(self._ref, b, v, rf.ctypes.data, cf.ctypes.data, mk.ctypes.data, ij.ctypes.data,
+                      st.ctypes.data, out.ctypes.data)  # fmt: skip
+        if rc != 0:
+            raise RuntimeError(f"C network kernel failed (code {rc}: {'out of memory' if rc == -3 else 'bad sizes'})")
+        return out

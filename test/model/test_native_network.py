@@ -1,0 +1,111 @@
+"""The lifter network as a C kernel (``rumpl_ros/native/lift_net.c``) computes what the export computes.
+
+``setup.py`` builds the kernel (optional there: an install without a C compiler goes
+on); here, where the project is installed with one, it is expected: a missing kernel
+fails these tests unless ``RUMPL_ALLOW_NO_NATIVE=1`` is set.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from lifter_cases import _person, rig  # test/model is on sys.path (no __init__)
+from test_fast_network import CONFIGS, _export, _inputs
+
+from rumpl_ros import resources
+from rumpl_ros.model import runtime
+from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.errors import ModelError
+from rumpl_ros.model.export import export_model
+from rumpl_ros.model.network import RumplLifter
+from rumpl_ros.model.runtime import Lifter
+from rumpl_ros.native import network as native_network
+
+if native_network.network_missing() is not None and os.environ.get("RUMPL_ALLOW_NO_NATIVE") == "1":
+    pytest.skip(f"C network kernel: {native_network.network_missing()}", allow_module_level=True)
+
+#: Configs of the kernel: the presets with one VFT block, a split head and a refiner with its bound.
+NATIVE_CONFIGS = {
+    "default": CONFIGS["default"],
+    "small": CONFIGS["small"],
+    "split_prior": LifterConfig(dim=48, heads=3, vft_depth=1, pft_depth=2, mlp_ratio=1.5, split_head=True,
+                                prior_width=40, prior_max_correction_m=0.01, init_input_scale=10.0),
+}  # fmt: skip
+
+
+def test_kernel_is_built() -> None:
+    assert native_network.network_missing() is None
+
+
+def _export_with_prior(cfg: LifterConfig, path: Path, seed: int) -> Path:
+    """Random weights everywhere, the refiner's output layer included (it starts at zero)."""
+    torch.manual_seed(seed)
+    model = RumplLifter(cfg)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+        model.head_weight.normal_(0, 0.05)
+        model.prior.out.weight.normal_(0, 1.0)  # corrections longer than the bound, for some joints
+    return export_model(model, path)
+
+
+@pytest.mark.parametrize("name", sorted(NATIVE_CONFIGS))
+def test_native_network_matches_export(name: str, tmp_path: Path) -> None:
+    cfg = NATIVE_CONFIGS[name]
+    path = (_export_with_prior if cfg.prior_width else _export)(cfg, tmp_path / f"{name}.ts", seed=len(name) + 3)
+    lifter = Lifter(path, backend="native")
+    assert lifter.backend == "native" and lifter.fast_path
+    export = torch.jit.load(str(path)).eval()
+    for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
+        args = _inputs(b, v, seed=10 * b + v + 2)
+        got = lifter._net(*(a.numpy() for a in args))
+        with torch.inference_mode():
+            want = export(*args).numpy()
+        assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.ONNX_TOLERANCE)
+        assert np.isfinite(got).all()
+    empty = lifter._net(*(a[:0].numpy() for a in _inputs(1, 3, seed=0)))
+    assert empty.shape == (0, 17, 3)
+    if cfg.prior_width:  # the bound of the refiner's correction is active on these weights
+        args = _inputs(4, 3, seed=1)
+        fast = runtime._fast_module(export, {"model_config": cfg.to_dict()})[0]
+        unbounded = runtime._FastLifter(dict(export.state_dict()), {**cfg.to_dict(), "prior_max_correction_m": 0.0})
+        with torch.inference_mode():
+            assert not torch.allclose(fast(*args), unbounded(*args), atol=1e-4)
+
+
+def test_kernel_refuses_inputs_that_do_not_fit(tmp_path: Path) -> None:
+    lifter = Lifter(_export(CONFIGS["small"], tmp_path / "small.ts", seed=1), backend="native")
+    feats, conf, mask, init, state = (a.numpy() for a in _inputs(2, 3, seed=0))
+    with pytest.raises(ValueError, match="ray_features"):
+        lifter._net(feats[..., :13], conf, mask, init, state)
+    with pytest.raises(ValueError, match="do not fit"):
+        lifter._net(feats, conf[:, :2], mask, init, state)
+
+
+def test_two_vft_blocks_are_not_run_by_the_kernel(tmp_path: Path) -> None:
+    path = _export(CONFIGS["two_vft_blocks"], tmp_path / "two.ts", seed=2)
+    with pytest.raises(ModelError, match="one VFT block"):
+        Lifter(path, backend="native")
+    assert Lifter(path).backend in ("onnxruntime", "torchscript-fast")  # auto: the next backend
+
+
+def test_shipped_model_runs_natively_and_lifts_as_torchscript() -> None:
+    try:
+        shipped = resources.default_model_path()
+    except resources.ResourceNotFoundError:
+        pytest.skip("no shipped model")
+    auto, ts = Lifter(shipped), Lifter(shipped, backend="torchscript")
+    assert auto.backend == "native"
+    rng = np.random.default_rng(5)
+    for v in (1, 2, 4, 8):
+        cams = rig(v, seed=v + 21)
+        persons = [_person(cams, rng, kind) for kind in ("clean", "damaged", "nan_conf", "unseen", "all_nan")]
+        for batch in (persons[:1], persons):
+            a, b = auto.lift(batch), ts.lift(batch)
+            np.testing.assert_array_equal(a.valid, b.valid)
+            np.testing.assert_allclose(a.joints_world_m, b.joints_world_m, rtol=0, atol=1e-5)  # metres; NaN alike
