@@ -57,8 +57,8 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("sync.poll_period_s", 0.01, "period of the timer that decides sets whose deadline passed, s"),
     ParameterSpec("model_path", "", "TorchScript lifter; '' = the shipped default model"),
     ParameterSpec("torch_threads", 1, "torch intra-op threads for the lifter"),
-    ParameterSpec("lifter_backend", "auto", "what runs the lifter network: 'auto' (ONNX Runtime where installed, "
-                  "else TorchScript), 'onnxruntime' or 'torchscript'"),
+    ParameterSpec("lifter_backend", "auto", "what runs the lifter network: 'auto' (the first that works of: the C "
+                  "kernel, ONNX Runtime, TorchScript), 'native', 'onnxruntime' or 'torchscript'"),
     ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored"),
     ParameterSpec("image_margin_px", 50.0, "keypoints further than this outside the image are dropped, pixels"),
     ParameterSpec("keypoints_qos", "sensor_data", "QoS of keypoint subscriptions: 'sensor_data' (best effort) "
@@ -203,8 +203,9 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         problems.append(f"calibration_file: {g['calibration_file']!r} does not exist")
     if g["model_path"] and not Path(g["model_path"]).expanduser().is_file():
         problems.append(f"model_path: {g['model_path']!r} does not exist")
-    if g["lifter_backend"] not in ("auto", "onnxruntime", "torchscript"):
-        problems.append(f"lifter_backend: {g['lifter_backend']!r} is not 'auto', 'onnxruntime' or 'torchscript'")
+    if g["lifter_backend"] not in ("auto", "native", "onnxruntime", "torchscript"):
+        problems.append(f"lifter_backend: {g['lifter_backend']!r} is not 'auto', 'native', 'onnxruntime' or "
+                        "'torchscript'")
     if g["keypoints_qos"] not in ("sensor_data", "reliable"):
         problems.append(f"keypoints_qos: {g['keypoints_qos']!r} is not 'sensor_data' or 'reliable'")
     for key in ("sync.slop_s", "sync.deadline_s", "sync.poll_period_s", "output.marker_lifetime_s"):
