@@ -1,10 +1,12 @@
 """Build script for rumpl_ros (ament_python for colcon, plain setuptools for pip)."""
 
 import re
+import sys
 from glob import glob
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
+from setuptools.command.build_ext import build_ext
 
 PACKAGE = "rumpl_ros"
 HERE = Path(__file__).resolve().parent
@@ -23,11 +25,67 @@ def _files(pattern: str) -> list[str]:
     return sorted(p for p in glob(pattern) if Path(p).is_file())
 
 
+# Optional C kernel of the lifter's preprocessing (rumpl_ros/native, loaded with ctypes; docs/geometry.md).
+# Portable flags: no -march=native (the file must run on any x86-64), no -ffast-math and no FP
+# contraction (its NaN / inf handling and rounding must follow the numpy code's); no errno from
+# libm and no FP traps (neither changes a value) so that its loops vectorise.
+_NATIVE_FLAGS = ["-O3", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno", "-fno-trapping-math"]
+NATIVE_EXTENSION = Extension(
+    "rumpl_ros.native._lift_prep",
+    sources=["rumpl_ros/native/lift_prep.c"],
+    libraries=["m"] if sys.platform != "win32" else [],
+)
+
+# Optional C kernel of the lifter network (rumpl_ros/native/lift_net.c, loaded with ctypes). Its
+# float32 products may be contracted and reassociated (vectorised reductions, FMA); the Lifter uses
+# it only where it reproduces the TorchScript export (checked at load). These flags come after
+# _NATIVE_FLAGS and override them.
+NETWORK_EXTENSION = Extension(
+    "rumpl_ros.native._lift_net",
+    sources=["rumpl_ros/native/lift_net.c"],
+    libraries=["m"] if sys.platform != "win32" else [],
+    extra_compile_args=["-ffp-contract=fast", "-fno-trapping-math", "-fassociative-math", "-fno-signed-zeros"],
+)
+
+
+class OptionalBuildExt(build_ext):
+    """``build_ext`` whose extensions are optional: a failed compile warns and the install goes on
+    (``rumpl_ros.native`` then reports the kernel unavailable and the numpy code runs)."""
+
+    def build_extensions(self) -> None:
+        if self.compiler.compiler_type == "unix":
+            for ext in self.extensions:
+                ext.extra_compile_args = [*_NATIVE_FLAGS, *ext.extra_compile_args]
+        super().build_extensions()
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as exc:  # no compiler, no Python headers, ...
+            self._warn(exc)
+
+    def build_extension(self, ext: Extension) -> None:
+        try:
+            super().build_extension(ext)
+        except Exception as exc:
+            self._warn(exc, ext.name)
+
+    @staticmethod
+    def _warn(exc: Exception, name: str = "the C extensions") -> None:
+        print(
+            f"WARNING: could not build {name} ({type(exc).__name__}: {exc}); "
+            "rumpl_ros works without it (numpy preprocessing, slower)",
+            file=sys.stderr,
+        )
+
+
 setup(
     name=PACKAGE,
     version=_version(),
     packages=find_packages(include=["rumpl_ros", "rumpl_ros.*", "msg_adapters", "msg_adapters.*"]),
     package_data={"msg_adapters": ["msg/*/*.msg"]},
+    ext_modules=[NATIVE_EXTENSION, NETWORK_EXTENSION],
+    cmdclass={"build_ext": OptionalBuildExt},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
