@@ -74,7 +74,7 @@ class OptionalBuildExt(build_ext):
     def _warn(exc: Exception, name: str = "the C extensions") -> None:
         print(
             f"WARNING: could not build {name} ({type(exc).__name__}: {exc}); "
-            "rumpl_ros works without it (numpy preprocessing, slower)",
+            "rumpl_ros works without it (numpy / torch code instead, slower)",
             file=sys.stderr,
         )
 
