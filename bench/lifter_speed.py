@@ -8,12 +8,17 @@ Measures, in one run, at 2 / 4 / 8 views and 1 / 8 persons per call:
 Ratios are against triangulation measured in the same run (these machines are noisy).
 A "lift" is one person; with 8 persons per call, one call gives 8 lifts.
 
+The lifters run on their default backend (``Lifter(backend="auto")``: the C kernel where
+it is built, see docs/model.md "Network backends"); ``default (onnxruntime)`` and
+``default (torchscript)`` are the default model with its network on ONNX Runtime and on
+TorchScript, in the same run.
+
 A second table splits the default lifter's call into its stages (ms per call, medians
 of interleaved repeats): undistortion + world rays (``views_to_arrays``), robust
 triangulation + features (``build_inputs``), the network (``lift_inputs``), and the
-whole ``lift``; beside it the exported TorchScript module's network time
-(``Lifter(fast=False)``) and the ``small`` preset's (fast) network time, measured in
-the same run. ``network 2 thr`` is the default network with 2 torch threads, timed in
+whole ``lift``; beside it the same fast network on ONNX Runtime and on TorchScript, the exported TorchScript
+module's network time (``Lifter(fast=False)``) and the ``small`` preset's network time,
+measured in the same run. ``network 2 thr`` is the default network with 2 torch threads, timed in
 rounds alternating with the 1-thread ``network`` rounds (``--threads`` sets the
 others); ``collapsed`` where a 2-thread round took over 10x the 1-thread one (OpenMP
 workers waiting on a core that another process holds) and the rest were skipped.
@@ -111,16 +116,18 @@ def _threads_ms(fn: Callable[[], object], calls: int, repeats: int, threads: int
 def _stage_table(model: Path, small: Path | None, threads: int, seconds: float, rng: np.random.Generator) -> None:
     """Print the default lifter's per-stage ms per call (see the module docstring)."""
     fast, export = Lifter(model, threads=threads), Lifter(model, threads=threads, fast=False)
+    torchscript = Lifter(model, threads=threads, backend="torchscript")
+    onnx = Lifter(model, threads=threads, backend="onnxruntime")
     small_lifter = Lifter(small, threads=threads) if small is not None else None
     print(
         f"\ndefault lifter stages, ms per call (medians; network of the export itself in the same run), "
-        f"fast network in use: {fast.fast_path}"
+        f"network on: {fast.backend}"
     )
     print(
-        "| views | persons | rays | triangulation + features | network | lift | export network | network speed-up "
-        "| small network | network 2 thr |"
+        "| views | persons | rays | triangulation + features | network | lift | onnxruntime network "
+        "| torchscript network | export network | network speed-up | small network | network 2 thr |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for v in (2, 4, 8):
         for p in (1, 8):
             persons = _persons(v, p, rng)
@@ -132,6 +139,8 @@ def _stage_table(model: Path, small: Path | None, threads: int, seconds: float, 
                 "network": lambda inp=inp: fast.lift_inputs(inp),
                 "lift": lambda persons=persons: fast.lift(persons),
                 "export": lambda inp=inp: export.lift_inputs(inp),
+                "torchscript": lambda inp=inp: torchscript.lift_inputs(inp),
+                "onnx": lambda inp=inp: onnx.lift_inputs(inp),
             }
             if small_lifter is not None:
                 fns["small"] = lambda inp=inp: small_lifter.lift_inputs(inp)
@@ -142,7 +151,9 @@ def _stage_table(model: Path, small: Path | None, threads: int, seconds: float, 
             two_ms = "collapsed" if math.isnan(two) else f"{two:.2f}"
             print(
                 f"| {v} | {p} | {ms['rays']:.2f} | {ms['inputs']:.2f} | {ms['network']:.2f} | {ms['lift']:.2f} "
-                f"| {ms['export']:.2f} | {ms['export'] / ms['network']:.2f}x | {small_ms} | {two_ms} |"
+                f"| {ms['onnx']:.2f} | {ms['torchscript']:.2f} | {ms['export']:.2f} "
+                f"| {ms['export'] / ms['network']:.2f}x | {small_ms} "
+                f"| {two_ms} |"
             )
 
 
@@ -167,6 +178,9 @@ def main() -> int:
             export_model(RumplLifter(preset(name)), path)
         lifters[name] = Lifter(path, threads=args.threads)
         paths[name] = path
+        if name == "default":
+            for backend in ("onnxruntime", "torchscript"):
+                lifters[f"default ({backend})"] = Lifter(path, threads=args.threads, backend=backend)
     rows = []
     for v in (2, 4, 8):
         for p in (1, 8):

@@ -43,7 +43,7 @@ typedef struct {
     const float *embed_t, *embed_b;
     /* (matrices multiplied by gemm, the "_t" ones, are in gemm's panel layout) */
     /* the VFT block reduced to its fusion-token output (runtime._FusionBlock) */
-    const float *f_n1_w, *f_n1_b, *f_score_w, *f_score_b, *f_self_score, *f_value_t, *f_self_value, *f_row_b,
+    const float *f_n1_w, *f_n1_b, *f_score_w /* (H, D) */, *f_score_b, *f_self_score, *f_value_t, *f_self_value, *f_row_b,
         *f_proj_t, *f_n2_w, *f_n2_b, *f_fc1_t, *f_fc1_b, *f_fc2_t, *f_fc2_b;
     const float *vft_norm_w, *vft_norm_b;
     const float *init_t, *joint_b; /* (5, D), (J, D) */
@@ -57,68 +57,62 @@ int rumpl_lift_net_abi(void) { return RUMPL_LIFT_NET_ABI; }
 
 /* C (M, N) = [C +] A (M, K; row stride lda) . B [+ bias (N)]; C row stride ldc.
  * B (K, N) is packed in panels of NB columns: the panel of columns n0.. is K rows of
- * min(NB, N - n0) floats at B + n0 * K (network.py packs the weights so at load). */
+ * min(NB, N - n0) floats at B + n0 * K (network.py packs the weights so at load).
+ * Blocks of RB rows x NB columns accumulate in registers (a short last block repeats its
+ * first row and stores only its own rows); a single row has a loop of its own. */
 #define NB 64
-INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, const float *Bp,
-                        const float *bias, float *C, int64_t ldc, int accumulate) {
+#define RB 6
+INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, const float *Bp, const float *bias,
+                 float *C, int64_t ldc, int accumulate) {
     for (int64_t n0 = 0; n0 < N; n0 += NB) {
-        int64_t nb = N - n0 < NB ? N - n0 : NB;
+        const int64_t nb = N - n0 < NB ? N - n0 : NB;
         const float *B = Bp + n0 * K;
-        const int64_t ldb = nb;
-        int64_t i = 0;
-        if (nb == NB) {
-            for (; i + 4 <= M; i += 4) {
-                float c0[NB], c1[NB], c2[NB], c3[NB];
-                for (int n = 0; n < NB; n++) {
-                    float b0 = bias ? bias[n0 + n] : 0.0f;
-                    c0[n] = b0 + (accumulate ? C[(i + 0) * ldc + n0 + n] : 0.0f);
-                    c1[n] = b0 + (accumulate ? C[(i + 1) * ldc + n0 + n] : 0.0f);
-                    c2[n] = b0 + (accumulate ? C[(i + 2) * ldc + n0 + n] : 0.0f);
-                    c3[n] = b0 + (accumulate ? C[(i + 3) * ldc + n0 + n] : 0.0f);
-                }
-                const float *a0 = A + (i + 0) * lda, *a1 = A + (i + 1) * lda, *a2 = A + (i + 2) * lda,
-                            *a3 = A + (i + 3) * lda;
-                for (int64_t k = 0; k < K; k++) {
-                    const float *b = B + k * ldb;
-                    float x0 = a0[k], x1 = a1[k], x2 = a2[k], x3 = a3[k];
-                    for (int n = 0; n < NB; n++) {
-                        c0[n] += x0 * b[n];
-                        c1[n] += x1 * b[n];
-                        c2[n] += x2 * b[n];
-                        c3[n] += x3 * b[n];
+        for (int64_t i = 0; i < M; i += RB) {
+            const int64_t rows = M - i < RB ? M - i : RB;
+            float c[RB][NB];
+            if (rows == 1) {
+                const float *a0 = A + i * lda;
+                for (int n = 0; n < NB; n++) c[0][n] = 0.0f;
+                if (nb == NB) {
+                    for (int64_t k = 0; k < K; k++) {
+                        const float *b = B + k * NB;
+                        const float x = a0[k];
+                        for (int n = 0; n < NB; n++) c[0][n] += x * b[n];
+                    }
+                } else {
+                    for (int64_t k = 0; k < K; k++) {
+                        const float *b = B + k * nb;
+                        const float x = a0[k];
+                        for (int64_t n = 0; n < nb; n++) c[0][n] += x * b[n];
                     }
                 }
-                for (int n = 0; n < NB; n++) {
-                    C[(i + 0) * ldc + n0 + n] = c0[n];
-                    C[(i + 1) * ldc + n0 + n] = c1[n];
-                    C[(i + 2) * ldc + n0 + n] = c2[n];
-                    C[(i + 3) * ldc + n0 + n] = c3[n];
+            } else {
+                const float *a[RB];
+                for (int r = 0; r < RB; r++) a[r] = A + (i + (r < rows ? r : 0)) * lda;
+                for (int r = 0; r < RB; r++)
+                    for (int n = 0; n < NB; n++) c[r][n] = 0.0f;
+                if (nb == NB) {
+                    for (int64_t k = 0; k < K; k++) {
+                        const float *b = B + k * NB;
+                        for (int r = 0; r < RB; r++) {
+                            const float x = a[r][k];
+                            for (int n = 0; n < NB; n++) c[r][n] += x * b[n];
+                        }
+                    }
+                } else {
+                    for (int64_t k = 0; k < K; k++) {
+                        const float *b = B + k * nb;
+                        for (int r = 0; r < RB; r++) {
+                            const float x = a[r][k];
+                            for (int64_t n = 0; n < nb; n++) c[r][n] += x * b[n];
+                        }
+                    }
                 }
             }
-            for (; i < M; i++) {
-                float c0[NB];
-                for (int n = 0; n < NB; n++)
-                    c0[n] = (bias ? bias[n0 + n] : 0.0f) + (accumulate ? C[i * ldc + n0 + n] : 0.0f);
-                const float *a0 = A + i * lda;
-                for (int64_t k = 0; k < K; k++) {
-                    const float *b = B + k * ldb;
-                    float x0 = a0[k];
-                    for (int n = 0; n < NB; n++) c0[n] += x0 * b[n];
-                }
-                for (int n = 0; n < NB; n++) C[i * ldc + n0 + n] = c0[n];
-            }
-        } else {
-            for (; i < M; i++) {
-                float c0[NB];
+            for (int64_t r = 0; r < rows; r++) {
+                float *o = C + (i + r) * ldc + n0;
                 for (int64_t n = 0; n < nb; n++)
-                    c0[n] = (bias ? bias[n0 + n] : 0.0f) + (accumulate ? C[i * ldc + n0 + n] : 0.0f);
-                const float *a0 = A + i * lda;
-                for (int64_t k = 0; k < K; k++) {
-                    const float *b = B + k * ldb;
-                    float x0 = a0[k];
-                    for (int64_t n = 0; n < nb; n++) c0[n] += x0 * b[n];
-                }
-                for (int64_t n = 0; n < nb; n++) C[i * ldc + n0 + n] = c0[n];
+                    o[n] = (accumulate ? o[n] : 0.0f) + (bias ? bias[n0 + n] : 0.0f) + c[r][n];
             }
         }
     }
@@ -206,58 +200,58 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
                           const float *init_state, float *out) {
     const int64_t D = w->dim, H = w->heads, J = w->joints, F = w->feats, Hd = w->hidden, P = w->prior_width;
     if (D <= 0 || H <= 0 || D % H || J <= 0 || F <= 0 || Hd <= 0 || B < 0 || V < 0 || P < 0) return -1;
-    const int64_t dh = D / H, T = V * J;
+    if (B == 0) return 0;
+    /* Layer by layer over all B persons (M = B J token rows), so each weight matrix is read
+     * once per call; only the attention runs person by person. */
+    const int64_t dh = D / H, T = V * J, M = B * J;
     const float eps = (float)w->eps;
     int64_t wide = 3 * D > Hd ? 3 * D : Hd;
-    wide = wide > 6 * J ? wide : 6 * J;
-    wide = wide > 2 * P ? wide : 2 * P;
-    size_t need = (size_t)(T * (F + 1) + 2 * T * D + T * H + J * (1 + V) * H + J * H * D + 4 * J * D + J * wide +
-                           J * J + 2 * dh * J + 8 * wide + 64);
+    size_t need = (size_t)(T * (F + 1) + 2 * T * D + T * H + J * (1 + V) * H + J * H * D + 3 * M * D + M * wide +
+                           J * J + 2 * dh * J + 5 * M + B * (6 * J + 2 * P + 3 * J) + 64);
     float *buf = (float *)malloc(need * sizeof(float));
     if (!buf) return -3;
-    float *tok_in = buf;                /* (T, F + 1) */
-    float *views = tok_in + T * (F + 1); /* (T, D) view tokens, then their LayerNorms */
-    float *lnv = views + T * D;          /* (T, D) */
-    float *scores = lnv + T * D;         /* (T, H) */
-    float *att = scores + T * H;         /* (J, H, 1 + V) */
+    float *tok_in = buf;                     /* (T, F + 1) one person's view tokens' inputs */
+    float *views = tok_in + T * (F + 1);     /* (T, D) their embeddings */
+    float *lnv = views + T * D;              /* (T, D) their LayerNorms */
+    float *scores = lnv + T * D;             /* (T, H) */
+    float *att = scores + T * H;             /* (J, H, 1 + V) */
     float *weighted = att + J * (1 + V) * H; /* (J, H, D) */
-    float *x = weighted + J * H * D;     /* (J, D) */
-    float *y = x + J * D;                /* (J, D) */
-    float *ln = y + J * D;               /* (J, D) */
-    float *tmp = ln + J * D;             /* (J, D) */
-    float *hid = tmp + J * D;            /* (J, wide) */
-    float *sc = hid + J * wide;          /* (J, J) */
-    float *kt = sc + J * J;              /* (dh, J) one head's keys, transposed */
-    float *vh = kt + dh * J;             /* (J, dh) one head's values */
-    float *pv = vh + J * dh;             /* prior vectors (8 wide) */
+    float *x = weighted + J * H * D;         /* (M, D) joint tokens of all persons */
+    float *ln = x + M * D;                   /* (M, D) */
+    float *tmp = ln + M * D;                 /* (M, D) */
+    float *hid = tmp + M * D;                /* (M, wide) */
+    float *sc = hid + M * wide;              /* (J, J) */
+    float *kt = sc + J * J;                  /* (dh, J) one head's keys, transposed */
+    float *vh = kt + dh * J;                 /* (J, dh) one head's values */
+    float *start = vh + J * dh;              /* (M, 5) */
+    float *feat = start + 5 * M;             /* (B, 6 J) refiner inputs */
+    float *h1 = feat + B * 6 * J;            /* (B, P) */
+    float *h2 = h1 + B * P;                  /* (B, P) */
+    float *corr = h2 + B * P;                /* (B, 3 J) */
 
+    /* View Fusion (one block, fusion-token output only), person by person: x rows = attention output */
     for (int64_t b = 0; b < B; b++) {
         const float *rf = ray_features + b * T * F, *cf = confidence + b * T;
         const uint8_t *mk = mask + b * T;
-        const float *ij = init_joints + b * J * 3, *is = init_state + b * J * 2;
-        float *o = out + b * J * 3;
-        /* view tokens: [features, confidence] . embed_t + embed_b, then LN1 */
         for (int64_t t = 0; t < T; t++) {
             memcpy(tok_in + t * (F + 1), rf + t * F, (size_t)F * sizeof(float));
             tok_in[t * (F + 1) + F] = cf[t];
         }
         gemm(T, F + 1, D, tok_in, F + 1, w->embed_t, w->embed_b, views, D, 0);
         layer_norm(T, D, views, w->f_n1_w, w->f_n1_b, eps, lnv);
-        /* fusion attention: per (joint, head), softmax over [fusion token, present views] */
-        for (int64_t t = 0; t < T; t++)
-            for (int64_t h = 0; h < H; h++) scores[t * H + h] = 0.0f;
         for (int64_t t = 0; t < T; t++) {
-            if (!mk[t]) continue;
             for (int64_t h = 0; h < H; h++) {
-                /* score_w is (D, H): column h */
-                float s = 0.0f;
-                const float *r = lnv + t * D;
-                for (int64_t d = 0; d < D; d++) s += r[d] * w->f_score_w[d * H + h];
-                scores[t * H + h] = s + w->f_score_b[h];
+                float sv = 0.0f;
+                if (mk[t]) { /* f_score_w is passed transposed, (H, D) */
+                    const float *r = lnv + t * D, *sw = w->f_score_w + h * D;
+                    for (int64_t d = 0; d < D; d++) sv += r[d] * sw[d];
+                    sv += w->f_score_b[h];
+                }
+                scores[t * H + h] = sv;
             }
         }
         for (int64_t j = 0; j < J; j++) {
-            for (int64_t h = 0; h < H; h++) {
+            for (int64_t h = 0; h < H; h++) { /* softmax over [fusion token, present views] */
                 float *a = att + (j * H + h) * (1 + V);
                 float m = w->f_self_score[h];
                 for (int64_t v = 0; v < V; v++)
@@ -270,8 +264,7 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
                 }
                 float inv = 1.0f / sum;
                 for (int64_t v = 0; v <= V; v++) a[v] *= inv;
-                /* weighted sum of the present views' LayerNorms */
-                float *wsum = weighted + (j * H + h) * D;
+                float *wsum = weighted + (j * H + h) * D; /* weighted sum of the present views' LayerNorms */
                 for (int64_t d = 0; d < D; d++) wsum[d] = 0.0f;
                 for (int64_t v = 0; v < V; v++) {
                     if (!mk[v * J + j]) continue;
@@ -282,97 +275,101 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
             }
         }
         /* per head: values = weighted . value_t[h] (D, dh), + a_0 * self_value[h] */
+        float *tb = tmp + b * J * D;
         for (int64_t h = 0; h < H; h++)
-            gemm(J, D, dh, weighted + h * D, H * D, w->f_value_t + h * D * dh, NULL, tmp + h * dh, D, 0);
+            gemm(J, D, dh, weighted + h * D, H * D, w->f_value_t + h * D * dh, NULL, tb + h * dh, D, 0);
         for (int64_t j = 0; j < J; j++)
             for (int64_t h = 0; h < H; h++) {
                 float a0 = att[(j * H + h) * (1 + V)];
-                for (int64_t e = 0; e < dh; e++) tmp[j * D + h * dh + e] += a0 * w->f_self_value[h * dh + e];
+                for (int64_t e = 0; e < dh; e++) tb[j * D + h * dh + e] += a0 * w->f_self_value[h * dh + e];
             }
-        gemm(J, D, D, tmp, D, w->f_proj_t, w->f_row_b, x, D, 0);
-        mlp_residual(J, D, Hd, x, w->f_n2_w, w->f_n2_b, w->f_fc1_t, w->f_fc1_b, w->f_fc2_t, w->f_fc2_b, eps, ln, hid);
-        layer_norm(J, D, x, w->vft_norm_w, w->vft_norm_b, eps, x);
-        /* start embedding + joint embedding */
-        float start[5 * 64];
-        for (int64_t j0 = 0; j0 < J; j0 += 64) {
-            int64_t nj = J - j0 < 64 ? J - j0 : 64;
-            for (int64_t j = 0; j < nj; j++) {
-                for (int k = 0; k < 3; k++) start[j * 5 + k] = ij[(j0 + j) * 3 + k];
-                start[j * 5 + 3] = is[(j0 + j) * 2];
-                start[j * 5 + 4] = is[(j0 + j) * 2 + 1];
-            }
-            gemm(nj, 5, D, start, 5, w->init_t, NULL, x + j0 * D, D, 1);
-        }
-        for (int64_t j = 0; j < J; j++)
-            for (int64_t d = 0; d < D; d++) x[j * D + d] += w->joint_b[j * D + d];
-        /* Pose Fusion Transformer */
-        for (int64_t l = 0; l < w->pft_depth; l++) {
-            const float *const *p = w->pft + l * B_COUNT;
-            layer_norm(J, D, x, p[B_N1W], p[B_N1B], eps, ln);
-            gemm(J, D, 3 * D, ln, D, p[B_QKV_T], p[B_QKV_B], hid, 3 * D, 0); /* q (scaled), k, v */
-            for (int64_t h = 0; h < H; h++) { /* scores = q k^T (q pre-scaled), softmax, . v */
+    }
+    gemm(M, D, D, tmp, D, w->f_proj_t, w->f_row_b, x, D, 0);
+    mlp_residual(M, D, Hd, x, w->f_n2_w, w->f_n2_b, w->f_fc1_t, w->f_fc1_b, w->f_fc2_t, w->f_fc2_b, eps, ln, hid);
+    layer_norm(M, D, x, w->vft_norm_w, w->vft_norm_b, eps, x);
+    /* start embedding + joint embedding */
+    for (int64_t r = 0; r < M; r++) {
+        for (int k = 0; k < 3; k++) start[r * 5 + k] = init_joints[r * 3 + k];
+        start[r * 5 + 3] = init_state[r * 2];
+        start[r * 5 + 4] = init_state[r * 2 + 1];
+    }
+    gemm(M, 5, D, start, 5, w->init_t, NULL, x, D, 1);
+    for (int64_t r = 0; r < M; r++)
+        for (int64_t d = 0; d < D; d++) x[r * D + d] += w->joint_b[(r % J) * D + d];
+    /* Pose Fusion Transformer: attention within each person */
+    for (int64_t l = 0; l < w->pft_depth; l++) {
+        const float *const *p = w->pft + l * B_COUNT;
+        layer_norm(M, D, x, p[B_N1W], p[B_N1B], eps, ln);
+        gemm(M, D, 3 * D, ln, D, p[B_QKV_T], p[B_QKV_B], hid, 3 * D, 0); /* q (scaled), k, v */
+        for (int64_t b = 0; b < B; b++) {
+            const float *qkv = hid + b * J * 3 * D;
+            for (int64_t h = 0; h < H; h++) { /* scores = q k^T, softmax, . v */
                 for (int64_t k = 0; k < J; k++)
                     for (int64_t e = 0; e < dh; e++) {
-                        kt[e * J + k] = hid[k * 3 * D + D + h * dh + e];
-                        vh[k * dh + e] = hid[k * 3 * D + 2 * D + h * dh + e];
+                        kt[e * J + k] = qkv[k * 3 * D + D + h * dh + e];
+                        vh[k * dh + e] = qkv[k * 3 * D + 2 * D + h * dh + e];
                     }
-                gemm(J, dh, J, hid + h * dh, 3 * D, kt, NULL, sc, J, 0);
+                gemm(J, dh, J, qkv + h * dh, 3 * D, kt, NULL, sc, J, 0);
                 for (int64_t i = 0; i < J; i++) softmax(J, sc + i * J);
-                gemm(J, J, dh, sc, J, vh, NULL, tmp + h * dh, D, 0);
-            }
-            gemm(J, D, D, tmp, D, p[B_PROJ_T], p[B_PROJ_B], x, D, 1);
-            mlp_residual(J, D, Hd, x, p[B_N2W], p[B_N2B], p[B_FC1_T], p[B_FC1_B], p[B_FC2_T], p[B_FC2_B], eps, ln,
-                         hid);
-        }
-        layer_norm(J, D, x, w->pft_norm_w, w->pft_norm_b, eps, x);
-        layer_norm(J, D, x, w->head_norm_w, w->head_norm_b, eps, x);
-        /* per-joint heads and the correction scale */
-        const float scale_step = (float)(w->scale_tri - w->scale_other), scale_other = (float)w->scale_other;
-        for (int64_t j = 0; j < J; j++) {
-            float tri = is[j * 2];
-            for (int k = 0; k < 3; k++) {
-                float dl = w->head_b[j * 3 + k];
-                for (int64_t d = 0; d < D; d++) dl += x[j * D + d] * w->head_w[(j * D + d) * 3 + k];
-                if (w->split_head) {
-                    float dt = w->head_tri_b[j * 3 + k];
-                    for (int64_t d = 0; d < D; d++) dt += x[j * D + d] * w->head_tri_w[(j * D + d) * 3 + k];
-                    dl = dl + tri * (dt - dl);
-                }
-                o[j * 3 + k] = ij[j * 3 + k] + dl * (tri * scale_step + scale_other);
+                gemm(J, J, dh, sc, J, vh, NULL, tmp + b * J * D + h * dh, D, 0);
             }
         }
-        /* pose-prior refiner on the triangulated start */
-        if (P > 0) {
-            float *feat = pv, *h1 = pv + 6 * J + 16, *h2 = h1 + P + 16, *corr = h2 + P + 16;
+        gemm(M, D, D, tmp, D, p[B_PROJ_T], p[B_PROJ_B], x, D, 1);
+        mlp_residual(M, D, Hd, x, p[B_N2W], p[B_N2B], p[B_FC1_T], p[B_FC1_B], p[B_FC2_T], p[B_FC2_B], eps, ln, hid);
+    }
+    layer_norm(M, D, x, w->pft_norm_w, w->pft_norm_b, eps, x);
+    layer_norm(M, D, x, w->head_norm_w, w->head_norm_b, eps, x);
+    /* per-joint heads and the correction scale */
+    const float scale_step = (float)(w->scale_tri - w->scale_other), scale_other = (float)w->scale_other;
+    for (int64_t r = 0; r < M; r++) {
+        const int64_t j = r % J;
+        const float tri = init_state[r * 2];
+        for (int k = 0; k < 3; k++) {
+            float dl = w->head_b[j * 3 + k];
+            for (int64_t d = 0; d < D; d++) dl += x[r * D + d] * w->head_w[(j * D + d) * 3 + k];
+            if (w->split_head) {
+                float dt = w->head_tri_b[j * 3 + k];
+                for (int64_t d = 0; d < D; d++) dt += x[r * D + d] * w->head_tri_w[(j * D + d) * 3 + k];
+                dl = dl + tri * (dt - dl);
+            }
+            out[r * 3 + k] = init_joints[r * 3 + k] + dl * (tri * scale_step + scale_other);
+        }
+    }
+    /* pose-prior refiner on the triangulated start, all persons at once */
+    if (P > 0) {
+        for (int64_t b = 0; b < B; b++) {
+            const float *cf = confidence + b * T, *ij = init_joints + b * J * 3, *is = init_state + b * J * 2;
+            const uint8_t *mk = mask + b * T;
+            float *fb = feat + b * 6 * J;
             for (int64_t j = 0; j < J; j++) {
                 float tri = is[j * 2], csum = 0.0f, cnt = 0.0f;
-                for (int k = 0; k < 3; k++) feat[j * 3 + k] = ij[j * 3 + k] * tri;
-                feat[3 * J + j] = tri;
+                for (int k = 0; k < 3; k++) fb[j * 3 + k] = ij[j * 3 + k] * tri;
+                fb[3 * J + j] = tri;
                 for (int64_t v = 0; v < V; v++) {
                     float present = mk[v * J + j] ? 1.0f : 0.0f;
                     csum += cf[v * J + j] * present;
                     cnt += present;
                 }
-                feat[4 * J + j] = csum;
-                feat[5 * J + j] = cnt;
+                fb[4 * J + j] = csum;
+                fb[5 * J + j] = cnt;
             }
-            gemm(1, 6 * J, P, feat, 6 * J, w->prior_w1, w->prior_b1, h1, P, 0);
-            gelu(P, h1);
-            gemm(1, P, P, h1, P, w->prior_w2, w->prior_b2, h2, P, 0);
-            gelu(P, h2);
-            gemm(1, P, 3 * J, h2, P, w->prior_w3, w->prior_b3, corr, 3 * J, 0);
-            const float cap = (float)w->prior_cap, scale_tri = (float)w->scale_tri;
-            for (int64_t j = 0; j < J; j++) {
-                float f = is[j * 2] * scale_tri;
-                float c0 = corr[j * 3] * f, c1 = corr[j * 3 + 1] * f, c2 = corr[j * 3 + 2] * f;
-                if (cap > 0.0f) {
-                    float len = sqrtf(c0 * c0 + c1 * c1 + c2 * c2);
-                    float g = cap / (len > 1e-12f ? len : 1e-12f);
-                    g = g < 1.0f ? g : 1.0f;
-                    c0 *= g, c1 *= g, c2 *= g;
-                }
-                o[j * 3] += c0, o[j * 3 + 1] += c1, o[j * 3 + 2] += c2;
+        }
+        gemm(B, 6 * J, P, feat, 6 * J, w->prior_w1, w->prior_b1, h1, P, 0);
+        gelu(B * P, h1);
+        gemm(B, P, P, h1, P, w->prior_w2, w->prior_b2, h2, P, 0);
+        gelu(B * P, h2);
+        gemm(B, P, 3 * J, h2, P, w->prior_w3, w->prior_b3, corr, 3 * J, 0);
+        const float cap = (float)w->prior_cap, scale_tri = (float)w->scale_tri;
+        for (int64_t r = 0; r < M; r++) {
+            float f = init_state[r * 2] * scale_tri;
+            float c0 = corr[r * 3] * f, c1 = corr[r * 3 + 1] * f, c2 = corr[r * 3 + 2] * f;
+            if (cap > 0.0f) {
+                float len = sqrtf(c0 * c0 + c1 * c1 + c2 * c2);
+                float g = cap / (len > 1e-12f ? len : 1e-12f);
+                g = g < 1.0f ? g : 1.0f;
+                c0 *= g, c1 *= g, c2 *= g;
             }
+            out[r * 3] += c0, out[r * 3 + 1] += c1, out[r * 3 + 2] += c2;
         }
     }
     free(buf);

@@ -146,7 +146,7 @@ class NativeNetwork:
             eps=float(fast.eps), scale_tri=float(fast.scale_tri), scale_other=float(fast.scale_other),
             prior_cap=float(fast.prior_cap),
             embed_t=ptr(fast.embed_t, True), embed_b=ptr(fast.embed_b),
-            f_n1_w=ptr(fb.n1_w), f_n1_b=ptr(fb.n1_b), f_score_w=ptr(fb.score_w), f_score_b=ptr(fb.score_b),
+            f_n1_w=ptr(fb.n1_w), f_n1_b=ptr(fb.n1_b), f_score_w=ptr(fb.score_w.t()), f_score_b=ptr(fb.score_b),
             f_self_score=ptr(fb.self_score), f_value_t=ptr(fb.value_t, True), f_self_value=ptr(fb.self_value),
             f_row_b=ptr(fb.row_b), f_proj_t=ptr(fb.proj_t, True), f_n2_w=ptr(fb.n2_w), f_n2_b=ptr(fb.n2_b),
             f_fc1_t=ptr(fb.fc1_t, True), f_fc1_b=ptr(fb.fc1_b), f_fc2_t=ptr(fb.fc2_t, True), f_fc2_b=ptr(fb.fc2_b),
