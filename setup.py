@@ -36,6 +36,14 @@ NATIVE_EXTENSION = Extension(
     libraries=["m"] if sys.platform != "win32" else [],
 )
 
+# Optional C kernel of the undistortion of pixels_to_normalized_many (rumpl_ros/native/undistort.c,
+# loaded with ctypes; docs/geometry.md): same portable flags as the preprocessing kernel.
+UNDISTORT_EXTENSION = Extension(
+    "rumpl_ros.native._undistort",
+    sources=["rumpl_ros/native/undistort.c"],
+    libraries=["m"] if sys.platform != "win32" else [],
+)
+
 # Optional C kernel of the lifter network (rumpl_ros/native/lift_net.c, loaded with ctypes). Its
 # float32 products may be contracted and reassociated (vectorised reductions, FMA); the Lifter uses
 # it only where it reproduces the TorchScript export (checked at load). These flags come after
@@ -84,7 +92,7 @@ setup(
     version=_version(),
     packages=find_packages(include=["rumpl_ros", "rumpl_ros.*", "msg_adapters", "msg_adapters.*"]),
     package_data={"msg_adapters": ["msg/*/*.msg"]},
-    ext_modules=[NATIVE_EXTENSION, NETWORK_EXTENSION],
+    ext_modules=[NATIVE_EXTENSION, NETWORK_EXTENSION, UNDISTORT_EXTENSION],
     cmdclass={"build_ext": OptionalBuildExt},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),

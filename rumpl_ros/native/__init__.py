@@ -5,11 +5,18 @@ the default robust triangulation, in one C call (same results as the numpy code 
 rounding; ``docs/geometry.md``). ``build_inputs`` uses it by itself when it is
 available; ``RUMPL_NATIVE=0`` in the environment disables it (the numpy code runs).
 
-The kernel is built by ``setup.py`` (``pip install -e .``, colcon) where a C compiler
+``undistort``: ``geometry.projection.pixels_to_normalized_many`` for pinhole, plumb_bob
+and rational_polynomial cameras in one C call (OpenCV's iteration reproduced bit for bit,
+then the same re-distortion check and Newton polish); ``pixels_to_normalized_many`` uses
+it by itself, ``RUMPL_NATIVE=0`` disables it too. Its own ``available()`` /
+``unavailable_reason()`` are in ``rumpl_ros.native.undistort``.
+
+The kernels are built by ``setup.py`` (``pip install -e .``, colcon) where a C compiler
 is found; without one the install still succeeds and :func:`available` is False, with
 the reason in :func:`unavailable_reason`.
 """
 
+from . import undistort
 from .kernels import LiftPrep, available, enabled, lift_prep, unavailable_reason
 
-__all__ = ["LiftPrep", "available", "enabled", "lift_prep", "unavailable_reason"]
+__all__ = ["LiftPrep", "available", "enabled", "lift_prep", "unavailable_reason", "undistort"]

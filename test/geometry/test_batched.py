@@ -26,7 +26,8 @@ def _mixed_rig() -> list[Camera]:
     return cams
 
 
-def test_pixels_to_normalized_many_equals_per_camera_calls() -> None:
+def test_pixels_to_normalized_many_equals_per_camera_calls(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RUMPL_NATIVE", "0")  # the vectorised numpy / OpenCV code (the C kernel: test/native)
     cams = _mixed_rig()
     rng = np.random.default_rng(0)
     # Pixels inside, far outside (beyond the lens models' range) and NaN, in every camera.

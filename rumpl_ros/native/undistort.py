@@ -1,0 +1,164 @@
+"""ctypes wrapper of the C kernel ``undistort.c`` (``pixels_to_normalized_many`` in one call).
+
+The kernel undistorts the raw pixels of pinhole (no distortion), plumb_bob and
+rational_polynomial cameras to normalised optical coordinates with the arithmetic of
+``rumpl_ros.geometry.projection``: the intrinsics (skew included), OpenCV's iterative
+undistortion (the same fixed-point iteration and stop tests as ``cv2.undistortPoints``),
+the re-distortion check against ``UNDISTORT_TOL_PX`` and the damped Newton polish of the
+points that fail it (NaN where there is no solution). ``equidistant`` (fisheye) cameras
+are left to the caller (OpenCV). It is built by ``setup.py`` as the extension
+``rumpl_ros.native._undistort`` (optional: the install goes on without a compiler) and
+loaded here with ``ctypes``. ``projection.pixels_to_normalized_many`` uses it where it is
+available and ``RUMPL_NATIVE`` is not ``0`` (docs/geometry.md, section 6).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import os
+
+import numpy as np
+
+__all__ = [
+    "KIND_PINHOLE",
+    "KIND_PLUMB_BOB",
+    "KIND_RATIONAL",
+    "KIND_SKIP",
+    "PARAMS",
+    "address",
+    "available",
+    "enabled",
+    "opencv_fixed_point",
+    "unavailable_reason",
+    "undistort_many",
+]
+
+#: Module name of the built kernel (a setuptools extension, loaded with ctypes).
+EXTENSION = "rumpl_ros.native._undistort"
+#: Signature version the wrapper expects (``RUMPL_UNDISTORT_ABI`` in ``undistort.c``).
+ABI = 1
+#: Doubles per camera in the parameter array (``RUMPL_UNDISTORT_PARAMS``).
+PARAMS = 16
+#: Camera kinds (parameter 0): no distortion, plumb_bob, rational_polynomial, left to the caller.
+KIND_PINHOLE, KIND_PLUMB_BOB, KIND_RATIONAL, KIND_SKIP = 0.0, 1.0, 2.0, -1.0
+#: Environment variable shared with the other kernels; ``0`` (``false`` / ``no`` / ``off``) disables it.
+ENV_VAR = "RUMPL_NATIVE"
+_OFF = frozenset({"0", "false", "no", "off"})
+
+_i64, _ptr = ctypes.c_int64, ctypes.c_void_p
+
+
+def _load() -> tuple[ctypes.CDLL | None, str]:
+    """The loaded kernel, or None and why not."""
+    try:
+        spec = importlib.util.find_spec(EXTENSION)
+    except (ImportError, ValueError) as exc:
+        return None, f"cannot look up {EXTENSION}: {exc}"
+    if spec is None or not spec.origin or not os.path.isfile(spec.origin):
+        return None, f"{EXTENSION} is not built (pip install -e . builds it; it needs a C compiler)"
+    try:
+        lib = ctypes.CDLL(spec.origin)
+        abi, params = lib.rumpl_undistort_abi, lib.rumpl_undistort_params
+        many, fixed = lib.rumpl_undistort_many, lib.rumpl_undistort_opencv
+    except (OSError, AttributeError) as exc:
+        return None, f"cannot load {spec.origin}: {exc}"
+    abi.restype, abi.argtypes = _i64, []
+    params.restype, params.argtypes = _i64, []
+    if abi() != ABI or params() != PARAMS:
+        return None, f"{spec.origin} has kernel ABI {abi()} / {params()}, expected {ABI} / {PARAMS} (rebuild)"
+    many.restype, many.argtypes = _i64, [_i64, _i64, _ptr, _ptr, _ptr]
+    fixed.restype, fixed.argtypes = None, [_i64, _ptr, _ptr, _ptr]
+    return lib, ""
+
+
+_LIB, _REASON = _load()
+#: ``rumpl_undistort_many(C, M, params, pixels, out) -> polished count`` (None without the kernel).
+MANY = _LIB.rumpl_undistort_many if _LIB is not None else None
+
+
+def available() -> bool:
+    """Whether the compiled kernel is built and loaded (whatever ``RUMPL_NATIVE`` says)."""
+    return _LIB is not None
+
+
+def unavailable_reason() -> str:
+    """Why the kernel is not available ("" when it is)."""
+    return _REASON
+
+
+# ``os.environ.get`` of an unset variable costs about 2 us (a KeyError raised and caught inside
+# Mapping.get), as much as the rest of a 4-camera call's Python side: read the mapping behind
+# os.environ (``_data``, kept in step by os.environ's setters and monkeypatch) where it exists.
+_ENV_DATA = getattr(os.environ, "_data", None)
+_ENV_KEY = os.environ.encodekey(ENV_VAR) if _ENV_DATA is not None and hasattr(os.environ, "encodekey") else None
+if _ENV_KEY is None:
+    _ENV_DATA = None
+
+
+def _switch() -> str:
+    """The raw ``RUMPL_NATIVE`` value, "1" where unset."""
+    if _ENV_DATA is not None:
+        raw = _ENV_DATA.get(_ENV_KEY)
+        return "1" if raw is None else os.environ.get(ENV_VAR, "1")
+    return os.environ.get(ENV_VAR, "1")
+
+
+def enabled() -> bool:
+    """Whether callers should use the kernel: available and not disabled by ``RUMPL_NATIVE=0`` (read at every call)."""
+    return _LIB is not None and _switch().strip().lower() not in _OFF
+
+
+_from_buffer = ctypes.c_char.from_buffer
+_addressof = ctypes.addressof
+
+
+def address(a: np.ndarray) -> int:
+    """Data address of a C-contiguous array (``ctypes.c_char.from_buffer``: cheaper than ``a.ctypes``)."""
+    try:
+        return _addressof(_from_buffer(a))
+    except TypeError:  # read-only (or not contiguous: refused below)
+        if not a.flags.c_contiguous:
+            raise ValueError("native kernel: arrays must be C-contiguous") from None
+        return a.ctypes.data
+
+
+def _require() -> ctypes.CDLL:
+    if _LIB is None:
+        raise RuntimeError(f"native undistortion kernel unavailable: {_REASON}")
+    return _LIB
+
+
+def undistort_many(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, int]:
+    """Run the kernel: ``params`` (C, PARAMS), ``pixels`` (C, M, 2) -> ((C, M, 2) normalised, polished count).
+
+    Rows of ``KIND_SKIP`` cameras come back NaN. For tests and tools; ``pixels_to_normalized_many``
+    calls the kernel directly.
+    """
+    lib = _require()
+    par = np.ascontiguousarray(params, dtype=np.float64)
+    px = np.ascontiguousarray(pixels, dtype=np.float64)
+    c = par.shape[0] if par.ndim == 2 else -1
+    if par.shape != (c, PARAMS) or px.ndim != 3 or px.shape[0] != c or px.shape[2] != 2:
+        raise ValueError(f"undistort_many: expected (C, {PARAMS}) and (C, M, 2), got {par.shape} {px.shape}")
+    out = np.full(px.shape, np.nan)
+    rc = lib.rumpl_undistort_many(c, px.shape[1], par.ctypes.data, px.ctypes.data, out.ctypes.data)
+    if rc < 0:
+        raise RuntimeError(f"native undistortion failed ({rc})")
+    return out, int(rc)
+
+
+def opencv_fixed_point(coefficients: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """The kernel's copy of OpenCV's iteration alone: (N, 2) distorted normalised points -> (N, 2).
+
+    ``coefficients``: ``k1 k2 p1 p2 k3 [k4 k5 k6]`` (zero-padded to 8). For tests against
+    ``cv2.undistortPoints`` (identity camera matrix, criteria COUNT | EPS, 50, 1e-12).
+    """
+    lib = _require()
+    k = np.zeros(8)
+    coeffs = np.asarray(coefficients, dtype=np.float64).reshape(-1)
+    k[: coeffs.size] = coeffs
+    t = np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 2)
+    out = np.empty_like(t)
+    lib.rumpl_undistort_opencv(len(t), k.ctypes.data, t.ctypes.data, out.ctypes.data)
+    return out
