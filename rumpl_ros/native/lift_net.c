@@ -79,6 +79,12 @@ INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, c
                         const float x = a0[k];
                         for (int n = 0; n < NB; n++) c[0][n] += x * b[n];
                     }
+                } else if (nb == NB / 2) {
+                    for (int64_t k = 0; k < K; k++) {
+                        const float *b = B + k * (NB / 2);
+                        const float x = a0[k];
+                        for (int n = 0; n < NB / 2; n++) c[0][n] += x * b[n];
+                    }
                 } else {
                     for (int64_t k = 0; k < K; k++) {
                         const float *b = B + k * nb;
@@ -97,6 +103,14 @@ INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, c
                         for (int r = 0; r < RB; r++) {
                             const float x = a[r][k];
                             for (int n = 0; n < NB; n++) c[r][n] += x * b[n];
+                        }
+                    }
+                } else if (nb == NB / 2) { /* (head-sized panels: 32 columns) */
+                    for (int64_t k = 0; k < K; k++) {
+                        const float *b = B + k * (NB / 2);
+                        for (int r = 0; r < RB; r++) {
+                            const float x = a[r][k];
+                            for (int n = 0; n < NB / 2; n++) c[r][n] += x * b[n];
                         }
                     }
                 } else {
@@ -204,10 +218,11 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
     /* Layer by layer over all B persons (M = B J token rows), so each weight matrix is read
      * once per call; only the attention runs person by person. */
     const int64_t dh = D / H, T = V * J, M = B * J;
+    const int64_t JP = J <= 32 ? 32 : J <= 64 ? 64 : J; /* score rows padded to a panel width */
     const float eps = (float)w->eps;
     int64_t wide = 3 * D > Hd ? 3 * D : Hd;
     size_t need = (size_t)(T * (F + 1) + 2 * T * D + T * H + J * (1 + V) * H + J * H * D + 3 * M * D + M * wide +
-                           J * J + 2 * dh * J + 5 * M + B * (6 * J + 2 * P + 3 * J) + 64);
+                           J * JP + 2 * dh * JP + 5 * M + B * (6 * J + 2 * P + 3 * J) + 64);
     float *buf = (float *)malloc(need * sizeof(float));
     if (!buf) return -3;
     float *tok_in = buf;                     /* (T, F + 1) one person's view tokens' inputs */
@@ -220,10 +235,11 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
     float *ln = x + M * D;                   /* (M, D) */
     float *tmp = ln + M * D;                 /* (M, D) */
     float *hid = tmp + M * D;                /* (M, wide) */
-    float *sc = hid + M * wide;              /* (J, J) */
-    float *kt = sc + J * J;                  /* (dh, J) one head's keys, transposed */
-    float *vh = kt + dh * J;                 /* (J, dh) one head's values */
-    float *start = vh + J * dh;              /* (M, 5) */
+    float *sc = hid + M * wide;              /* (J, JP) */
+    float *kt = sc + J * JP;                 /* (dh, JP) one head's keys, transposed, zero-padded */
+    float *vh = kt + dh * JP;                /* (J, dh) one head's values */
+    float *start = vh + JP * dh;             /* (M, 5) */
+    memset(kt, 0, (size_t)(dh * JP) * sizeof(float));
     float *feat = start + 5 * M;             /* (B, 6 J) refiner inputs */
     float *h1 = feat + B * 6 * J;            /* (B, P) */
     float *h2 = h1 + B * P;                  /* (B, P) */
@@ -306,12 +322,12 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
             for (int64_t h = 0; h < H; h++) { /* scores = q k^T, softmax, . v */
                 for (int64_t k = 0; k < J; k++)
                     for (int64_t e = 0; e < dh; e++) {
-                        kt[e * J + k] = qkv[k * 3 * D + D + h * dh + e];
+                        kt[e * JP + k] = qkv[k * 3 * D + D + h * dh + e];
                         vh[k * dh + e] = qkv[k * 3 * D + 2 * D + h * dh + e];
                     }
-                gemm(J, dh, J, qkv + h * dh, 3 * D, kt, NULL, sc, J, 0);
-                for (int64_t i = 0; i < J; i++) softmax(J, sc + i * J);
-                gemm(J, J, dh, sc, J, vh, NULL, tmp + b * J * D + h * dh, D, 0);
+                gemm(J, dh, JP, qkv + h * dh, 3 * D, kt, NULL, sc, JP, 0); /* (columns >= J: unused) */
+                for (int64_t i = 0; i < J; i++) softmax(J, sc + i * JP);
+                gemm(J, J, dh, sc, JP, vh, NULL, tmp + b * J * D + h * dh, D, 0);
             }
         }
         gemm(M, D, D, tmp, D, p[B_PROJ_T], p[B_PROJ_B], x, D, 1);
