@@ -11,6 +11,11 @@ then the same re-distortion check and Newton polish); ``pixels_to_normalized_man
 it by itself, ``RUMPL_NATIVE=0`` disables it too. Its own ``available()`` /
 ``unavailable_reason()`` are in ``rumpl_ros.native.undistort``.
 
+``network`` (``lift_net.c``): the lifter network (``model.runtime._FastLifter``) in one C
+call; ``model.runtime.Lifter`` runs it as its ``"native"`` backend where it reproduces the
+TorchScript export (``docs/model.md`` "Network backends"). ``RUMPL_NATIVE`` does not
+switch it; ``Lifter(backend=...)`` does.
+
 The kernels are built by ``setup.py`` (``pip install -e .``, colcon) where a C compiler
 is found; without one the install still succeeds and :func:`available` is False, with
 the reason in :func:`unavailable_reason`.
