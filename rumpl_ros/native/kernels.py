@@ -16,12 +16,13 @@ world-to-optical ``[R | t]``.
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 import os
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+
+from ._loader import open_kernel
 
 __all__ = ["LiftPrep", "available", "enabled", "lift_prep", "unavailable_reason"]
 
@@ -67,24 +68,16 @@ class LiftPrep(NamedTuple):
 
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """The loaded kernel, or None and why not."""
+    lib, why = open_kernel(EXTENSION, "rumpl_lift_prep_abi", ABI)
+    if lib is None:
+        return None, why
     try:
-        spec = importlib.util.find_spec(EXTENSION)
-    except (ImportError, ValueError) as exc:
-        return None, f"cannot look up {EXTENSION}: {exc}"
-    if spec is None or not spec.origin or not os.path.isfile(spec.origin):
-        return None, f"{EXTENSION} is not built (pip install -e . builds it; it needs a C compiler)"
-    try:
-        lib = ctypes.CDLL(spec.origin)
-        abi = lib.rumpl_lift_prep_abi
         prep = lib.rumpl_lift_prep
         feats = lib.rumpl_lift_features
         layout = lib.rumpl_lift_prep_layout
         asinh = lib.rumpl_lift_prep_asinh
-    except (OSError, AttributeError) as exc:
-        return None, f"cannot load {spec.origin}: {exc}"
-    abi.restype, abi.argtypes = _i64, []
-    if abi() != ABI:
-        return None, f"{spec.origin} has kernel ABI {abi()}, expected {ABI} (rebuild: pip install -e .)"
+    except AttributeError as exc:
+        return None, f"cannot load {EXTENSION}: {exc}"
     prep.restype = _i64
     prep.argtypes = [_i64] * 3 + [_ptr] * 6 + [_f64, _f64, _i64, _f64, _f64, _ptr]
     feats.restype = _i64

@@ -17,7 +17,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define RUMPL_LIFT_NET_ABI 1
+#define RUMPL_LIFT_NET_ABI 2
 
 /* The forward is compiled once per target below; the helpers are inlined into each copy. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
@@ -53,7 +53,7 @@ typedef struct {
     const float *prior_w1, *prior_b1, *prior_w2, *prior_b2, *prior_w3, *prior_b3;
 } rumpl_net;
 
-int rumpl_lift_net_abi(void) { return RUMPL_LIFT_NET_ABI; }
+int64_t rumpl_lift_net_abi(void) { return RUMPL_LIFT_NET_ABI; }
 
 /* C (M, N) = [C +] A (M, K; row stride lda) . B [+ bias (N)]; C row stride ldc.
  * B (K, N) is packed in panels of NB columns: the panel of columns n0.. is K rows of

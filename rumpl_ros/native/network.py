@@ -14,17 +14,18 @@ units: recentred world frame divided by ``features.POSITION_SCALE_M``).
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 from typing import Any
 
 import numpy as np
+
+from ._loader import open_kernel
 
 __all__ = ["ABI", "EXTENSION", "NativeNetwork", "network_missing"]
 
 #: Module name of the built kernel.
 EXTENSION = "rumpl_ros.native._lift_net"
 #: Signature version the wrapper expects (``RUMPL_LIFT_NET_ABI`` in ``lift_net.c``).
-ABI = 1
+ABI = 2
 
 _SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width")
 _SCALARS = ("eps", "scale_tri", "scale_other", "prior_cap")
@@ -50,42 +51,25 @@ class _Weights(ctypes.Structure):
     )
 
 
-_LIB: Any = None
-_WHY: str | None = None
-
-
-def _load() -> Any:
-    """The loaded kernel library, or None (the reason in ``_WHY``)."""
-    global _LIB, _WHY
-    if _LIB is not None or _WHY is not None:
-        return _LIB
+def _load() -> tuple[Any, str]:
+    """The loaded kernel (its forward's signature set), or None and why not."""
+    lib, why = open_kernel(EXTENSION, "rumpl_lift_net_abi", ABI)
+    if lib is None:
+        return None, why
     try:
-        spec = importlib.util.find_spec(EXTENSION)
-    except (ImportError, ValueError):
-        spec = None
-    if spec is None or not spec.origin:
-        _WHY = "the C network kernel is not built (no C compiler at install time?)"
-        return None
-    try:
-        lib = ctypes.CDLL(spec.origin)
-        lib.rumpl_lift_net_abi.restype = ctypes.c_int
-        abi = lib.rumpl_lift_net_abi()
-        if abi != ABI:
-            _WHY = f"the built C network kernel has ABI {abi}, this code expects {ABI} (reinstall rumpl_ros)"
-            return None
         fn = lib.rumpl_lift_net_forward
-        fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 6
-    except (OSError, AttributeError) as exc:
-        _WHY = f"the C network kernel does not load ({exc})"
-        return None
-    _LIB = lib
-    return lib
+    except AttributeError as exc:
+        return None, f"cannot load the C network kernel: {exc}"
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 6
+    return lib, ""
+
+
+_LIB, _WHY = _load()
 
 
 def network_missing() -> str | None:
     """Why the C network kernel cannot be used here, or None if it can."""
-    _load()
     return _WHY if _LIB is None else None
 
 
@@ -115,7 +99,7 @@ class NativeNetwork:
     """
 
     def __init__(self, fast: Any) -> None:
-        lib = _load()
+        lib = _LIB
         if lib is None:
             raise RuntimeError(_WHY)
         if not fast.single_vft:

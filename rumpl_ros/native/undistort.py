@@ -15,10 +15,11 @@ available and ``RUMPL_NATIVE`` is not ``0`` (docs/geometry.md, section 6).
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 import os
 
 import numpy as np
+
+from ._loader import open_kernel
 
 __all__ = [
     "KIND_PINHOLE",
@@ -51,22 +52,16 @@ _i64, _ptr = ctypes.c_int64, ctypes.c_void_p
 
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """The loaded kernel, or None and why not."""
+    lib, why = open_kernel(EXTENSION, "rumpl_undistort_abi", ABI)
+    if lib is None:
+        return None, why
     try:
-        spec = importlib.util.find_spec(EXTENSION)
-    except (ImportError, ValueError) as exc:
-        return None, f"cannot look up {EXTENSION}: {exc}"
-    if spec is None or not spec.origin or not os.path.isfile(spec.origin):
-        return None, f"{EXTENSION} is not built (pip install -e . builds it; it needs a C compiler)"
-    try:
-        lib = ctypes.CDLL(spec.origin)
-        abi, params = lib.rumpl_undistort_abi, lib.rumpl_undistort_params
-        many, fixed = lib.rumpl_undistort_many, lib.rumpl_undistort_opencv
-    except (OSError, AttributeError) as exc:
-        return None, f"cannot load {spec.origin}: {exc}"
-    abi.restype, abi.argtypes = _i64, []
+        params, many, fixed = lib.rumpl_undistort_params, lib.rumpl_undistort_many, lib.rumpl_undistort_opencv
+    except AttributeError as exc:
+        return None, f"cannot load {EXTENSION}: {exc}"
     params.restype, params.argtypes = _i64, []
-    if abi() != ABI or params() != PARAMS:
-        return None, f"{spec.origin} has kernel ABI {abi()} / {params()}, expected {ABI} / {PARAMS} (rebuild)"
+    if params() != PARAMS:
+        return None, f"{EXTENSION} has {params()} parameters per camera, expected {PARAMS} (rebuild: pip install -e .)"
     many.restype, many.argtypes = _i64, [_i64, _i64, _ptr, _ptr, _ptr]
     fixed.restype, fixed.argtypes = None, [_i64, _ptr, _ptr, _ptr]
     return lib, ""

@@ -21,13 +21,15 @@ CONFIGS = {
 
 
 def _export(cfg: LifterConfig, path: Path, seed: int) -> Path:
-    """An export with random weights everywhere (non-zero head, embeddings, fusion token)."""
+    """An export with random weights everywhere (non-zero head, embeddings, fusion token, refiner)."""
     torch.manual_seed(seed)
     model = RumplLifter(cfg)
     with torch.no_grad():
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.05)
         model.head_weight.normal_(0, 0.05)
+        if cfg.prior_width:  # the refiner's last layer starts at zero; long enough corrections to be bounded
+            model.prior.out.weight.normal_(0, 1.0)
     return export_model(model, path)
 
 

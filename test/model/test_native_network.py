@@ -20,8 +20,6 @@ from rumpl_ros import resources
 from rumpl_ros.model import runtime
 from rumpl_ros.model.config import LifterConfig
 from rumpl_ros.model.errors import ModelError
-from rumpl_ros.model.export import export_model
-from rumpl_ros.model.network import RumplLifter
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.native import network as native_network
 
@@ -41,22 +39,10 @@ def test_kernel_is_built() -> None:
     assert native_network.network_missing() is None
 
 
-def _export_with_prior(cfg: LifterConfig, path: Path, seed: int) -> Path:
-    """Random weights everywhere, the refiner's output layer included (it starts at zero)."""
-    torch.manual_seed(seed)
-    model = RumplLifter(cfg)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(torch.randn_like(p) * 0.05)
-        model.head_weight.normal_(0, 0.05)
-        model.prior.out.weight.normal_(0, 1.0)  # corrections longer than the bound, for some joints
-    return export_model(model, path)
-
-
 @pytest.mark.parametrize("name", sorted(NATIVE_CONFIGS))
 def test_native_network_matches_export(name: str, tmp_path: Path) -> None:
     cfg = NATIVE_CONFIGS[name]
-    path = (_export_with_prior if cfg.prior_width else _export)(cfg, tmp_path / f"{name}.ts", seed=len(name) + 3)
+    path = _export(cfg, tmp_path / f"{name}.ts", seed=len(name) + 3)
     lifter = Lifter(path, backend="native")
     assert lifter.backend == "native" and lifter.fast_path
     export = torch.jit.load(str(path)).eval()
