@@ -452,10 +452,8 @@ def _probe_inputs(max_views: int, seed: int = 0) -> tuple[Tensor, ...]:
     return feats, conf, mask, init, state
 
 
-def _fast_module(
-    module: torch.jit.ScriptModule, meta: dict[str, Any]
-) -> tuple[_FastLifter, torch.jit.ScriptModule] | None:
-    """The export rebuilt as a ``_FastLifter`` (eager, and frozen TorchScript), or None where it does not reproduce it.
+def _fast_module(module: torch.jit.ScriptModule, meta: dict[str, Any]) -> _FastLifter | None:
+    """The export rebuilt as an eager ``_FastLifter``, or None where it does not reproduce it.
 
     The rebuilt module must agree with the export to 1e-6 network units (4 micrometres)
     on random probe inputs (``_matches``); anything else (another architecture, missing
@@ -466,14 +464,13 @@ def _fast_module(
         return None
     try:
         fast = _FastLifter(dict(module.state_dict()), config).eval()
-        scripted = _script(fast)
-        if not _matches(scripted, module, atol=1e-6):
+        if not _matches(fast, module, atol=1e-6):
             log.warning("fast lifter network does not reproduce the export; using the export as is")
             return None
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         log.warning("fast lifter network unavailable (%s); using the export as is", str(exc).splitlines()[0])
         return None
-    return fast, scripted
+    return fast
 
 
 def _matches(candidate: Any, module: torch.jit.ScriptModule, atol: float) -> bool:
@@ -491,17 +488,22 @@ def _matches(candidate: Any, module: torch.jit.ScriptModule, atol: float) -> boo
     return True
 
 
-def _script(fast: _FastLifter) -> torch.jit.ScriptModule:
+def _script(fast: _FastLifter, module: torch.jit.ScriptModule) -> torch.jit.ScriptModule | None:
+    """``fast`` scripted and frozen, or None where that does not reproduce the export to 1e-6."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        return torch.jit.freeze(torch.jit.script(fast))
+        scripted = torch.jit.freeze(torch.jit.script(fast))
+    if not _matches(scripted, module, atol=1e-6):
+        log.warning("scripted fast lifter network does not reproduce the export; using the export as is")
+        return None
+    return scripted
 
 
 #: ``Lifter`` network backends (``backend=``).
 BACKENDS = ("auto", "native", "onnxruntime", "torchscript")
 #: The native and ONNX Runtime networks must give the export's outputs to this, network units
 #: (40 micrometres; their float32 rounding differs from TorchScript's by about 3e-7).
-ONNX_TOLERANCE = 1e-5
+BACKEND_TOLERANCE = 1e-5
 
 
 def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[Any, str]:
@@ -515,8 +517,8 @@ def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[A
         net = native_network.NativeNetwork(fast)
     except (RuntimeError, ValueError) as exc:
         return None, str(exc)
-    if not _matches(net, module, atol=ONNX_TOLERANCE):
-        return None, f"its outputs differ from the export by more than {ONNX_TOLERANCE} network units"
+    if not _matches(net, module, atol=BACKEND_TOLERANCE):
+        return None, f"its outputs differ from the export by more than {BACKEND_TOLERANCE} network units"
     return net, ""
 
 
@@ -547,8 +549,8 @@ def _onnx_module(
         net = onnx_network.OnnxNetwork(graph, threads)
     except Exception as exc:  # (the exporter and ORT raise many types; the export still works)
         return None, f"conversion failed ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
-    if not _matches(net, module, atol=ONNX_TOLERANCE):
-        return None, f"its outputs differ from the export by more than {ONNX_TOLERANCE} network units"
+    if not _matches(net, module, atol=BACKEND_TOLERANCE):
+        return None, f"its outputs differ from the export by more than {BACKEND_TOLERANCE} network units"
     return net, ""
 
 
@@ -569,7 +571,7 @@ class Lifter:
             the others logged. Naming one that cannot be used is an error.
 
     Attributes:
-        fast_path: True when the rebuilt fast network is in use (on either backend).
+        fast_path: True when the rebuilt fast network is in use (on any backend).
         backend: what runs the network: ``"native"``, ``"onnxruntime"``, ``"torchscript-fast"``
             or ``"torchscript"`` (the export as is).
 
@@ -615,32 +617,38 @@ class Lifter:
         fast_module = _fast_module(module, meta) if fast else None
         self.fast_path = fast_module is not None
         self._net: Any = None  # the numpy network (C kernel or ONNX Runtime), where one is used
-        kind = "torchscript-fast" if self.fast_path else "torchscript"
-        if fast_module is not None and backend != "torchscript":
-            reasons = []
-            if backend in ("auto", "native"):
-                self._net, why = _native_module(fast_module[0], module)
-                kind = "native" if self._net is not None else kind
-                reasons += [] if self._net is not None else [f"C kernel: {why}"]
-            if self._net is None and backend in ("auto", "onnxruntime"):
+        self._module: torch.jit.ScriptModule | None = None  # the TorchScript network, where that is used
+        self.backend = "torchscript"
+        wanted = {"auto": ("native", "onnxruntime"), "native": ("native",), "onnxruntime": ("onnxruntime",)}
+        labels = {"native": "C kernel", "onnxruntime": "ONNX Runtime"}
+        reasons = []
+        for name in wanted.get(backend, ()):
+            if fast_module is None:
+                reasons.append(f"{labels[name]}: the fast network is not available")
+                break
+            if name == "native":
+                self._net, why = _native_module(fast_module, module)
+            else:
                 stat = path.stat()
                 key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
-                self._net, why = _onnx_module(fast_module[0], module, threads, key)
-                kind = "onnxruntime" if self._net is not None else kind
-                reasons += [] if self._net is not None else [f"ONNX Runtime: {why}"]
-            if self._net is None and backend != "auto":
-                raise ModelError(f"{path}: cannot run the network on {backend}: {'; '.join(reasons)}")
-            if self._net is None:
+                self._net, why = _onnx_module(fast_module, module, threads, key)
+            if self._net is not None:
+                self.backend = name
+                break
+            reasons.append(f"{labels[name]}: {why}")
+        if self._net is None and backend in ("native", "onnxruntime"):
+            raise ModelError(f"{path}: cannot run the network on {backend}: {'; '.join(reasons)}")
+        if self._net is None:
+            if reasons:
                 log.info("lifter network on TorchScript (%s)", "; ".join(reasons))
-        elif backend in ("native", "onnxruntime"):
-            raise ModelError(f"{path}: cannot run the network on {backend}: the fast network is not available")
-        self.backend = kind
-        if fast_module is not None:
-            self._module = fast_module[1]
-        else:
-            with warnings.catch_warnings():  # freeze/optimize_for_inference are deprecated but still the fastest path
-                warnings.simplefilter("ignore", DeprecationWarning)
-                self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module))
+            self._module = _script(fast_module, module) if fast_module is not None else None
+            if self._module is not None:
+                self.backend = "torchscript-fast"
+            else:
+                self.fast_path = False
+                with warnings.catch_warnings():  # freeze/optimize_for_inference are deprecated but still fastest
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    self._module = torch.jit.optimize_for_inference(torch.jit.freeze(module))
 
     def warmup(self, runs: int = 5, max_views: int = 4) -> None:
         """Run a few dummy lifts so that the first real ones are not slow (TorchScript profiling runs)."""
@@ -669,17 +677,16 @@ class Lifter:
             return np.zeros((0, NUM_JOINTS, 3))
         if self._net is not None:
             out = self._net(inp.ray_features, inp.confidence, inp.token_mask, inp.init_joints, inp.init_state)
-            world = out.astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
-            return np.where(inp.observed[..., None], world, np.nan)
-        with torch.inference_mode():
-            out = self._module(
-                torch.from_numpy(inp.ray_features),
-                torch.from_numpy(inp.confidence),
-                torch.from_numpy(inp.token_mask),
-                torch.from_numpy(inp.init_joints),
-                torch.from_numpy(inp.init_state),
-            )
-        world = out.numpy().astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
+        else:
+            with torch.inference_mode():
+                out = self._module(
+                    torch.from_numpy(inp.ray_features),
+                    torch.from_numpy(inp.confidence),
+                    torch.from_numpy(inp.token_mask),
+                    torch.from_numpy(inp.init_joints),
+                    torch.from_numpy(inp.init_state),
+                ).numpy()
+        world = out.astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
         return np.where(inp.observed[..., None], world, np.nan)
 
     def lift_arrays(self, arrays: RayArrays) -> LiftResult:

@@ -49,8 +49,8 @@ def _inputs(b: int, v: int, seed: int) -> tuple[torch.Tensor, ...]:
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_fast_network_matches_export(name: str, tmp_path: Path) -> None:
     path = _export(CONFIGS[name], tmp_path / f"{name}.ts", seed=len(name))
-    lifter = Lifter(path)
-    assert lifter.fast_path
+    lifter = Lifter(path, backend="torchscript")
+    assert lifter.fast_path and lifter.backend == "torchscript-fast"
     export = torch.jit.load(str(path)).eval()
     with torch.inference_mode():
         for b, v in ((1, 1), (1, 4), (3, 2), (8, 8)):
@@ -63,8 +63,8 @@ def test_fast_network_matches_export(name: str, tmp_path: Path) -> None:
 
 def test_fast_path_can_be_disabled_and_gives_the_same_lifts(tmp_path: Path) -> None:
     path = _export(CONFIGS["small"], tmp_path / "small.ts", seed=3)
-    fast, plain = Lifter(path), Lifter(path, fast=False)
-    assert fast.fast_path and not plain.fast_path
+    fast, plain = Lifter(path, backend="torchscript"), Lifter(path, fast=False)
+    assert fast.fast_path and not plain.fast_path and plain.backend == "torchscript"
     args = _inputs(2, 3, seed=5)
     with torch.inference_mode():
         torch.testing.assert_close(fast._module(*args), plain._module(*args), rtol=0, atol=2e-6)

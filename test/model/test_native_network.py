@@ -52,13 +52,13 @@ def test_native_network_matches_export(name: str, tmp_path: Path) -> None:
         with torch.inference_mode():
             want = export(*args).numpy()
         assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
-        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.ONNX_TOLERANCE)
+        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.BACKEND_TOLERANCE)
         assert np.isfinite(got).all()
     empty = lifter._net(*(a[:0].numpy() for a in _inputs(1, 3, seed=0)))
     assert empty.shape == (0, 17, 3)
     if cfg.prior_width:  # the bound of the refiner's correction is active on these weights
         args = _inputs(4, 3, seed=1)
-        fast = runtime._fast_module(export, {"model_config": cfg.to_dict()})[0]
+        fast = runtime._fast_module(export, {"model_config": cfg.to_dict()})
         unbounded = runtime._FastLifter(dict(export.state_dict()), {**cfg.to_dict(), "prior_max_correction_m": 0.0})
         with torch.inference_mode():
             assert not torch.allclose(fast(*args), unbounded(*args), atol=1e-4)

@@ -41,7 +41,7 @@ def test_onnx_network_matches_export(name: str, tmp_path: Path) -> None:
         with torch.inference_mode():
             want = export(*args).numpy()
         assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
-        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.ONNX_TOLERANCE)
+        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.BACKEND_TOLERANCE)
         assert np.isfinite(got).all()
 
 
@@ -102,7 +102,7 @@ def test_onnx_network_that_does_not_reproduce_the_export_is_not_used(
 
     class Shifted(onnx_network.OnnxNetwork):
         def __call__(self, *args: np.ndarray) -> np.ndarray:
-            return super().__call__(*args) + np.float32(2 * runtime.ONNX_TOLERANCE)
+            return super().__call__(*args) + np.float32(2 * runtime.BACKEND_TOLERANCE)
 
     monkeypatch.setattr(onnx_network, "OnnxNetwork", Shifted)
     with pytest.raises(ModelError, match="differ from the export"):

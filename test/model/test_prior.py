@@ -75,7 +75,7 @@ def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Pa
         if cfg.split_head:
             model.head_tri_weight.normal_(0, 0.1)
     path = export_model(model, tmp_path / "m.ts")
-    fast, plain = Lifter(path, fast=True), Lifter(path, fast=False)
+    fast, plain = Lifter(path, fast=True, backend="torchscript"), Lifter(path, fast=False)
     assert fast.fast_path and not plain.fast_path
     x = _inputs(5, 4, seed=9)
     with torch.inference_mode():
