@@ -56,7 +56,8 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("sync.max_queue", 32, "most pending messages kept per camera (bounded memory)"),
     ParameterSpec("sync.poll_period_s", 0.01, "period of the timer that decides sets whose deadline passed, s"),
     ParameterSpec("model_path", "", "TorchScript lifter; '' = the shipped default model"),
-    ParameterSpec("torch_threads", 1, "torch intra-op threads for the lifter"),
+    ParameterSpec("torch_threads", 1, "intra-op threads of the lifter network on torch / ONNX Runtime (the C "
+                  "kernel uses one)"),
     ParameterSpec("lifter_backend", "auto", "what runs the lifter network: 'auto' (the first that works of: the C "
                   "kernel, ONNX Runtime, TorchScript), 'native', 'onnxruntime' or 'torchscript'"),
     ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored"),

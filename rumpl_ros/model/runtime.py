@@ -560,7 +560,7 @@ class Lifter:
     Args:
         model_path: the ``.ts`` file (default: the shipped model).
         threads: torch intra-op threads (``torch.set_num_threads``; also ONNX Runtime's);
-            0 keeps the libraries' defaults.
+            0 keeps the libraries' defaults. The C kernel runs on the calling thread.
         fast: run the network through ``_FastLifter`` rebuilt from the export's weights
             (checked against the export at load; the export itself where it differs).
             False: the export as is, on TorchScript (``backend`` is then ignored).
