@@ -6,7 +6,9 @@ import ctypes
 import importlib.util
 import os
 
-__all__ = ["open_kernel"]
+import numpy as np
+
+__all__ = ["address", "open_kernel"]
 
 
 def open_kernel(extension: str, abi_function: str, abi: int) -> tuple[ctypes.CDLL | None, str]:
@@ -32,3 +34,21 @@ def open_kernel(extension: str, abi_function: str, abi: int) -> tuple[ctypes.CDL
     if version() != abi:
         return None, f"{spec.origin} has kernel ABI {version()}, expected {abi} (rebuild: pip install -e .)"
     return lib, ""
+
+
+_from_buffer = ctypes.c_char.from_buffer
+_addressof = ctypes.addressof
+
+
+def address(a: np.ndarray) -> int:
+    """Data address of a C-contiguous array (``ctypes.c_char.from_buffer``: cheaper than ``a.ctypes``).
+
+    Raises:
+        ValueError: the array is not C-contiguous.
+    """
+    try:
+        return _addressof(_from_buffer(a))
+    except (TypeError, ValueError):  # read-only or empty (or not contiguous: refused below)
+        if not a.flags.c_contiguous:
+            raise ValueError("native kernel: arrays must be C-contiguous") from None
+        return a.ctypes.data

@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._loader import address as _addr
 from ._loader import open_kernel
 
 __all__ = ["LiftPrep", "available", "enabled", "lift_prep", "unavailable_reason"]
@@ -93,8 +94,6 @@ _LIB, _REASON = _load()
 _PREP = _LIB.rumpl_lift_prep if _LIB is not None else None
 _FEATURES = _LIB.rumpl_lift_features if _LIB is not None else None
 _LAYOUT = _LIB.rumpl_lift_prep_layout if _LIB is not None else None
-_from_buffer = ctypes.c_char.from_buffer
-_addressof = ctypes.addressof
 
 
 def available() -> bool:
@@ -142,14 +141,6 @@ def _layout(b: int, v: int, j: int) -> _Layout:
     return out
 
 
-def _addr(a: np.ndarray) -> int:
-    """Data address of a C-contiguous array (``ctypes.c_char.from_buffer``: cheaper than ``a.ctypes``)."""
-    try:
-        return _addressof(_from_buffer(a))
-    except TypeError:  # read-only (or not contiguous: refused below)
-        if not a.flags.c_contiguous:
-            raise ValueError("native kernel: arrays must be C-contiguous") from None
-        return a.ctypes.data
 
 
 def kernel_asinh(values: np.ndarray) -> np.ndarray:

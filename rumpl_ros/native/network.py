@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ._loader import open_kernel
+from ._loader import address, open_kernel
 
 __all__ = ["ABI", "EXTENSION", "NativeNetwork", "network_missing"]
 
@@ -178,8 +178,7 @@ class NativeNetwork:
                 f"init_joints {ij.shape}, init_state {st.shape}"
             )
         out = np.empty((b, j, 3), dtype=np.float32)
-        rc = self._fn(self._ref, b, v, rf.ctypes.data, cf.ctypes.data, mk.ctypes.data, ij.ctypes.data,
-                      st.ctypes.data, out.ctypes.data)  # fmt: skip
+        rc = self._fn(self._ref, b, v, address(rf), address(cf), address(mk), address(ij), address(st), address(out))
         if rc != 0:
             raise RuntimeError(f"C network kernel failed (code {rc}: {'out of memory' if rc == -3 else 'bad sizes'})")
         return out

@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 
-from ._loader import open_kernel
+from ._loader import address, open_kernel
 
 __all__ = [
     "KIND_PINHOLE",
@@ -104,18 +104,8 @@ def enabled() -> bool:
     return _LIB is not None and _switch().strip().lower() not in _OFF
 
 
-_from_buffer = ctypes.c_char.from_buffer
-_addressof = ctypes.addressof
 
 
-def address(a: np.ndarray) -> int:
-    """Data address of a C-contiguous array (``ctypes.c_char.from_buffer``: cheaper than ``a.ctypes``)."""
-    try:
-        return _addressof(_from_buffer(a))
-    except TypeError:  # read-only (or not contiguous: refused below)
-        if not a.flags.c_contiguous:
-            raise ValueError("native kernel: arrays must be C-contiguous") from None
-        return a.ctypes.data
 
 
 def _require() -> ctypes.CDLL:
