@@ -10,7 +10,9 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check
-INSTALL_INPUTS := requirements.txt requirements-dev.txt setup.py setup.cfg package.xml pyproject.toml
+# (the C kernels too: the editable install compiles them, so an edited .c file means a rebuild)
+INSTALL_INPUTS := requirements.txt requirements-dev.txt setup.py setup.cfg package.xml pyproject.toml \
+	$(wildcard rumpl_ros/native/*.c)
 
 MHP_VENV := .venv-mhp
 MHP_STAMP := $(MHP_VENV)/.installed
