@@ -638,9 +638,9 @@ class Lifter:
             reasons.append(f"{labels[name]}: {why}")
         if self._net is None and backend in ("native", "onnxruntime"):
             raise ModelError(f"{path}: cannot run the network on {backend}: {'; '.join(reasons)}")
+        if reasons:
+            log.info("lifter network on %s (%s)", "ONNX Runtime" if self._net else "TorchScript", "; ".join(reasons))
         if self._net is None:
-            if reasons:
-                log.info("lifter network on TorchScript (%s)", "; ".join(reasons))
             self._module = _script(fast_module, module) if fast_module is not None else None
             if self._module is not None:
                 self.backend = "torchscript-fast"

@@ -7,6 +7,7 @@ fails these tests unless ``RUMPL_ALLOW_NO_NATIVE=1`` is set.
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -95,3 +96,22 @@ def test_shipped_model_runs_natively_and_lifts_as_torchscript() -> None:
             a, b = auto.lift(batch), ts.lift(batch)
             np.testing.assert_array_equal(a.valid, b.valid)
             np.testing.assert_allclose(a.joints_world_m, b.joints_world_m, rtol=0, atol=1e-5)  # metres; NaN alike
+
+
+def test_kernel_that_does_not_reproduce_the_export_is_not_used(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Stand-in for a miscompiled kernel (another compiler or CPU): the real kernel's outputs, shifted."""
+
+    class Shifted(native_network.NativeNetwork):
+        def __call__(self, *args: np.ndarray) -> np.ndarray:
+            return super().__call__(*args) + np.float32(2 * runtime.BACKEND_TOLERANCE)
+
+    path = _export(CONFIGS["small"], tmp_path / "small.ts", seed=6)
+    monkeypatch.setattr(native_network, "NativeNetwork", Shifted)
+    with pytest.raises(ModelError, match="C kernel: its outputs differ from the export"):
+        Lifter(path, backend="native")
+    with caplog.at_level(logging.INFO, logger="rumpl.lifter"):
+        lifter = Lifter(path)
+    assert lifter.backend == "onnxruntime"  # auto: the next backend
+    assert "C kernel: its outputs differ from the export" in caplog.text
