@@ -517,6 +517,11 @@ def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[A
         net = native_network.NativeNetwork(fast)
     except (RuntimeError, ValueError) as exc:
         return None, str(exc)
+    return _checked(net, module)
+
+
+def _checked(net: Any, module: torch.jit.ScriptModule) -> tuple[Any, str]:
+    """(``net``, "") where it gives the export's outputs to ``BACKEND_TOLERANCE``, else (None, why not)."""
     if not _matches(net, module, atol=BACKEND_TOLERANCE):
         return None, f"its outputs differ from the export by more than {BACKEND_TOLERANCE} network units"
     return net, ""
@@ -549,9 +554,7 @@ def _onnx_module(
         net = onnx_network.OnnxNetwork(graph, threads)
     except Exception as exc:  # (the exporter and ORT raise many types; the export still works)
         return None, f"conversion failed ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
-    if not _matches(net, module, atol=BACKEND_TOLERANCE):
-        return None, f"its outputs differ from the export by more than {BACKEND_TOLERANCE} network units"
-    return net, ""
+    return _checked(net, module)
 
 
 class Lifter:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -44,6 +45,22 @@ def _inputs(b: int, v: int, seed: int) -> tuple[torch.Tensor, ...]:
     init = torch.randn(b, 17, 3, generator=g) * 0.2
     state = (torch.rand(b, 17, 2, generator=g) > 0.5).float()
     return feats, conf, mask, init, state
+
+
+def assert_numpy_network_matches_export(network: object, path: Path, seed: int) -> None:
+    """A numpy network (``Lifter._net``: C kernel or ONNX Runtime) gives the export's outputs to the backend tolerance.
+
+    On 1-8 persons and 1-8 views (padded views, unseen joints), float32 and finite.
+    """
+    export = torch.jit.load(str(path)).eval()
+    for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
+        args = _inputs(b, v, seed=10 * b + v + seed)
+        got = network(*(a.numpy() for a in args))
+        with torch.inference_mode():
+            want = export(*args).numpy()
+        assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.BACKEND_TOLERANCE)
+        assert np.isfinite(got).all()
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 from lifter_cases import _person, rig  # test/model is on sys.path (no __init__)
-from test_fast_network import CONFIGS, _export, _inputs
+from test_fast_network import CONFIGS, _export, _inputs, assert_numpy_network_matches_export
 
 from rumpl_ros import resources
 from rumpl_ros.model import runtime
@@ -46,15 +46,8 @@ def test_native_network_matches_export(name: str, tmp_path: Path) -> None:
     path = _export(cfg, tmp_path / f"{name}.ts", seed=len(name) + 3)
     lifter = Lifter(path, backend="native")
     assert lifter.backend == "native" and lifter.fast_path
+    assert_numpy_network_matches_export(lifter._net, path, seed=2)
     export = torch.jit.load(str(path)).eval()
-    for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
-        args = _inputs(b, v, seed=10 * b + v + 2)
-        got = lifter._net(*(a.numpy() for a in args))
-        with torch.inference_mode():
-            want = export(*args).numpy()
-        assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
-        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.BACKEND_TOLERANCE)
-        assert np.isfinite(got).all()
     empty = lifter._net(*(a[:0].numpy() for a in _inputs(1, 3, seed=0)))
     assert empty.shape == (0, 17, 3)
     if cfg.prior_width:  # the bound of the refiner's correction is active on these weights

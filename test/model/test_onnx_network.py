@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 from lifter_cases import _person, rig  # test/model is on sys.path (no __init__)
-from test_fast_network import CONFIGS, _export, _inputs
+from test_fast_network import CONFIGS, _export, assert_numpy_network_matches_export
 
 from rumpl_ros import resources
 from rumpl_ros.model import onnx_network, runtime
@@ -34,15 +34,7 @@ def test_onnx_network_matches_export(name: str, tmp_path: Path) -> None:
     path = _export(CONFIGS[name], tmp_path / f"{name}.ts", seed=len(name) + 7)
     lifter = Lifter(path, backend="onnxruntime")
     assert lifter.backend == "onnxruntime" and lifter.fast_path
-    export = torch.jit.load(str(path)).eval()
-    for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
-        args = _inputs(b, v, seed=10 * b + v + 1)
-        got = lifter._net(*(a.numpy() for a in args))
-        with torch.inference_mode():
-            want = export(*args).numpy()
-        assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
-        np.testing.assert_allclose(got, want, rtol=0, atol=runtime.BACKEND_TOLERANCE)
-        assert np.isfinite(got).all()
+    assert_numpy_network_matches_export(lifter._net, path, seed=1)
 
 
 @pytest.fixture(scope="module")
