@@ -87,6 +87,9 @@ COCO17_BONES: tuple[tuple[int, int], ...] = (
     (14, 16),
 )
 
+#: The face keypoints: nose, eyes, ears (synthetic ones are fixed offsets in the head frame).
+FACE_INDICES: tuple[int, ...] = (0, 1, 2, 3, 4)
+
 #: KP*: shoulders, elbows, wrists, knees, ankles (2D/3D definitions agree across datasets).
 KPSTAR_INDICES: tuple[int, ...] = (5, 6, 7, 8, 9, 10, 13, 14, 15, 16)
 

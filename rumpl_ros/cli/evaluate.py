@@ -29,7 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--view-shift", type=float, default=None,
                    help="with --noise-model bank: per-view common shift, fraction of person height "
                         "(0.0109 = the hand-made model's calibrated value; default: the sampler's, 0)")
-    p.add_argument("--real", action="store_true", help="also evaluate on the Pose2Sim demo recording")
+    p.add_argument("--real", action="store_true",
+                   help="also evaluate on the Pose2Sim demo recordings (the single-participant trial, and each "
+                        "participant of the two-participant trial as a second check)")
     p.add_argument("--out", default="runs/eval", help="folder for the table, JSON and plots")
     p.add_argument("--json", action="store_true", help="print the JSON summary")
     p.set_defaults(func=run)
@@ -56,11 +58,15 @@ def run(args: argparse.Namespace) -> int:
     summary: dict = {"model": str(lifter.path), "noise_model": args.noise_model, "view_shift": args.view_shift,
                      "synthetic": results}
     if args.real:
-        from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
+        from rumpl_ros.evaluation.real import evaluate_pose2sim, evaluate_pose2sim_extra, format_real_table
 
         real = evaluate_pose2sim(lifter)
         summary["real"] = real
         table += "\n\nPose2Sim demo (2-camera subsets vs 4-camera triangulation, mm):\n\n" + format_real_table(real)
+        extra = evaluate_pose2sim_extra(lifter)
+        summary["real_extra"] = extra
+        for name, result in extra.items():
+            table += f"\n\nPose2Sim demo, {name} (second check):\n\n" + format_real_table(result)
     (out / "results.md").write_text(table + "\n", encoding="utf-8")
     (out / "results.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
     plot_results(results, str(out / "mpjpe_vs_views.png"))

@@ -34,6 +34,9 @@ def run(args: argparse.Namespace) -> int:
 
             text += ("\n\nPose2Sim demo, 2-camera subsets against the 4-camera robust triangulation (mm), on the "
                      "joints both methods return:\n\n" + format_real_table(results["real"]))
+            for name, result in results.get("real_extra", {}).items():
+                text += f"\n\nThe same, {name} (a second check, never used to choose the model):\n\n"
+                text += format_real_table(result)
         card["evaluation"] = text
     if args.notes:
         card["notes"] = Path(args.notes).read_text(encoding="utf-8")

@@ -33,6 +33,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
     p.add_argument("--max-correction", type=float, default=d.max_correction_m,
                    help="bound of one joint's correction in metres, applied when the model runs (0: none)")
+    p.add_argument("--geometry", action="store_true",
+                   help="the refiner also reads each triangulated joint's uncertainty shape and ray offset")
+    p.add_argument("--zero-tri-head", action="store_true",
+                   help="the transformer leaves triangulated joints at the triangulation; only the refiner moves them")
+    p.add_argument("--no-face", action="store_true",
+                   help="the refiner leaves the face keypoints (nose, eyes, ears) alone: the synthetic face is a "
+                        "rigid offset model, not a detector's")
     p.set_defaults(func=run)
 
 
@@ -44,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, threads=args.threads,
-                               max_correction_m=args.max_correction)
+                               max_correction_m=args.max_correction, geometry=args.geometry,
+                               zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face)
         data_cfg = load_train_config(args.config) if args.config else None
         best = train_prior(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:

@@ -1,12 +1,19 @@
-"""Evaluation on the real Pose2Sim demo recording (4 cameras, OpenPose BODY_25B).
+"""Evaluation on the real Pose2Sim demo recordings (4 cameras, OpenPose BODY_25B).
 
 There is no independent ground truth there, so the reference is the robust
 triangulation from all four cameras; each 2-camera subset's lift and its
 2-camera triangulation are scored against it (on joints the reference has).
+
+Two trials: the single-participant balancing trial (``TRIAL``, the issue's target and
+the model card's table) and, as a second check never used to make a modelling choice,
+each participant of the two-participant trial (``EXTRA_TRIALS``), where a person is
+picked per camera and frame as the detection nearest to that participant's Pose2Sim
+TRC reprojection.
 """
 
 from __future__ import annotations
 
+import logging
 from itertools import combinations
 from pathlib import Path
 from typing import Any
@@ -22,25 +29,45 @@ from rumpl_ros.skeleton import BODY25B_TO_COCO17, KPSTAR_INDICES
 
 from .metrics import mpjpe_mm
 
-__all__ = ["TRIAL", "evaluate_pose2sim", "format_real_table", "load_pose2sim_trial"]
+log = logging.getLogger("rumpl.evaluation")
+
+__all__ = ["EXTRA_TRIALS", "TRIAL", "evaluate_pose2sim", "evaluate_pose2sim_extra", "format_real_table",
+           "load_pose2sim_trial"]
 
 #: The single-participant trial used for real-data evaluation.
 TRIAL = Path("S00_P00_SingleParticipant") / "S00_P00_T01_BalancingTrial"
+#: TRC file (Pose2Sim's own 3D, unfiltered) that picks the subject in ``TRIAL``.
+TRC_GLOB = "*_0-100.trc"
+_MULTI = Path("S00_P01_MultiParticipants") / "S00_P01_T02_Participants1-2"
+#: Second check: ``{name: (trial folder, TRC glob of the participant)}``.
+EXTRA_TRIALS: dict[str, tuple[Path, str]] = {
+    "two-participant trial, P1": (_MULTI, "*_P1_0-100.trc"),
+    "two-participant trial, P2": (_MULTI, "*_P2_0-100.trc"),
+}
 
 
-def load_pose2sim_trial(root: Path | None = None) -> tuple[list, np.ndarray, np.ndarray]:
-    """Cameras, COCO-17 pixels (F, V, 17, 2) and confidences (F, V, 17) of the main subject.
+def load_pose2sim_trial(
+    root: Path | None = None, trial: Path = TRIAL, trc_glob: str = TRC_GLOB
+) -> tuple[list, np.ndarray, np.ndarray]:
+    """Cameras, COCO-17 pixels (F, V, 17, 2) and confidences (F, V, 17) of one subject.
 
-    The subject is picked per camera and frame as the person nearest to the TRC
-    reprojection (``datasets.pose2sim_select_person``).
+    The subject is picked per camera and frame as the person nearest to the
+    reprojection of the TRC file ``trial/pose-3d/<trc_glob>``
+    (``datasets.pose2sim_select_person``).
+
+    Raises:
+        datasets.DatasetError: the demo, the trial or its TRC file is missing.
     """
     demo = root or datasets.pose2sim_demo_dir()
     if demo is None:
         raise datasets.DatasetError("Pose2Sim demo data not found (set RUMPL_SHARED_DATA)")
     cams = load_calibration_toml(demo / "S00_Calibration" / "Calib_qualisys.toml")
-    trial = demo / TRIAL
-    dets = datasets.load_pose2sim_openpose(trial / "pose")
-    trc = datasets.load_trc(next((trial / "pose-3d").glob("*_0-100.trc")))
+    trial_dir = demo / trial
+    trc_files = sorted((trial_dir / "pose-3d").glob(trc_glob))
+    if not trc_files:
+        raise datasets.DatasetError(f"{trial_dir / 'pose-3d'}: no TRC file matching {trc_glob!r}")
+    dets = datasets.load_pose2sim_openpose(trial_dir / "pose")
+    trc = datasets.load_trc(trc_files[0])
     ref3d = datasets.trc_to_coco17(trc)
     ref3d = ref3d[0] if isinstance(ref3d, tuple) else ref3d
     names = sorted(dets)
@@ -58,9 +85,11 @@ def load_pose2sim_trial(root: Path | None = None) -> tuple[list, np.ndarray, np.
     return cam_list, np.stack(px, axis=1), np.stack(cf, axis=1)
 
 
-def evaluate_pose2sim(lifter: Lifter, root: Path | None = None) -> dict[str, Any]:
+def evaluate_pose2sim(
+    lifter: Lifter, root: Path | None = None, trial: Path = TRIAL, trc_glob: str = TRC_GLOB
+) -> dict[str, Any]:
     """Mean over camera pairs of the 2-camera lift / triangulation error against the 4-camera reference (mm)."""
-    cams, px, cf = load_pose2sim_trial(root)
+    cams, px, cf = load_pose2sim_trial(root, trial, trc_glob)
     f, v = px.shape[:2]
     ref = triangulate_pixels(cams, px, cf)
     ref_pts = np.where(ref.valid[..., None], ref.points_world, np.nan)
@@ -82,6 +111,17 @@ def evaluate_pose2sim(lifter: Lifter, root: Path | None = None) -> dict[str, Any
     keys = next(iter(pairs.values())).keys()
     mean = {k: float(np.mean([p[k] for p in pairs.values()])) for k in keys}
     return {"frames": int(f), "pairs": pairs, "mean": mean}
+
+
+def evaluate_pose2sim_extra(lifter: Lifter, root: Path | None = None) -> dict[str, dict[str, Any]]:
+    """``evaluate_pose2sim`` for each of ``EXTRA_TRIALS`` (those whose files are present)."""
+    out = {}
+    for name, (trial, trc_glob) in EXTRA_TRIALS.items():
+        try:
+            out[name] = evaluate_pose2sim(lifter, root, trial, trc_glob)
+        except datasets.DatasetError as exc:
+            log.warning("real evaluation: %s skipped: %s", name, exc)
+    return out
 
 
 def format_real_table(result: dict[str, Any]) -> str:

@@ -41,6 +41,11 @@ class LifterConfig:
         prior_max_correction_m: largest length of the refiner's correction of one joint,
             metres (0: no bound). Longer corrections are shortened to it, keeping their
             direction, so a start the refiner finds implausible cannot be moved far.
+        prior_geometry: the refiner also reads, per triangulated joint, the shape of its
+            triangulation's uncertainty (the inverse of the confidence-weighted mean of
+            ``I - d d^T`` over its views' unit ray directions ``d``, 6 values, log-compressed)
+            and its mean ray offset (how far the rays miss the triangulated point), so it can
+            correct along the direction the views leave uncertain (``network.PosePrior``).
     """
 
     dim: int = 128
@@ -57,6 +62,7 @@ class LifterConfig:
     init_input_scale: float = 1.0
     prior_width: int = 0
     prior_max_correction_m: float = 0.0
+    prior_geometry: bool = False
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:

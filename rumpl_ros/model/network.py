@@ -71,35 +71,90 @@ class Block(nn.Module):
         return x
 
 
+#: Scale of the refiner's geometry inputs (``PosePrior`` with ``geometry``), so they
+#: are of the size of its position inputs.
+GEOMETRY_FEATURE_SCALE = 0.03
+#: Ridge added to the direction matrix before it is inverted (bounds the inverse at 100).
+GEOMETRY_RIDGE = 0.01
+
+
+def triangulation_geometry(ray_features: Tensor, confidence: Tensor, token_mask: Tensor, ridge: float = 0.01) -> Tensor:
+    """(B, J, 7) per joint: the triangulation's uncertainty shape (6) and mean ray offset (1).
+
+    With ``w`` the confidence of each present view and ``d`` its unit ray direction
+    (``ray_features[..., 0:3]``), ``A = sum w (I - d d^T) / sum w``; the first six values
+    are ``C = (A + ridge I)^-1`` (``ridge`` = ``GEOMETRY_RIDGE``) as ``C00, C11, C22, C01, C02, C12`` (the adjugate
+    formula, so every backend computes the same thing), each ``sign(c) log1p(|c|)``: large
+    along the direction the views leave uncertain (depth, for two close views). The last
+    is the confidence-weighted mean of ``|ray_features[..., 9:12]|``, the compressed
+    offset of the rays from the starting estimate (how far the views disagree).
+    Recentred world axes; unitless.
+    """
+    w = confidence * token_mask.to(confidence.dtype)  # (B, V, J)
+    norm = w.sum(1).clamp_min(1e-6)  # (B, J)
+    wsum = w.sum(1)
+    dx, dy, dz = ray_features[..., 0], ray_features[..., 1], ray_features[..., 2]
+
+    a = (wsum - (w * dx * dx).sum(1)) / norm + ridge
+    d = (wsum - (w * dy * dy).sum(1)) / norm + ridge
+    f = (wsum - (w * dz * dz).sum(1)) / norm + ridge
+    b = -(w * dx * dy).sum(1) / norm
+    c = -(w * dx * dz).sum(1) / norm
+    e = -(w * dy * dz).sum(1) / norm
+    c00 = d * f - e * e
+    c11 = a * f - c * c
+    c22 = a * d - b * b
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c12 = b * c - a * e
+    det = a * c00 + b * c01 + c * c02
+    inv = torch.stack([c00, c11, c22, c01, c02, c12], dim=-1) / det.unsqueeze(-1)
+    inv = torch.sign(inv) * torch.log1p(torch.abs(inv))
+    offset = (w * torch.linalg.vector_norm(ray_features[..., 9:12], dim=-1)).sum(1) / norm
+    return torch.cat([inv, offset.unsqueeze(-1)], dim=-1)
+
+
 class PosePrior(nn.Module):
     """Pose-prior refiner: an MLP over a person's whole triangulated start.
 
     Reads, per person, the recentred triangulated joints (zero where not triangulated),
     the triangulated flags, each joint's confidence sum over the views and its view count,
-    and returns a correction (in units of ``correction_scale_tri``) for the triangulated
-    joints (zero for the rest). The last layer starts at zero, so adding a refiner to a
-    trained lifter leaves its outputs unchanged until the refiner is trained.
+    with ``geometry`` also each triangulated joint's ``triangulation_geometry`` (times
+    ``GEOMETRY_FEATURE_SCALE``, zero for the rest), and returns a correction (in units of
+    ``correction_scale_tri``) for the triangulated joints (zero for the rest). The last
+    layer starts at zero, so adding a refiner to a trained lifter leaves its outputs
+    unchanged until the refiner is trained.
     """
 
-    def __init__(self, num_joints: int, width: int) -> None:
+    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale"]
+
+    def __init__(self, num_joints: int, width: int, geometry: bool = False) -> None:
         super().__init__()
-        self.fc1 = nn.Linear(6 * num_joints, width)
+        self.geometry = bool(geometry)
+        self.geometry_scale = GEOMETRY_FEATURE_SCALE
+        self.fc1 = nn.Linear((13 if self.geometry else 6) * num_joints, width)
         self.fc2 = nn.Linear(width, width)
         self.out = nn.Linear(width, 3 * num_joints)
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
 
-    def features(self, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor) -> Tensor:
-        """(B, 6 J) refiner input from the network inputs (see ``RumplLifter.forward``)."""
+    def features(
+        self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
+    ) -> Tensor:
+        """(B, 6 J) or (B, 13 J) refiner input from the network inputs (see ``RumplLifter.forward``)."""
         b, j = init_joints.shape[0], init_joints.shape[1]
         tri = init_state[..., 0]
         present = token_mask.to(confidence.dtype)
-        return torch.cat([
+        parts = [
             (init_joints * tri.unsqueeze(-1)).reshape(b, 3 * j),
             tri,
             (confidence * present).sum(1),
             present.sum(1),
-        ], dim=-1)
+        ]
+        if self.geometry:
+            geo = triangulation_geometry(ray_features, confidence, token_mask)
+            parts.append((geo * (tri * self.geometry_scale).unsqueeze(-1)).reshape(b, 7 * j))
+        return torch.cat(parts, dim=-1)
 
     def correct(self, feats: Tensor, triangulated: Tensor) -> Tensor:
         """(B, J, 3) correction, zero where ``triangulated`` (B, J) is 0."""
@@ -107,8 +162,11 @@ class PosePrior(nn.Module):
         out = self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(b, j, 3)
         return out * triangulated.unsqueeze(-1)
 
-    def forward(self, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor) -> Tensor:
-        return self.correct(self.features(confidence, token_mask, init_joints, init_state), init_state[..., 0])
+    def forward(
+        self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
+    ) -> Tensor:
+        feats = self.features(ray_features, confidence, token_mask, init_joints, init_state)
+        return self.correct(feats, init_state[..., 0])
 
 
 class RumplLifter(nn.Module):
@@ -156,7 +214,7 @@ class RumplLifter(nn.Module):
         self.use_prior = cfg.prior_width > 0
         self.prior_cap = float(cfg.prior_max_correction_m) / POSITION_SCALE_M  # network units
         if self.use_prior:
-            self.prior = PosePrior(cfg.num_joints, cfg.prior_width)
+            self.prior = PosePrior(cfg.num_joints, cfg.prior_width, cfg.prior_geometry)
         self.scale_tri = cfg.correction_scale_tri
         self.scale_other = cfg.correction_scale_other
         self.init_scale = float(cfg.init_input_scale)
@@ -200,7 +258,7 @@ class RumplLifter(nn.Module):
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
         out = init_joints + delta * scale
         if self.use_prior:
-            corr = self.prior(confidence, token_mask, init_joints, init_state) * self.scale_tri
+            corr = self.prior(ray_features, confidence, token_mask, init_joints, init_state) * self.scale_tri
             if self.prior_cap > 0.0:
                 length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
                 corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)
@@ -223,10 +281,11 @@ def upgrade_state_dict(state: dict[str, Any], source: LifterConfig, target: Lift
     if diff:
         raise ValueError(f"cannot map weights between different network sizes: {diff}")
     out = {k: v.clone() for k, v in state.items()}
-    if target.prior_width != source.prior_width:
+    new_inputs = target.prior_geometry != source.prior_geometry
+    if target.prior_width != source.prior_width or (target.prior_width and new_inputs):
         out = {k: v for k, v in out.items() if not k.startswith("prior.")}
         if target.prior_width:  # a fresh refiner: zero output, so the outputs stay the same
-            fresh = PosePrior(target.num_joints, target.prior_width).state_dict()
+            fresh = PosePrior(target.num_joints, target.prior_width, target.prior_geometry).state_dict()
             out.update({f"prior.{k}": v for k, v in fresh.items()})
     if target.split_head and not source.split_head:
         out["head_tri_weight"] = out["head_weight"].clone()

@@ -23,12 +23,15 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from rumpl_ros.skeleton import FACE_INDICES
+
 from .export import load_checkpoint_model
 from .features import POSITION_SCALE_M
 from .network import RumplLifter, upgrade_state_dict
 from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors
 
-__all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "train_prior"]
+__all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "train_prior",
+           "without_face_corrections"]
 
 log = logging.getLogger("rumpl.prior")
 
@@ -52,6 +55,16 @@ class PriorTrainConfig:
         chunk: persons per generated batch.
         max_correction_m: ``LifterConfig.prior_max_correction_m`` of the result (the bound
             applies when the model runs; the fit itself is unbounded). 0: no bound.
+        geometry: the refiner also reads each triangulated joint's uncertainty shape and
+            ray offset (``LifterConfig.prior_geometry``).
+        zero_tri_head: the transformer's head leaves triangulated joints where the
+            triangulation put them (a split head whose triangulated-joint part is zero), so
+            only the refiner moves them. Its corrections there were measured to be
+            sub-millimetre noise on synthetic data (docs/model.md).
+        face_corrections: the refiner also corrects the face keypoints. Off, their rows of
+            its last layer are zero (and they are left out of the fit): the synthetic face
+            keypoints are fixed offsets in the head frame, so a prior learns that rigid face,
+            not a real detector's (measured on the real recordings: docs/model.md).
     """
 
     width: int = 1024
@@ -66,6 +79,9 @@ class PriorTrainConfig:
     threads: int = 2
     chunk: int = 1024
     max_correction_m: float = 0.2
+    geometry: bool = False
+    zero_tri_head: bool = False
+    face_corrections: bool = True
 
     def __post_init__(self) -> None:
         if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 2:
@@ -121,7 +137,7 @@ def collect_samples(
                 continue
             tensors = to_tensors(inp)
             base = base_model(*tensors)
-            feats = helper.features(tensors[1], tensors[2], tensors[3], tensors[4])
+            feats = helper.features(*tensors)
             target = (batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
             k = torch.from_numpy(keep)
             parts.append((feats[k], tensors[4][..., 0][k], base[k], torch.from_numpy(target.astype(np.float32))[k]))
@@ -169,6 +185,24 @@ def _fit(prior: torch.nn.Module, data: PriorSamples, cfg: PriorTrainConfig, scal
     return float(np.mean(losses[-200:]))
 
 
+def _body_mask(num_joints: int) -> torch.Tensor:
+    mask = torch.ones(num_joints)
+    mask[list(FACE_INDICES)] = 0.0
+    return mask
+
+
+def without_face_corrections(prior: torch.nn.Module) -> None:
+    """Zero the rows of ``prior``'s last layer that correct the face keypoints (in place).
+
+    Each joint's correction is its own rows of the last layer, so the other joints'
+    corrections are unchanged.
+    """
+    with torch.no_grad():
+        for j in FACE_INDICES:
+            prior.out.weight[3 * j:3 * j + 3] = 0.0
+            prior.out.bias[3 * j:3 * j + 3] = 0.0
+
+
 def _train_config(ckpt: dict[str, Any], data_config: TrainConfig | None) -> TrainConfig:
     if data_config is not None:
         return data_config
@@ -197,11 +231,17 @@ def train_prior(
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     source, ckpt = load_checkpoint_model(checkpoint)
-    target_cfg = dataclasses.replace(source.config, prior_width=cfg.width, prior_max_correction_m=0.0)
+    target_cfg = dataclasses.replace(source.config, prior_width=cfg.width, prior_max_correction_m=0.0,
+                                     prior_geometry=cfg.geometry,
+                                     split_head=source.config.split_head or cfg.zero_tri_head)
     model = RumplLifter(target_cfg)
     model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
     if source.config.prior_width == cfg.width and source.use_prior:  # refit from scratch
-        model.prior = type(model.prior)(target_cfg.num_joints, cfg.width)
+        model.prior = type(model.prior)(target_cfg.num_joints, cfg.width, cfg.geometry)
+    if cfg.zero_tri_head:
+        with torch.no_grad():
+            model.head_tri_weight.zero_()
+            model.head_tri_bias.zero_()
     model.eval()
     train_cfg = _train_config(ckpt, data_config)
     train_gen, val_gen, _, _ = _make_data(train_cfg)
@@ -211,8 +251,12 @@ def train_prior(
     t0 = time.perf_counter()
     data = collect_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)
     log.info("prior: %d persons with triangulated joints (%.0f s)", data.features.shape[0], time.perf_counter() - t0)
+    if not cfg.face_corrections:
+        data = data._replace(triangulated=data.triangulated * _body_mask(target_cfg.num_joints))
     base_mm = fitting_error_mm(None, data, target_cfg.correction_scale_tri)
     loss_mm = _fit(model.prior, data, cfg, target_cfg.correction_scale_tri, progress=progress)
+    if not cfg.face_corrections:
+        without_face_corrections(model.prior)
     fitted_mm = fitting_error_mm(model.prior, data, target_cfg.correction_scale_tri)
     log.info("prior: fitting set error on triangulated joints %.2f -> %.2f mm", base_mm, fitted_mm)
     target_cfg = dataclasses.replace(target_cfg, prior_max_correction_m=cfg.max_correction_m)

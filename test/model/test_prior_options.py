@@ -1,0 +1,132 @@
+"""Refiner options: rig-geometry inputs, a transformer that leaves triangulated joints, no face corrections."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import torch
+from test_network import CFG, _inputs  # test/model is on sys.path (no __init__)
+
+from rumpl_ros.model.network import RumplLifter, triangulation_geometry, upgrade_state_dict
+from rumpl_ros.skeleton import FACE_INDICES
+
+
+def _unit_dirs(feats: torch.Tensor) -> torch.Tensor:
+    feats = feats.clone()
+    feats[..., 0:3] = feats[..., 0:3] / torch.linalg.vector_norm(feats[..., 0:3], dim=-1, keepdim=True)
+    return feats
+
+
+def test_triangulation_geometry_is_the_inverse_of_the_direction_matrix() -> None:
+    feats, conf, mask, _, _ = _inputs(3, 4, seed=5)
+    feats = _unit_dirs(feats)
+    geo = triangulation_geometry(feats, conf, mask)
+    assert geo.shape == (3, 17, 7)
+    d = feats[..., 0:3].double()
+    w = (conf * mask).double()
+    a = (w[..., None, None] * (torch.eye(3, dtype=torch.float64) - d[..., :, None] * d[..., None, :])).sum(1)
+    a = a / w.sum(1).clamp_min(1e-6)[..., None, None] + 0.01 * torch.eye(3, dtype=torch.float64)
+    inv = torch.linalg.inv(a)[..., [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    expected = torch.sign(inv) * torch.log1p(inv.abs())
+    torch.testing.assert_close(geo[..., :6].double(), expected, atol=1e-4, rtol=1e-4)
+    # A masked view's ray does not count, whatever it holds.
+    garbage = feats.clone()
+    garbage[~mask] = 7.0
+    torch.testing.assert_close(triangulation_geometry(garbage, conf, mask), geo, atol=0, rtol=0)
+
+
+def test_two_close_views_are_uncertain_along_their_bisector() -> None:
+    feats = torch.zeros(1, 2, 17, 14)
+    half = torch.deg2rad(torch.tensor(10.0))  # rays 20 degrees apart, both in the x-y plane, bisector along x
+    feats[0, 0, :, 0:3] = torch.tensor([torch.cos(half), torch.sin(half), 0.0])
+    feats[0, 1, :, 0:3] = torch.tensor([torch.cos(half), -torch.sin(half), 0.0])
+    geo = triangulation_geometry(feats, torch.ones(1, 2, 17), torch.ones(1, 2, 17, dtype=torch.bool))
+    cxx, cyy, czz = geo[0, 0, 0], geo[0, 0, 1], geo[0, 0, 2]
+    assert cxx > cyy + 2.0 and cxx > czz + 2.0  # log1p units: many times larger along the depth
+
+
+def test_switching_geometry_on_starts_a_fresh_neutral_refiner() -> None:
+    torch.manual_seed(0)
+    src_cfg = dataclasses.replace(CFG, prior_width=32)
+    src = RumplLifter(src_cfg).eval()
+    with torch.no_grad():
+        src.prior.out.weight.normal_(0, 0.1)
+    geo_cfg = dataclasses.replace(src_cfg, prior_geometry=True)
+    geo = RumplLifter(geo_cfg).eval()
+    geo.load_state_dict(upgrade_state_dict(src.state_dict(), src_cfg, geo_cfg))
+    assert geo.prior.fc1.in_features == 13 * 17
+    plain = RumplLifter(CFG).eval()
+    plain.load_state_dict(upgrade_state_dict(src.state_dict(), src_cfg, CFG))
+    x = _inputs(2, 3, seed=1)
+    x = (_unit_dirs(x[0]), *x[1:])
+    torch.testing.assert_close(geo(*x), plain(*x), atol=0, rtol=0)
+    # Once trained, the geometry reaches the output: other ray directions, same start, other correction.
+    with torch.no_grad():
+        geo.prior.out.weight.normal_(0, 0.1)
+    turned = x[0].clone()
+    turned[..., 0:3] = torch.roll(turned[..., 0:3], 1, dims=-1)
+    with torch.no_grad():
+        src.prior.out.weight.normal_(0, 0.1)
+        assert (geo.prior(turned, *x[1:]) - geo.prior(*x)).abs().max() > 1e-5
+        torch.testing.assert_close(src.prior(turned, *x[1:]), src.prior(*x), atol=0, rtol=0)  # blind to rays
+    scripted = torch.jit.script(geo)
+    torch.testing.assert_close(scripted(*x), geo(*x), atol=1e-6, rtol=0)
+
+
+def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_config: Path, tmp_path: Path) -> None:
+    from rumpl_ros.cli.main import main
+    from rumpl_ros.model.export import export_checkpoint, load_checkpoint_model
+    from rumpl_ros.model.runtime import Lifter
+    from rumpl_ros.model.train import load_train_config, train
+
+    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
+    out = tmp_path / "prior"
+    assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "2000",
+                 "--steps", "300", "--width", "64", "--lr", "0.003", "--threads", "1",
+                 "--geometry", "--zero-tri-head", "--no-face"]) == 0
+    model, ckpt = load_checkpoint_model(out / "best.pt")
+    cfg = ckpt["model_config"]
+    assert cfg["prior_geometry"] is True and cfg["split_head"] is True
+    assert not model.head_tri_weight.any() and not model.head_tri_bias.any()
+    face_rows = [3 * j + k for j in FACE_INDICES for k in range(3)]
+    assert not model.prior.out.weight[face_rows].any() and not model.prior.out.bias[face_rows].any()
+    assert model.prior.out.weight.abs().sum() > 0  # the body rows were fitted
+    x = _inputs(4, 3, seed=3)
+    x = (_unit_dirs(x[0]), *x[1:])
+    with torch.no_grad():
+        y = model(*x)
+    tri = x[4][..., 0] > 0.5
+    # Triangulated face joints stay exactly at the start; triangulated body joints move.
+    face = torch.zeros(17, dtype=torch.bool)
+    face[list(FACE_INDICES)] = True
+    moved = (y - x[3]).abs().amax(dim=-1) > 0
+    assert not moved[tri & face].any()
+    assert moved[tri & ~face].any()
+    lifter = Lifter(export_checkpoint(out / "best.pt", tmp_path / "geo.ts"))
+    assert lifter.meta["model_config"]["prior_geometry"] is True
+
+
+def test_real_second_check_trials(tmp_path: Path) -> None:
+    from rumpl_ros import datasets
+    from rumpl_ros.evaluation.real import EXTRA_TRIALS, evaluate_pose2sim_extra, load_pose2sim_trial
+
+    demo = datasets.pose2sim_demo_dir()
+    if demo is None:
+        pytest.skip("Pose2Sim demo data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+    trial, trc_glob = next(iter(EXTRA_TRIALS.values()))
+    cams, px, cf = load_pose2sim_trial(demo, trial, trc_glob)
+    assert len(cams) == 4 and px.shape[1:] == (4, 17, 2) and (cf > 0.3).mean() > 0.5
+    # The two participants are different people: their picked detections differ.
+    names = list(EXTRA_TRIALS)
+    _, px2, _ = load_pose2sim_trial(demo, *EXTRA_TRIALS[names[1]])
+    assert abs(float(torch.tensor(px - px2).nan_to_num().abs().mean())) > 50.0  # pixels
+    with pytest.raises(datasets.DatasetError, match="no TRC file"):
+        load_pose2sim_trial(demo, trial, "*_P9_*.trc")
+    # A trial that is not there is skipped (with a warning), not an error.
+    empty = tmp_path / "demo"
+    (empty / "S00_Calibration").mkdir(parents=True)
+    calib = Path("S00_Calibration") / "Calib_qualisys.toml"
+    (empty / calib).write_bytes((demo / calib).read_bytes())
+    assert evaluate_pose2sim_extra(None, empty) == {}  # type: ignore[arg-type]
