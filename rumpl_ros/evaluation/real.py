@@ -88,7 +88,13 @@ def load_pose2sim_trial(
 def evaluate_pose2sim(
     lifter: Lifter, root: Path | None = None, trial: Path = TRIAL, trc_glob: str = TRC_GLOB
 ) -> dict[str, Any]:
-    """Mean over camera pairs of the 2-camera lift / triangulation error against the 4-camera reference (mm)."""
+    """Mean over camera pairs of the 2-camera lift / triangulation error against the 4-camera reference (mm).
+
+    Each pair also gets ``*_vs_others_kpstar_mm``: KP* error against the triangulation of
+    the *other* cameras (at least two), a reference that shares no detection with the pair
+    (noisier: two cameras only, and the recording's calibration and synchronisation), on
+    the joints all three return.
+    """
     cams, px, cf = load_pose2sim_trial(root, trial, trc_glob)
     f, v = px.shape[:2]
     ref = triangulate_pixels(cams, px, cf)
@@ -100,7 +106,20 @@ def evaluate_pose2sim(
         tri_pts = np.where(tri.valid[..., None], tri.points_world, np.nan)
         res = lifter.lift([PersonViews(sub, px[i, [a, b]], cf[i, [a, b]]) for i in range(f)])
         both = tri.valid & ref.valid & res.valid
+        others = [k for k in range(v) if k not in (a, b)]
+        if len(others) >= 2:
+            ind = triangulate_pixels([cams[k] for k in others], px[:, others], cf[:, others])
+            ind_pts = np.where(ind.valid[..., None], ind.points_world, np.nan)
+            all3 = tri.valid & ind.valid & res.valid
+            independent = {
+                "lifter_vs_others_kpstar_mm": mpjpe_mm(res.joints_world_m, ind_pts, all3, KPSTAR_INDICES),
+                "triangulation_vs_others_kpstar_mm": mpjpe_mm(tri_pts, ind_pts, all3, KPSTAR_INDICES),
+            }
+        else:
+            keys = ("lifter_vs_others_kpstar_mm", "triangulation_vs_others_kpstar_mm")
+            independent = dict.fromkeys(keys, float("nan"))
         pairs[f"{cams[a].name}+{cams[b].name}"] = {
+            **independent,
             "lifter_mpjpe_mm": mpjpe_mm(res.joints_world_m, ref_pts, both),
             "lifter_kpstar_mm": mpjpe_mm(res.joints_world_m, ref_pts, both, KPSTAR_INDICES),
             "triangulation_mpjpe_mm": mpjpe_mm(tri_pts, ref_pts, both),
@@ -125,9 +144,12 @@ def evaluate_pose2sim_extra(lifter: Lifter, root: Path | None = None) -> dict[st
 
 
 def format_real_table(result: dict[str, Any]) -> str:
-    rows = ["| cameras | lifter MPJPE | triangulation MPJPE | lifter KP* | triangulation KP* |",
-            "|---|---|---|---|---|"]
+    rows = ["| cameras | lifter MPJPE | triangulation MPJPE | lifter KP* | triangulation KP* "
+            "| vs the other cameras: lifter KP* | triangulation KP* |",
+            "|---|---|---|---|---|---|---|"]
     for name, p in [*result["pairs"].items(), ("mean", result["mean"])]:
         rows.append(f"| {name} | {p['lifter_mpjpe_mm']:.1f} | {p['triangulation_mpjpe_mm']:.1f} | "
-                    f"{p['lifter_kpstar_mm']:.1f} | {p['triangulation_kpstar_mm']:.1f} |")
+                    f"{p['lifter_kpstar_mm']:.1f} | {p['triangulation_kpstar_mm']:.1f} | "
+                    f"{p.get('lifter_vs_others_kpstar_mm', float('nan')):.1f} | "
+                    f"{p.get('triangulation_vs_others_kpstar_mm', float('nan')):.1f} |")
     return "\n".join(rows)

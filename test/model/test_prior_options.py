@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import pytest
@@ -122,6 +123,16 @@ def test_real_second_check_trials(tmp_path: Path) -> None:
     names = list(EXTRA_TRIALS)
     _, px2, _ = load_pose2sim_trial(demo, *EXTRA_TRIALS[names[1]])
     assert abs(float(torch.tensor(px - px2).nan_to_num().abs().mean())) > 50.0  # pixels
+    from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
+    from rumpl_ros.model.runtime import Lifter
+
+    result = evaluate_pose2sim(Lifter(), demo, trial, trc_glob)
+    assert len(result["pairs"]) == 6
+    mean = result["mean"]
+    assert all(math.isfinite(x) for x in mean.values())
+    # The 4-camera reference shares the pair's detections; the other two cameras do not.
+    assert mean["triangulation_vs_others_kpstar_mm"] > mean["triangulation_kpstar_mm"] + 10.0
+    assert "vs the other cameras" in format_real_table(result)
     with pytest.raises(datasets.DatasetError, match="no TRC file"):
         load_pose2sim_trial(demo, trial, "*_P9_*.trc")
     # A trial that is not there is skipped (with a warning), not an error.
