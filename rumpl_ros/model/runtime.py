@@ -27,6 +27,7 @@ from rumpl_ros.skeleton import NUM_JOINTS
 from .errors import ModelError, ModelFileError
 from .export import FEATURE_VERSION, META_FILE
 from .features import POSITION_SCALE_M, LifterInputs, build_inputs
+from .network import GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE, triangulation_geometry
 
 __all__ = ["LiftResult", "Lifter", "PersonViews", "views_to_arrays"]
 
@@ -382,6 +383,11 @@ class _FastLifter(nn.Module):
         self.prior_w1, self.prior_b1, self.prior_w2, self.prior_b2, self.prior_w3, self.prior_b3 = (
             w.t().contiguous() if w.dim() == 2 else w for w in prior
         )
+        # With ``prior_geometry`` the refiner also reads each triangulated joint's
+        # ``network.triangulation_geometry`` (7 values, times ``GEOMETRY_FEATURE_SCALE``).
+        self.prior_geometry = self.use_prior and bool(config.get("prior_geometry", False))
+        self.geometry_scale = GEOMETRY_FEATURE_SCALE
+        self.geometry_ridge = GEOMETRY_RIDGE
         self.scale_tri = float(config["correction_scale_tri"])
         self.prior_cap = float(config.get("prior_max_correction_m", 0.0)) / POSITION_SCALE_M  # network units
         self.dim = d
@@ -425,8 +431,12 @@ class _FastLifter(nn.Module):
         out = torch.addcmul(init_joints, delta, scale)
         if self.use_prior:  # network.PosePrior: whole-body MLP on the triangulated start
             present = token_mask.to(confidence.dtype)
-            feats = torch.cat([(init_joints * tri).reshape(b, 3 * j), tri.reshape(b, j),
-                               (confidence * present).sum(1), present.sum(1)], -1)
+            parts = [(init_joints * tri).reshape(b, 3 * j), tri.reshape(b, j),
+                     (confidence * present).sum(1), present.sum(1)]
+            if self.prior_geometry:
+                geo = triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge)
+                parts.append((geo * (tri * self.geometry_scale)).reshape(b, 7 * j))
+            feats = torch.cat(parts, -1)
             hid = F.gelu(torch.addmm(self.prior_b1, feats, self.prior_w1))
             hid = F.gelu(torch.addmm(self.prior_b2, hid, self.prior_w2))
             corr = torch.addmm(self.prior_b3, hid, self.prior_w3).reshape(b, j, 3) * (tri * self.scale_tri)

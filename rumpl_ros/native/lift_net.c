@@ -4,7 +4,8 @@
  * load by model.runtime: the Lifter uses this kernel only where it reproduces the export
  * on probe inputs). Inputs and output as RumplLifter.forward, network units (recentred,
  * divided by features.POSITION_SCALE_M); all arrays C-contiguous float32 (the mask: one
- * byte per token, 0 or 1).
+ * byte per token, 0 or 1). The pose-prior refiner may read the triangulation geometry
+ * (network.triangulation_geometry, computed here in double: see geometry()).
  *
  * Loaded with ctypes (rumpl_ros/native/network.py). Built by setup.py as the optional
  * extension rumpl_ros.native._lift_net. The hot loops are compiled for AVX-512, AVX2+FMA
@@ -17,7 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define RUMPL_LIFT_NET_ABI 2
+#define RUMPL_LIFT_NET_ABI 3
 
 /* The forward is compiled once per target below; the helpers are inlined into each copy. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
@@ -38,7 +39,9 @@ enum {
 
 typedef struct {
     int64_t dim, heads, joints, feats, hidden, pft_depth, split_head, prior_width;
+    int64_t prior_geometry; /* the refiner also reads each joint's triangulation geometry (7 values) */
     double eps, scale_tri, scale_other, prior_cap;
+    double geometry_scale, geometry_ridge; /* network.GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE */
     /* token embedding: (F + 1, D) rows [ray features..., confidence], bias (D) */
     const float *embed_t, *embed_b;
     /* (matrices multiplied by gemm, the "_t" ones, are in gemm's panel layout) */
@@ -208,21 +211,55 @@ INLINE void softmax(int64_t n, float *s) {
     for (int64_t i = 0; i < n; i++) s[i] *= inv;
 }
 
+/* sign(c) log1p(|c|) */
+INLINE double signed_log1p(double c) { return c < 0.0 ? -log1p(-c) : log1p(c); }
+
+/* network.triangulation_geometry of one joint, times `factor` (its triangulated flag times the
+ * geometry scale), into out[0..7): with w = confidence x present and d = ray_features[0:3] of
+ * each view, A = sum w (I - d d^T) / sum w; C = (A + ridge I)^-1 by the adjugate formula, as
+ * C00, C11, C22, C01, C02, C12, each sign(c) log1p(|c|); then the w-weighted mean of
+ * |ray_features[9:12]|. In double (the export's float32 differs from it by float32 rounding).
+ * rf, cf, mk point at view 0 of the joint; views are J tokens apart. */
+INLINE void geometry(int64_t V, int64_t J, int64_t F, const float *rf, const float *cf, const uint8_t *mk,
+                     double ridge, float factor, float *out) {
+    double wsum = 0.0, xx = 0.0, yy = 0.0, zz = 0.0, xy = 0.0, xz = 0.0, yz = 0.0, off = 0.0;
+    for (int64_t v = 0; v < V; v++) {
+        const float *r = rf + v * J * F;
+        const double wv = (double)(cf[v * J] * (mk[v * J] ? 1.0f : 0.0f));
+        const double dx = r[0], dy = r[1], dz = r[2];
+        wsum += wv;
+        xx += wv * dx * dx, yy += wv * dy * dy, zz += wv * dz * dz;
+        xy += wv * dx * dy, xz += wv * dx * dz, yz += wv * dy * dz;
+        off += wv * sqrt((double)r[9] * r[9] + (double)r[10] * r[10] + (double)r[11] * r[11]);
+    }
+    const double norm = wsum > (double)1e-6f ? wsum : (double)1e-6f; /* (the export's float32 clamp) */
+    const double a = (wsum - xx) / norm + ridge, d = (wsum - yy) / norm + ridge, f = (wsum - zz) / norm + ridge;
+    const double b = -xy / norm, c = -xz / norm, e = -yz / norm;
+    const double c00 = d * f - e * e, c11 = a * f - c * c, c22 = a * d - b * b;
+    const double c01 = c * e - b * f, c02 = b * e - c * d, c12 = b * c - a * e;
+    const double det = a * c00 + b * c01 + c * c02;
+    const double inv[6] = {c00, c11, c22, c01, c02, c12};
+    for (int k = 0; k < 6; k++) out[k] = (float)signed_log1p(inv[k] / det) * factor;
+    out[6] = (float)(off / norm) * factor;
+}
+
 /* Forward of B persons seen by V views. Returns 0, or -1 (bad sizes) / -3 (out of memory). */
 CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float *ray_features,
                           const float *confidence, const uint8_t *mask, const float *init_joints,
                           const float *init_state, float *out) {
     const int64_t D = w->dim, H = w->heads, J = w->joints, F = w->feats, Hd = w->hidden, P = w->prior_width;
     if (D <= 0 || H <= 0 || D % H || J <= 0 || F <= 0 || Hd <= 0 || B < 0 || V < 0 || P < 0) return -1;
+    if (P > 0 && w->prior_geometry && F < 12) return -1; /* (the geometry reads ray features 0-2 and 9-11) */
     if (B == 0) return 0;
     /* Layer by layer over all B persons (M = B J token rows), so each weight matrix is read
      * once per call; only the attention runs person by person. */
     const int64_t dh = D / H, T = V * J, M = B * J;
     const int64_t JP = J <= 32 ? 32 : J <= 64 ? 64 : J; /* score rows padded to a panel width */
+    const int64_t FP = (w->prior_geometry ? 13 : 6) * J;  /* refiner inputs per person */
     const float eps = (float)w->eps;
     int64_t wide = 3 * D > Hd ? 3 * D : Hd;
     size_t need = (size_t)(T * (F + 1) + 2 * T * D + T * H + J * (1 + V) * H + J * H * D + 3 * M * D + M * wide +
-                           J * JP + 2 * dh * JP + 5 * M + B * (6 * J + 2 * P + 3 * J) + 64);
+                           J * JP + 2 * dh * JP + 5 * M + B * (FP + 2 * P + 3 * J) + 64);
     float *buf = (float *)malloc(need * sizeof(float));
     if (!buf) return -3;
     float *tok_in = buf;                     /* (T, F + 1) one person's view tokens' inputs */
@@ -240,8 +277,8 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
     float *vh = kt + dh * JP;                /* (J, dh) one head's values */
     float *start = vh + JP * dh;             /* (M, 5) */
     memset(kt, 0, (size_t)(dh * JP) * sizeof(float));
-    float *feat = start + 5 * M;             /* (B, 6 J) refiner inputs */
-    float *h1 = feat + B * 6 * J;            /* (B, P) */
+    float *feat = start + 5 * M;             /* (B, FP) refiner inputs */
+    float *h1 = feat + B * FP;               /* (B, P) */
     float *h2 = h1 + B * P;                  /* (B, P) */
     float *corr = h2 + B * P;                /* (B, 3 J) */
 
@@ -355,8 +392,9 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
     if (P > 0) {
         for (int64_t b = 0; b < B; b++) {
             const float *cf = confidence + b * T, *ij = init_joints + b * J * 3, *is = init_state + b * J * 2;
+            const float *rf = ray_features + b * T * F;
             const uint8_t *mk = mask + b * T;
-            float *fb = feat + b * 6 * J;
+            float *fb = feat + b * FP;
             for (int64_t j = 0; j < J; j++) {
                 float tri = is[j * 2], csum = 0.0f, cnt = 0.0f;
                 for (int k = 0; k < 3; k++) fb[j * 3 + k] = ij[j * 3 + k] * tri;
@@ -368,9 +406,11 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
                 }
                 fb[4 * J + j] = csum;
                 fb[5 * J + j] = cnt;
+                if (w->prior_geometry) geometry(V, J, F, rf + j * F, cf + j, mk + j, w->geometry_ridge,
+                                                tri * (float)w->geometry_scale, fb + 6 * J + 7 * j);
             }
         }
-        gemm(B, 6 * J, P, feat, 6 * J, w->prior_w1, w->prior_b1, h1, P, 0);
+        gemm(B, FP, P, feat, FP, w->prior_w1, w->prior_b1, h1, P, 0);
         gelu(B * P, h1);
         gemm(B, P, P, h1, P, w->prior_w2, w->prior_b2, h2, P, 0);
         gelu(B * P, h2);

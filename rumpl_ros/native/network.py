@@ -1,11 +1,12 @@
 """ctypes wrapper of the C kernel ``lift_net.c``: the lifter network in one call.
 
 The kernel runs ``model.runtime._FastLifter`` (one VFT block, any PFT depth, optional
-split head and pose-prior refiner) in float32 with its weights, person by person, with
-no per-operation overhead. It is built by ``setup.py`` as the optional extension
-``rumpl_ros.native._lift_net`` (loaded with ``ctypes``; nothing of it is imported as a
-Python module). ``model.runtime.Lifter`` uses it only where it reproduces the TorchScript
-export on probe inputs (``backend="native"``; ``"auto"`` prefers it).
+split head and pose-prior refiner, with or without its geometry inputs) in float32 with
+its weights, person by person, with no per-operation overhead. It is built by
+``setup.py`` as the optional extension ``rumpl_ros.native._lift_net`` (loaded with
+``ctypes``; nothing of it is imported as a Python module). ``model.runtime.Lifter`` uses
+it only where it reproduces the TorchScript export on probe inputs
+(``backend="native"``; ``"auto"`` prefers it).
 
 Inputs and output are those of ``network.RumplLifter.forward`` as numpy arrays (network
 units: recentred world frame divided by ``features.POSITION_SCALE_M``).
@@ -25,10 +26,10 @@ __all__ = ["ABI", "EXTENSION", "NativeNetwork", "network_missing"]
 #: Module name of the built kernel.
 EXTENSION = "rumpl_ros.native._lift_net"
 #: Signature version the wrapper expects (``RUMPL_LIFT_NET_ABI`` in ``lift_net.c``).
-ABI = 2
+ABI = 3
 
-_SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width")
-_SCALARS = ("eps", "scale_tri", "scale_other", "prior_cap")
+_SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width", "prior_geometry")
+_SCALARS = ("eps", "scale_tri", "scale_other", "prior_cap", "geometry_scale", "geometry_ridge")
 _POINTERS = (
     "embed_t", "embed_b",
     "f_n1_w", "f_n1_b", "f_score_w", "f_score_b", "f_self_score", "f_value_t", "f_self_value", "f_row_b",
@@ -127,8 +128,10 @@ class NativeNetwork:
             dim=d, heads=int(fb.heads), joints=int(fast.joint_b.shape[1]), feats=int(fast.embed_t.shape[0]) - 1,
             hidden=int(fb.fc1_t.shape[1]), pft_depth=len(blocks), split_head=int(fast.split_head),
             prior_width=int(fast.prior_w1.shape[1]) if fast.use_prior else 0,
+            prior_geometry=int(fast.prior_geometry),
             eps=float(fast.eps), scale_tri=float(fast.scale_tri), scale_other=float(fast.scale_other),
             prior_cap=float(fast.prior_cap),
+            geometry_scale=float(fast.geometry_scale), geometry_ridge=float(fast.geometry_ridge),
             embed_t=ptr(fast.embed_t, True), embed_b=ptr(fast.embed_b),
             f_n1_w=ptr(fb.n1_w), f_n1_b=ptr(fb.n1_b), f_score_w=ptr(fb.score_w.t()), f_score_b=ptr(fb.score_b),
             f_self_score=ptr(fb.self_score), f_value_t=ptr(fb.value_t, True), f_self_value=ptr(fb.self_value),

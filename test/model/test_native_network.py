@@ -15,7 +15,13 @@ import numpy as np
 import pytest
 import torch
 from lifter_cases import _person, rig  # test/model is on sys.path (no __init__)
-from test_fast_network import CONFIGS, _export, _inputs, assert_numpy_network_matches_export
+from test_fast_network import (
+    CONFIGS,
+    _export,
+    _inputs,
+    assert_geometry_reaches_the_output,
+    assert_numpy_network_matches_export,
+)
 
 from rumpl_ros import resources
 from rumpl_ros.model import runtime
@@ -27,17 +33,32 @@ from rumpl_ros.native import network as native_network
 if native_network.network_missing() is not None and os.environ.get("RUMPL_ALLOW_NO_NATIVE") == "1":
     pytest.skip(f"C network kernel: {native_network.network_missing()}", allow_module_level=True)
 
-#: Configs of the kernel: the presets with one VFT block, a split head and a refiner with its bound.
+#: Configs of the kernel: the presets with one VFT block, a split head and a refiner with its bound,
+#: the same with the refiner's geometry inputs, and an unbounded refiner with geometry inputs.
 NATIVE_CONFIGS = {
     "default": CONFIGS["default"],
     "small": CONFIGS["small"],
     "split_prior": LifterConfig(dim=48, heads=3, vft_depth=1, pft_depth=2, mlp_ratio=1.5, split_head=True,
                                 prior_width=40, prior_max_correction_m=0.01, init_input_scale=10.0),
+    "split_prior_geometry": LifterConfig(dim=48, heads=3, vft_depth=1, pft_depth=2, mlp_ratio=1.5, split_head=True,
+                                         prior_width=40, prior_max_correction_m=0.01, init_input_scale=10.0,
+                                         prior_geometry=True),
+    "prior_geometry": CONFIGS["prior_geometry"],
 }  # fmt: skip
 
 
 def test_kernel_is_built() -> None:
     assert native_network.network_missing() is None
+
+
+def test_kernel_of_another_abi_is_refused() -> None:
+    """The wrapper and the C file agree on the ABI, and a kernel built for another one is not loaded."""
+    from rumpl_ros.native._loader import open_kernel
+
+    source = (Path(native_network.__file__).parent / "lift_net.c").read_text()
+    assert f"#define RUMPL_LIFT_NET_ABI {native_network.ABI}\n" in source
+    lib, why = open_kernel(native_network.EXTENSION, "rumpl_lift_net_abi", native_network.ABI - 1)
+    assert lib is None and f"has kernel ABI {native_network.ABI}, expected {native_network.ABI - 1}" in why
 
 
 @pytest.mark.parametrize("name", sorted(NATIVE_CONFIGS))
@@ -50,12 +71,21 @@ def test_native_network_matches_export(name: str, tmp_path: Path) -> None:
     export = torch.jit.load(str(path)).eval()
     empty = lifter._net(*(a[:0].numpy() for a in _inputs(1, 3, seed=0)))
     assert empty.shape == (0, 17, 3)
-    if cfg.prior_width:  # the bound of the refiner's correction is active on these weights
+    if cfg.prior_max_correction_m:  # the bound of the refiner's correction is active on these weights
         args = _inputs(4, 3, seed=1)
         fast = runtime._fast_module(export, {"model_config": cfg.to_dict()})
         unbounded = runtime._FastLifter(dict(export.state_dict()), {**cfg.to_dict(), "prior_max_correction_m": 0.0})
         with torch.inference_mode():
             assert not torch.allclose(fast(*args), unbounded(*args), atol=1e-4)
+
+
+def test_geometry_model_runs_natively_and_its_geometry_reaches_the_output(tmp_path: Path) -> None:
+    def native(path: Path) -> native_network.NativeNetwork:
+        lifter = Lifter(path)  # auto: the kernel
+        assert lifter.backend == "native"
+        return lifter._net
+
+    assert_geometry_reaches_the_output(native, tmp_path, seed=12)
 
 
 def test_kernel_refuses_inputs_that_do_not_fit(tmp_path: Path) -> None:

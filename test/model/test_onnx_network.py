@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 from lifter_cases import _person, rig  # test/model is on sys.path (no __init__)
-from test_fast_network import CONFIGS, _export, assert_numpy_network_matches_export
+from test_fast_network import CONFIGS, _export, assert_geometry_reaches_the_output, assert_numpy_network_matches_export
 
 from rumpl_ros import resources
 from rumpl_ros.model import onnx_network, runtime
@@ -35,6 +35,15 @@ def test_onnx_network_matches_export(name: str, tmp_path: Path) -> None:
     lifter = Lifter(path, backend="onnxruntime")
     assert lifter.backend == "onnxruntime" and lifter.fast_path
     assert_numpy_network_matches_export(lifter._net, path, seed=1)
+
+
+def test_geometry_reaches_the_onnx_network_output(tmp_path: Path) -> None:
+    def onnx(path: Path) -> onnx_network.OnnxNetwork:
+        lifter = Lifter(path, backend="onnxruntime")
+        assert lifter.backend == "onnxruntime"
+        return lifter._net
+
+    assert_geometry_reaches_the_output(onnx, tmp_path, seed=13)
 
 
 @pytest.fixture(scope="module")
