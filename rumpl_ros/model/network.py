@@ -126,12 +126,13 @@ class PosePrior(nn.Module):
     unchanged until the refiner is trained.
     """
 
-    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale"]
+    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale", "geometry_ridge"]
 
     def __init__(self, num_joints: int, width: int, geometry: bool = False) -> None:
         super().__init__()
         self.geometry = bool(geometry)
         self.geometry_scale = GEOMETRY_FEATURE_SCALE
+        self.geometry_ridge = GEOMETRY_RIDGE
         self.fc1 = nn.Linear((13 if self.geometry else 6) * num_joints, width)
         self.fc2 = nn.Linear(width, width)
         self.out = nn.Linear(width, 3 * num_joints)
@@ -152,7 +153,7 @@ class PosePrior(nn.Module):
             present.sum(1),
         ]
         if self.geometry:
-            geo = triangulation_geometry(ray_features, confidence, token_mask)
+            geo = triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge)
             parts.append((geo * (tri * self.geometry_scale).unsqueeze(-1)).reshape(b, 7 * j))
         return torch.cat(parts, dim=-1)
 
