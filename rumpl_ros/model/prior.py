@@ -62,9 +62,10 @@ class PriorTrainConfig:
             only the refiner moves them. Its corrections there were measured to be
             sub-millimetre noise on synthetic data (docs/model.md).
         face_corrections: the refiner also corrects the face keypoints. Off, their rows of
-            its last layer are zero (and they are left out of the fit): the synthetic face
-            keypoints are fixed offsets in the head frame, so a prior learns that rigid face,
-            not a real detector's (measured on the real recordings: docs/model.md).
+            its last layer are set to zero after the fit (which is the same either way): the
+            synthetic face keypoints are fixed offsets in the head frame, so a prior learns
+            that rigid face, not a real detector's (measured on the real recordings:
+            docs/model.md). The face keypoints stay refiner inputs.
     """
 
     width: int = 1024
@@ -185,12 +186,6 @@ def _fit(prior: torch.nn.Module, data: PriorSamples, cfg: PriorTrainConfig, scal
     return float(np.mean(losses[-200:]))
 
 
-def _body_mask(num_joints: int) -> torch.Tensor:
-    mask = torch.ones(num_joints)
-    mask[list(FACE_INDICES)] = 0.0
-    return mask
-
-
 def without_face_corrections(prior: torch.nn.Module) -> None:
     """Zero the rows of ``prior``'s last layer that correct the face keypoints (in place).
 
@@ -251,8 +246,6 @@ def train_prior(
     t0 = time.perf_counter()
     data = collect_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)
     log.info("prior: %d persons with triangulated joints (%.0f s)", data.features.shape[0], time.perf_counter() - t0)
-    if not cfg.face_corrections:
-        data = data._replace(triangulated=data.triangulated * _body_mask(target_cfg.num_joints))
     base_mm = fitting_error_mm(None, data, target_cfg.correction_scale_tri)
     loss_mm = _fit(model.prior, data, cfg, target_cfg.correction_scale_tri, progress=progress)
     if not cfg.face_corrections:

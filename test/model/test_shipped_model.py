@@ -1,11 +1,11 @@
-"""Quality gate of the shipped default model on held-out synthetic data.
+"""Quality gate of the shipped default model on held-out synthetic data and the real recording.
 
 The held-out *test* subjects of the CMU split (never used for training or model
 selection), seeded rigs and seeded 2D errors; the lifter and the robust
 triangulation see exactly the same inputs. Fails if the lifter does not beat
 triangulation by a margin over all ground-truth joints (it also returns the
 joints a single view sees), or if it does not improve the joints triangulation
-returns by a margin (the pose-prior refiner's work; 0.95x / 0.98x measured here).
+returns by a margin (the pose-prior refiner's work; 0.94x / 0.97x measured here).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def test_lifter_beats_robust_triangulation(results, views: int) -> None:
     assert lifter > tri + 5.0, f"{views} views: PCK@150 of all joints, lifter {lifter:.1f} vs triangulation {tri:.1f}"
 
 
-@pytest.mark.parametrize(("views", "ratio"), [(2, 0.96), (3, 0.99)])
+@pytest.mark.parametrize(("views", "ratio"), [(2, 0.95), (3, 0.98)])
 def test_lifter_improves_triangulated_joints(results, views: int, ratio: float) -> None:
     """On the joints triangulation returns, KP* MPJPE at most ``ratio`` x triangulation's."""
     lifter = results[views]["lifter_on_tri"]["mpjpe_kpstar_mm"]
@@ -55,3 +55,20 @@ def test_lifter_improves_triangulated_joints(results, views: int, ratio: float) 
 def test_lifter_returns_every_observed_joint(results) -> None:
     r = results[2]
     assert r["lifter"]["coverage"] > r["triangulation"]["coverage"] + 10.0
+
+
+def test_real_recording_lifts_are_closer_to_the_reference_than_triangulation() -> None:
+    """Pose2Sim single-participant trial: 2-camera lifts vs 2-camera triangulation, mean over the 6 pairs.
+
+    The reference is the 4-camera robust triangulation (it shares each pair's detections);
+    measured 46.3 vs 48.0 mm (all joints both return), KP* 47.9 vs 49.4.
+    """
+    from rumpl_ros.datasets import pose2sim_demo_dir
+    from rumpl_ros.evaluation.real import evaluate_pose2sim
+    from rumpl_ros.model.runtime import Lifter
+
+    if pose2sim_demo_dir() is None:
+        pytest.skip("Pose2Sim demo data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+    mean = evaluate_pose2sim(Lifter(resources.default_model_path()))["mean"]
+    assert mean["lifter_mpjpe_mm"] < mean["triangulation_mpjpe_mm"] - 1.0, mean
+    assert mean["lifter_kpstar_mm"] < mean["triangulation_kpstar_mm"] - 0.5, mean
