@@ -62,7 +62,7 @@ class PriorTrainConfig:
             only the refiner moves them. Its corrections there were measured to be
             sub-millimetre noise on synthetic data (docs/model.md).
         face_corrections: the refiner also corrects the face keypoints. Off, their rows of
-            its last layer are set to zero after the fit (which is the same either way): the
+            its last layer are set to zero after the fit (the fit itself is unchanged): the
             synthetic face keypoints are fixed offsets in the head frame, so a prior learns
             that rigid face, not a real detector's (measured on the real recordings:
             docs/model.md). The face keypoints stay refiner inputs.
@@ -95,7 +95,7 @@ class PriorSamples(NamedTuple):
     """Fixed fitting set (torch, float32).
 
     Attributes:
-        features: (N, 6 J) refiner inputs (``PosePrior.features``).
+        features: (N, 6 J), or (N, 13 J) with geometry, refiner inputs (``PosePrior.features``).
         triangulated: (N, J) 1 where the joint has a triangulated start.
         base: (N, J, 3) the lifter's output without the refiner, network units.
         target: (N, J, 3) true joints, network units (recentred, / ``POSITION_SCALE_M``).
