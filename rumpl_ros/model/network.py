@@ -91,8 +91,8 @@ def triangulation_geometry(ray_features: Tensor, confidence: Tensor, token_mask:
     Recentred world axes; unitless.
     """
     w = confidence * token_mask.to(confidence.dtype)  # (B, V, J)
-    norm = w.sum(1).clamp_min(1e-6)  # (B, J)
-    wsum = w.sum(1)
+    wsum = w.sum(1)  # (B, J)
+    norm = wsum.clamp_min(1e-6)
     dx, dy, dz = ray_features[..., 0], ray_features[..., 1], ray_features[..., 2]
 
     a = (wsum - (w * dx * dx).sum(1)) / norm + ridge
