@@ -97,19 +97,26 @@ def evaluate_pose2sim(
     """
     cams, px, cf = load_pose2sim_trial(root, trial, trc_glob)
     f, v = px.shape[:2]
-    ref = triangulate_pixels(cams, px, cf)
-    ref_pts = np.where(ref.valid[..., None], ref.points_world, np.nan)
+    done: dict[tuple[int, ...], tuple[Any, np.ndarray]] = {}
+
+    def triangulate(views: tuple[int, ...]) -> tuple[Any, np.ndarray]:
+        """Robust triangulation from ``views`` and its points (NaN where invalid), once per camera set."""
+        if views not in done:
+            idx = list(views)
+            t = triangulate_pixels([cams[k] for k in idx], px[:, idx], cf[:, idx])
+            done[views] = (t, np.where(t.valid[..., None], t.points_world, np.nan))
+        return done[views]
+
+    ref, ref_pts = triangulate(tuple(range(v)))
     pairs = {}
     for a, b in combinations(range(v), 2):
         sub = [cams[a], cams[b]]
-        tri = triangulate_pixels(sub, px[:, [a, b]], cf[:, [a, b]])
-        tri_pts = np.where(tri.valid[..., None], tri.points_world, np.nan)
+        tri, tri_pts = triangulate((a, b))
         res = lifter.lift([PersonViews(sub, px[i, [a, b]], cf[i, [a, b]]) for i in range(f)])
         both = tri.valid & ref.valid & res.valid
-        others = [k for k in range(v) if k not in (a, b)]
+        others = tuple(k for k in range(v) if k not in (a, b))
         if len(others) >= 2:
-            ind = triangulate_pixels([cams[k] for k in others], px[:, others], cf[:, others])
-            ind_pts = np.where(ind.valid[..., None], ind.points_world, np.nan)
+            ind, ind_pts = triangulate(others)
             all3 = tri.valid & ind.valid & res.valid
             independent = {
                 "lifter_vs_others_kpstar_mm": mpjpe_mm(res.joints_world_m, ind_pts, all3, KPSTAR_INDICES),
