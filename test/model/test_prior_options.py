@@ -6,6 +6,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from test_network import CFG, _inputs  # test/model is on sys.path (no __init__)
@@ -49,6 +50,11 @@ def test_two_close_views_are_uncertain_along_their_bisector() -> None:
 
 
 def test_switching_geometry_on_starts_a_fresh_neutral_refiner() -> None:
+    """A trained refiner mapped onto geometry inputs restarts at zero: the whole lifter equals the plain network.
+
+    (What the geometry inputs are and that they reach the output: test_prior.py
+    ``test_refiner_reads_the_triangulation_geometry``.)
+    """
     torch.manual_seed(0)
     src_cfg = dataclasses.replace(CFG, prior_width=32)
     src = RumplLifter(src_cfg).eval()
@@ -63,17 +69,6 @@ def test_switching_geometry_on_starts_a_fresh_neutral_refiner() -> None:
     x = _inputs(2, 3, seed=1)
     x = (_unit_dirs(x[0]), *x[1:])
     torch.testing.assert_close(geo(*x), plain(*x), atol=0, rtol=0)
-    # Once trained, the geometry reaches the output: other ray directions, same start, other correction.
-    with torch.no_grad():
-        geo.prior.out.weight.normal_(0, 0.1)
-    turned = x[0].clone()
-    turned[..., 0:3] = torch.roll(turned[..., 0:3], 1, dims=-1)
-    with torch.no_grad():
-        src.prior.out.weight.normal_(0, 0.1)
-        assert (geo.prior(turned, *x[1:]) - geo.prior(*x)).abs().max() > 1e-5
-        torch.testing.assert_close(src.prior(turned, *x[1:]), src.prior(*x), atol=0, rtol=0)  # blind to rays
-    scripted = torch.jit.script(geo)
-    torch.testing.assert_close(scripted(*x), geo(*x), atol=1e-6, rtol=0)
 
 
 def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_config: Path, tmp_path: Path) -> None:
@@ -122,7 +117,7 @@ def test_real_second_check_trials(tmp_path: Path) -> None:
     # The two participants are different people: their picked detections differ.
     names = list(EXTRA_TRIALS)
     _, px2, _ = load_pose2sim_trial(demo, *EXTRA_TRIALS[names[1]])
-    assert abs(float(torch.tensor(px - px2).nan_to_num().abs().mean())) > 50.0  # pixels
+    assert np.abs(np.nan_to_num(px - px2)).mean() > 50.0  # pixels
     from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
     from rumpl_ros.model.runtime import Lifter
 
