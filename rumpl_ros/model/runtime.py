@@ -517,17 +517,28 @@ BACKEND_TOLERANCE = 1e-5
 
 
 def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[Any, str]:
-    """(``NativeNetwork``, "") of the fast network (the C kernel ``native/lift_net.c``), or (None, why not)."""
+    """(``NativeNetwork``, "") of the fast network (the C kernel ``native/lift_net.c``), or (None, why not).
+
+    The kernel first runs the refiner's second layer from binary16 weights (``half_refiner``,
+    faster); where that does not reproduce the export to ``BACKEND_TOLERANCE`` (a refiner
+    whose corrections are large, so their rounding is too), every weight stays float32.
+    """
     from rumpl_ros.native import network as native_network
 
     missing = native_network.network_missing()
     if missing is not None:
         return None, missing
     try:
-        net = native_network.NativeNetwork(fast)
+        half = native_network.NativeNetwork(fast, half_refiner=True)
+        if half.half_refiner:
+            net, why = _checked(half, module)
+            if net is not None:
+                return net, ""
+            log.info("native network: the refiner's binary16 weights do not reproduce the export (%s); "
+                     "running it in float32", why)
+        return _checked(native_network.NativeNetwork(fast, half_refiner=False), module)
     except (RuntimeError, ValueError) as exc:
         return None, str(exc)
-    return _checked(net, module)
 
 
 def _checked(net: Any, module: torch.jit.ScriptModule) -> tuple[Any, str]:

@@ -8,8 +8,9 @@
  * (network.triangulation_geometry, computed here in double: see geometry()).
  *
  * Loaded with ctypes (rumpl_ros/native/network.py). Built by setup.py as the optional
- * extension rumpl_ros.native._lift_net. The hot loops are compiled for AVX-512, AVX2+FMA
- * and baseline x86-64 (gcc target_clones, chosen at load by the CPU), elsewhere once.
+ * extension rumpl_ros.native._lift_net. On x86-64 (gcc, clang) the forward is compiled for
+ * AVX-512, AVX2 + FMA + F16C and baseline x86-64, chosen at the first call by the CPU's
+ * features (rumpl_lift_net_isa says which); elsewhere once.
  */
 #include <Python.h> /* only for the empty module init at the end */
 
@@ -18,13 +19,14 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define RUMPL_LIFT_NET_ABI 3
+#define RUMPL_LIFT_NET_ABI 4
 
-/* The forward is compiled once per target below; the helpers are inlined into each copy. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
-#define CLONES __attribute__((target_clones("avx512f", "arch=haswell", "default")))
-#else
-#define CLONES
+/* The forward is compiled once per instruction set below (forward_avx512, forward_avx2,
+ * forward_base: the same inlined body) and picked once by the CPU's features; gcc's
+ * target_clones was not used because its "arch=" clones are picked by CPU model, not by
+ * feature. */
+#if defined(__GNUC__) && defined(__x86_64__)
+#define X86_DISPATCH 1
 #endif
 #if defined(__GNUC__)
 #define INLINE static inline __attribute__((always_inline))
@@ -40,6 +42,7 @@ enum {
 typedef struct {
     int64_t dim, heads, joints, feats, hidden, pft_depth, split_head, prior_width;
     int64_t prior_geometry; /* the refiner also reads each joint's triangulation geometry (7 values) */
+    int64_t prior_half;     /* the refiner's second layer (prior_w2) is stored as binary16 */
     double eps, scale_tri, scale_other, prior_cap;
     double geometry_scale, geometry_ridge; /* network.GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE */
     /* token embedding: (F + 1, D) rows [ray features..., confidence], bias (D) */
@@ -53,7 +56,9 @@ typedef struct {
     const float *const *pft;       /* pft_depth * B_COUNT pointers */
     const float *pft_norm_w, *pft_norm_b, *head_norm_w, *head_norm_b;
     const float *head_w, *head_b, *head_tri_w, *head_tri_b; /* (J, D, 3), (J, 3) */
-    const float *prior_w1, *prior_b1, *prior_w2, *prior_b2, *prior_w3, *prior_b3;
+    const float *prior_w1, *prior_b1;
+    const void *prior_w2; /* float32, or binary16 (half_t) where prior_half */
+    const float *prior_b2, *prior_w3, *prior_b3;
 } rumpl_net;
 
 int64_t rumpl_lift_net_abi(void) { return RUMPL_LIFT_NET_ABI; }
@@ -131,6 +136,83 @@ INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, c
                 for (int64_t n = 0; n < nb; n++)
                     o[n] = (accumulate ? o[n] : 0.0f) + (bias ? bias[n0 + n] : 0.0f) + c[r][n];
             }
+        }
+    }
+}
+
+/* The refiner's P x P layer from binary16 weights (IEEE half, numpy float16 bits, finite):
+ * C (M, N) = A (M, K) . B + bias, B in gemm's panels of NB columns, each K rows of halves.
+ * Each row of A runs through each panel by panel_half (one call per row and panel); the
+ * conversion to float32 is the F16C / AVX-512 instruction where the CPU has it, else
+ * half_to_float. Half the bytes of float32: at batch 1 this layer waits on memory. */
+typedef uint16_t half_t;
+
+/* A finite half as float32: the sign, exponent and mantissa moved to float32's places give the
+ * value times 2^-112 (a subnormal half lands on a float32 subnormal of the same digits); the
+ * product with 2^112 is exact. */
+INLINE float half_to_float(half_t h) {
+    union {
+        uint32_t i;
+        float f;
+    } u;
+    u.i = ((uint32_t)(h & 0x8000u) << 16) | ((uint32_t)(h & 0x7fffu) << 13);
+    return u.f * 0x1p112f;
+}
+
+/* acc (nb) = sum_k a[k] b[k, :] over one panel of nb columns (row stride nb). */
+static void panel_half_base(int64_t K, int64_t nb, const float *a, const half_t *b, float *acc) {
+    for (int64_t n = 0; n < nb; n++) acc[n] = 0.0f;
+    for (int64_t k = 0; k < K; k++)
+        for (int64_t n = 0; n < nb; n++) acc[n] += a[k] * half_to_float(b[k * nb + n]);
+}
+
+#ifdef X86_DISPATCH
+#include <immintrin.h>
+__attribute__((target("avx512f"))) static void panel_half_avx512(int64_t K, int64_t nb, const float *a,
+                                                                 const half_t *b, float *acc) {
+    if (nb != NB) {
+        panel_half_base(K, nb, a, b, acc);
+        return;
+    }
+    __m512 c0 = _mm512_setzero_ps(), c1 = c0, c2 = c0, c3 = c0;
+    for (int64_t k = 0; k < K; k++, b += NB) {
+        const __m512 x = _mm512_set1_ps(a[k]);
+        c0 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)b)), c0);
+        c1 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 16))), c1);
+        c2 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 32))), c2);
+        c3 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 48))), c3);
+    }
+    _mm512_storeu_ps(acc, c0), _mm512_storeu_ps(acc + 16, c1), _mm512_storeu_ps(acc + 32, c2);
+    _mm512_storeu_ps(acc + 48, c3);
+}
+
+__attribute__((target("avx2,fma,f16c"))) static void panel_half_avx2(int64_t K, int64_t nb, const float *a,
+                                                                    const half_t *b, float *acc) {
+    if (nb != NB) {
+        panel_half_base(K, nb, a, b, acc);
+        return;
+    }
+    __m256 c[8];
+    for (int r = 0; r < 8; r++) c[r] = _mm256_setzero_ps();
+    for (int64_t k = 0; k < K; k++, b += NB) {
+        const __m256 x = _mm256_set1_ps(a[k]);
+        for (int r = 0; r < 8; r++)
+            c[r] = _mm256_fmadd_ps(x, _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(b + 8 * r))), c[r]);
+    }
+    for (int r = 0; r < 8; r++) _mm256_storeu_ps(acc + 8 * r, c[r]);
+}
+#endif
+
+typedef void (*panel_half_fn)(int64_t K, int64_t nb, const float *a, const half_t *b, float *acc);
+
+INLINE void gemm_half(panel_half_fn panel, int64_t M, int64_t K, int64_t N, const float *A, int64_t lda,
+                      const half_t *Bp, const float *bias, float *C, int64_t ldc) {
+    float acc[NB];
+    for (int64_t n0 = 0; n0 < N; n0 += NB) {
+        const int64_t nb = N - n0 < NB ? N - n0 : NB;
+        for (int64_t i = 0; i < M; i++) {
+            panel(K, nb, A + i * lda, Bp + n0 * K, acc);
+            for (int64_t n = 0; n < nb; n++) C[i * ldc + n0 + n] = (bias ? bias[n0 + n] : 0.0f) + acc[n];
         }
     }
 }
@@ -244,9 +326,9 @@ INLINE void geometry(int64_t V, int64_t J, int64_t F, const float *rf, const flo
 }
 
 /* Forward of B persons seen by V views. Returns 0, or -1 (bad sizes) / -3 (out of memory). */
-CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float *ray_features,
-                          const float *confidence, const uint8_t *mask, const float *init_joints,
-                          const float *init_state, float *out) {
+INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V, const float *ray_features,
+                   const float *confidence, const uint8_t *mask, const float *init_joints, const float *init_state,
+                   float *out) {
     const int64_t D = w->dim, H = w->heads, J = w->joints, F = w->feats, Hd = w->hidden, P = w->prior_width;
     if (D <= 0 || H <= 0 || D % H || J <= 0 || F <= 0 || Hd <= 0 || B < 0 || V < 0 || P < 0) return -1;
     if (P > 0 && w->prior_geometry && F < 12) return -1; /* (the geometry reads ray features 0-2 and 9-11) */
@@ -412,7 +494,10 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
         }
         gemm(B, FP, P, feat, FP, w->prior_w1, w->prior_b1, h1, P, 0);
         gelu(B * P, h1);
-        gemm(B, P, P, h1, P, w->prior_w2, w->prior_b2, h2, P, 0);
+        if (w->prior_half) /* (its P x P weights are most of the bytes a call reads) */
+            gemm_half(panel, B, P, P, h1, P, (const half_t *)w->prior_w2, w->prior_b2, h2, P);
+        else
+            gemm(B, P, P, h1, P, (const float *)w->prior_w2, w->prior_b2, h2, P, 0);
         gelu(B * P, h2);
         gemm(B, P, 3 * J, h2, P, w->prior_w3, w->prior_b3, corr, 3 * J, 0);
         const float cap = (float)w->prior_cap, scale_tri = (float)w->scale_tri;
@@ -432,11 +517,58 @@ CLONES static int forward(const rumpl_net *w, int64_t B, int64_t V, const float 
     return 0;
 }
 
+#define FORWARD_ARGS                                                                                           \
+    const rumpl_net *w, int64_t B, int64_t V, const float *ray_features, const float *confidence,             \
+        const uint8_t *mask, const float *init_joints, const float *init_state, float *out
+#define FORWARD_CALL(panel) forward(panel, w, B, V, ray_features, confidence, mask, init_joints, init_state, out)
+
+static int forward_base(FORWARD_ARGS) { return FORWARD_CALL(panel_half_base); }
+#ifdef X86_DISPATCH
+__attribute__((target("avx512f,avx512vl,avx512bw,avx512dq,fma,f16c"))) static int forward_avx512(FORWARD_ARGS) {
+    return FORWARD_CALL(panel_half_avx512);
+}
+__attribute__((target("avx2,fma,f16c"))) static int forward_avx2(FORWARD_ARGS) {
+    return FORWARD_CALL(panel_half_avx2);
+}
+#endif
+
+typedef int (*forward_fn)(FORWARD_ARGS);
+
+static forward_fn pick_forward(void) {
+#ifdef X86_DISPATCH
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+        __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("fma") &&
+        __builtin_cpu_supports("f16c"))
+        return forward_avx512;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c"))
+        return forward_avx2;
+#endif
+    return forward_base;
+}
+
+static forward_fn chosen = NULL; /* (set once; a benign race: every thread picks the same function) */
+
+/* The forward of instruction-set level `isa` (2 AVX-512, 1 AVX2 + FMA + F16C, 0 baseline), or of the
+ * best level this CPU has where isa < 0 or the CPU lacks it; returns the level now used. For
+ * tests and benchmarks: every level computes the same function. */
+int64_t rumpl_lift_net_use_isa(int64_t isa) {
+    forward_fn best = pick_forward();
+    chosen = best;
+#ifdef X86_DISPATCH
+    const int64_t top = best == forward_avx512 ? 2 : best == forward_avx2 ? 1 : 0;
+    if (isa >= 0 && isa < top) chosen = isa == 1 ? forward_avx2 : forward_base;
+    return chosen == forward_avx512 ? 2 : chosen == forward_avx2 ? 1 : 0;
+#else
+    (void)isa;
+    return 0;
+#endif
+}
+
 /* Forward of B persons seen by V views (see forward). Returns 0, or -1 (bad sizes) / -3 (out of memory). */
-int rumpl_lift_net_forward(const rumpl_net *w, int64_t B, int64_t V, const float *ray_features,
-                           const float *confidence, const uint8_t *mask, const float *init_joints,
-                           const float *init_state, float *out) {
-    return forward(w, B, V, ray_features, confidence, mask, init_joints, init_state, out);
+int rumpl_lift_net_forward(FORWARD_ARGS) {
+    if (!chosen) chosen = pick_forward();
+    return chosen(w, B, V, ray_features, confidence, mask, init_joints, init_state, out);
 }
 
 /* Makes the file a loadable extension module for setuptools; the functions above are

@@ -21,14 +21,15 @@ import numpy as np
 
 from ._loader import address, open_kernel
 
-__all__ = ["ABI", "EXTENSION", "NativeNetwork", "network_missing"]
+__all__ = ["ABI", "EXTENSION", "ISA_NAMES", "NativeNetwork", "network_missing", "use_isa"]
 
 #: Module name of the built kernel.
 EXTENSION = "rumpl_ros.native._lift_net"
 #: Signature version the wrapper expects (``RUMPL_LIFT_NET_ABI`` in ``lift_net.c``).
-ABI = 3
+ABI = 4
 
-_SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width", "prior_geometry")
+_SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width", "prior_geometry",
+          "prior_half")  # fmt: skip
 _SCALARS = ("eps", "scale_tri", "scale_other", "prior_cap", "geometry_scale", "geometry_ridge")
 _POINTERS = (
     "embed_t", "embed_b",
@@ -63,6 +64,8 @@ def _load() -> tuple[Any, str]:
         return None, f"cannot load the C network kernel: {exc}"
     fn.restype = ctypes.c_int
     fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 6
+    lib.rumpl_lift_net_use_isa.restype = ctypes.c_int64
+    lib.rumpl_lift_net_use_isa.argtypes = [ctypes.c_int64]
     return lib, ""
 
 
@@ -74,6 +77,24 @@ def network_missing() -> str | None:
     return _WHY if _LIB is None else None
 
 
+#: The kernel's compiled instruction-set levels (``rumpl_lift_net_use_isa``).
+ISA_NAMES = {0: "baseline", 1: "AVX2 + FMA + F16C", 2: "AVX-512"}
+
+
+def use_isa(level: int | None = None) -> int:
+    """Run the kernel's forward compiled for ``level`` (``ISA_NAMES``; None: the best this CPU has).
+
+    A level above what the CPU has gives the best it has. Every level computes the same
+    function; this is for tests and benchmarks. Returns the level now in use.
+
+    Raises:
+        RuntimeError: the kernel is not available.
+    """
+    if _LIB is None:
+        raise RuntimeError(_WHY)
+    return int(_LIB.rumpl_lift_net_use_isa(-1 if level is None else int(level)))
+
+
 #: Column panel width of ``gemm`` in ``lift_net.c`` (``NB``).
 PANEL = 64
 
@@ -83,23 +104,33 @@ def _f32(t: Any) -> np.ndarray:
     return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32).copy()
 
 
-def pack_panels(w: np.ndarray) -> np.ndarray:
-    """(K, N) matrix in ``gemm``'s layout: column panels of ``PANEL`` (the last one narrower), each K rows."""
+def pack_panels(w: np.ndarray, dtype: type = np.float32) -> np.ndarray:
+    """(K, N) matrix in ``gemm``'s layout: column panels of ``PANEL`` (the last one narrower), each K rows.
+
+    ``dtype`` float16 gives ``gemm_half``'s binary16 panels (rounded to nearest).
+    """
     w = np.asarray(w, dtype=np.float32)
     if w.ndim != 2:
         raise ValueError(f"expected a (K, N) matrix, got shape {w.shape}")
-    return np.ascontiguousarray(np.concatenate([w[:, n0 : n0 + PANEL].ravel() for n0 in range(0, w.shape[1], PANEL)]))
+    panels = np.concatenate([w[:, n0 : n0 + PANEL].ravel() for n0 in range(0, w.shape[1], PANEL)])
+    return np.ascontiguousarray(panels.astype(dtype))
 
 
 class NativeNetwork:
     """The C kernel with the weights of a ``runtime._FastLifter`` (eager).
+
+    ``half_refiner`` stores the pose-prior refiner's second layer (its ``P x P`` matrix, most
+    of the bytes one call reads: 4 MB of 6.5 MB for the shipped model) in IEEE binary16 and
+    converts it as it is read: about 0.1 ms less per call at batch 1, where the kernel waits on
+    memory. Rounding those weights moves the outputs by at most a few micrometres (measured:
+    docs/model.md "Network backends"); ``False`` keeps every weight in float32.
 
     Raises:
         RuntimeError: the kernel is not available (``network_missing``).
         ValueError: a network the kernel does not run (more than one VFT block, other features).
     """
 
-    def __init__(self, fast: Any) -> None:
+    def __init__(self, fast: Any, half_refiner: bool = True) -> None:
         lib = _LIB
         if lib is None:
             raise RuntimeError(_WHY)
@@ -108,12 +139,12 @@ class NativeNetwork:
         self._fn = lib.rumpl_lift_net_forward
         keep: list[Any] = []  # every array the struct points into (alive as long as self)
 
-        def ptr(t: Any, packed: bool = False) -> int | None:
+        def ptr(t: Any, packed: bool = False, dtype: type = np.float32) -> int | None:
             if t is None or t.numel() == 0:
                 return None
             arr = _f32(t)
             if packed:  # a (K, N) matrix, or (H, K, N): one per head
-                arr = np.concatenate([pack_panels(m) for m in arr]) if arr.ndim == 3 else pack_panels(arr)
+                arr = np.concatenate([pack_panels(m) for m in arr]) if arr.ndim == 3 else pack_panels(arr, dtype)
             keep.append(arr)
             return arr.ctypes.data
 
@@ -124,11 +155,12 @@ class NativeNetwork:
         )
         keep.append(table)
         d = int(fast.dim)
+        half = bool(half_refiner and fast.use_prior)
         w = _Weights(
             dim=d, heads=int(fb.heads), joints=int(fast.joint_b.shape[1]), feats=int(fast.embed_t.shape[0]) - 1,
             hidden=int(fb.fc1_t.shape[1]), pft_depth=len(blocks), split_head=int(fast.split_head),
             prior_width=int(fast.prior_w1.shape[1]) if fast.use_prior else 0,
-            prior_geometry=int(fast.prior_geometry),
+            prior_geometry=int(fast.prior_geometry), prior_half=int(half),
             eps=float(fast.eps), scale_tri=float(fast.scale_tri), scale_other=float(fast.scale_other),
             prior_cap=float(fast.prior_cap),
             geometry_scale=float(fast.geometry_scale), geometry_ridge=float(fast.geometry_ridge),
@@ -144,10 +176,13 @@ class NativeNetwork:
             head_w=ptr(fast.head_w), head_b=ptr(fast.head_b),
             head_tri_w=ptr(fast.head_tri_w) if fast.split_head else None,
             head_tri_b=ptr(fast.head_tri_b) if fast.split_head else None,
-            prior_w1=ptr(fast.prior_w1, True), prior_b1=ptr(fast.prior_b1), prior_w2=ptr(fast.prior_w2, True),
+            prior_w1=ptr(fast.prior_w1, True), prior_b1=ptr(fast.prior_b1),
+            prior_w2=ptr(fast.prior_w2, True, np.float16 if half else np.float32),
             prior_b2=ptr(fast.prior_b2), prior_w3=ptr(fast.prior_w3, True), prior_b3=ptr(fast.prior_b3),
         )  # fmt: skip
         self._weights = w
+        #: whether the refiner's second layer runs from binary16 weights
+        self.half_refiner = half
         self._keep = keep
         self._ref = ctypes.byref(w)
         self.joints = int(w.joints)

@@ -7,6 +7,7 @@ fails these tests unless ``RUMPL_ALLOW_NO_NATIVE=1`` is set.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from pathlib import Path
@@ -18,7 +19,9 @@ from lifter_cases import _person, rig  # test/model is on sys.path (no __init__)
 from test_fast_network import (
     CONFIGS,
     _export,
+    _geometry_inputs,
     _inputs,
+    _model_config,
     assert_geometry_reaches_the_output,
     assert_numpy_network_matches_export,
 )
@@ -27,6 +30,9 @@ from rumpl_ros import resources
 from rumpl_ros.model import runtime
 from rumpl_ros.model.config import LifterConfig
 from rumpl_ros.model.errors import ModelError
+from rumpl_ros.model.export import export_model
+from rumpl_ros.model.features import POSITION_SCALE_M
+from rumpl_ros.model.network import RumplLifter
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.native import network as native_network
 
@@ -110,7 +116,8 @@ def test_shipped_model_runs_natively_and_lifts_as_torchscript() -> None:
     except resources.ResourceNotFoundError:
         pytest.skip("no shipped model")
     auto, ts = Lifter(shipped), Lifter(shipped, backend="torchscript")
-    assert auto.backend == "native"
+    assert auto.backend == "native" and auto._net.half_refiner  # its refiner's P x P layer runs from binary16
+    atol = runtime.BACKEND_TOLERANCE * POSITION_SCALE_M  # the backends' bound, in metres (40 micrometres)
     rng = np.random.default_rng(5)
     for v in (1, 2, 4, 8):
         cams = rig(v, seed=v + 21)
@@ -118,7 +125,7 @@ def test_shipped_model_runs_natively_and_lifts_as_torchscript() -> None:
         for batch in (persons[:1], persons):
             a, b = auto.lift(batch), ts.lift(batch)
             np.testing.assert_array_equal(a.valid, b.valid)
-            np.testing.assert_allclose(a.joints_world_m, b.joints_world_m, rtol=0, atol=1e-5)  # metres; NaN alike
+            np.testing.assert_allclose(a.joints_world_m, b.joints_world_m, rtol=0, atol=atol)  # NaN alike
 
 
 def test_kernel_that_does_not_reproduce_the_export_is_not_used(
@@ -138,3 +145,70 @@ def test_kernel_that_does_not_reproduce_the_export_is_not_used(
         lifter = Lifter(path)
     assert lifter.backend == "onnxruntime"  # auto: the next backend
     assert "C kernel: its outputs differ from the export" in caplog.text
+
+
+def _small_refiner_export(path: Path, seed: int) -> Path:
+    """A refiner model whose corrections are a few centimetres, like a trained one (the shipped
+    model's are at most 0.2 m), and whose P x P layer is wide enough to matter."""
+    cfg = dataclasses.replace(NATIVE_CONFIGS["prior_geometry"], prior_width=256)
+    torch.manual_seed(seed)
+    model = RumplLifter(cfg)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+        model.prior.out.weight.normal_(0, 0.01)
+    return export_model(model, path)
+
+
+def test_refiner_runs_from_binary16_weights_where_that_reproduces_the_export(tmp_path: Path) -> None:
+    """Binary16 weights of the refiner's P x P layer: used where the outputs stay within the backend
+    tolerance of the export; the float32 kernel (``half_refiner=False``) gives other outputs."""
+    path = _small_refiner_export(tmp_path / "small_corrections.ts", seed=4)
+    lifter = Lifter(path, backend="native")
+    assert lifter._net.half_refiner
+    assert_numpy_network_matches_export(lifter._net, path, seed=3)
+    exact = native_network.NativeNetwork(runtime._fast_module(torch.jit.load(str(path)).eval(),
+                                                              {"model_config": _model_config(path)}),
+                                         half_refiner=False)
+    assert not exact.half_refiner
+    args = [a.numpy() for a in _inputs(3, 4, seed=8)]
+    export = torch.jit.load(str(path)).eval()
+    with torch.inference_mode():
+        want = export(*(torch.from_numpy(a) for a in args)).numpy()
+    half, full = lifter._net(*args), exact(*args)
+    assert np.abs(full - want).max() < 2e-6 and np.abs(half - want).max() < runtime.BACKEND_TOLERANCE
+    assert np.abs(half - full).max() > 0  # the binary16 weights are what ran
+
+
+def test_refiner_with_large_corrections_keeps_float32_weights(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Corrections of metres (random weights): their binary16 rounding exceeds the tolerance, so the
+    kernel keeps every weight in float32, says so, and still reproduces the export."""
+    path = _export(NATIVE_CONFIGS["prior_geometry"], tmp_path / "large.ts", seed=9)
+    with caplog.at_level(logging.INFO, logger="rumpl.lifter"):
+        lifter = Lifter(path, backend="native")
+    assert lifter.backend == "native" and not lifter._net.half_refiner
+    assert "binary16 weights do not reproduce the export" in caplog.text
+    assert assert_numpy_network_matches_export(lifter._net, path, seed=4) < 2e-6
+
+
+def test_every_instruction_set_level_computes_the_same_network(tmp_path: Path) -> None:
+    """The forward compiled for AVX-512, AVX2 + FMA + F16C and baseline x86-64 (each with its own
+    binary16 conversion: the instruction, or bit arithmetic) gives the same outputs."""
+    path = _small_refiner_export(tmp_path / "levels.ts", seed=5)
+    lifter = Lifter(path, backend="native")
+    assert lifter._net.half_refiner
+    args = [a.numpy() for a in _geometry_inputs(4, 5, seed=2)]
+    best = native_network.use_isa(None)
+    try:
+        outs = {}
+        for level in sorted(native_network.ISA_NAMES):
+            used = native_network.use_isa(level)
+            assert used == min(level, best)
+            outs[used] = lifter._net(*args)
+    finally:
+        assert native_network.use_isa(None) == best
+    assert 0 in outs
+    for level, out in outs.items():
+        np.testing.assert_allclose(out, outs[best], rtol=0, atol=1e-6, err_msg=native_network.ISA_NAMES[level])
