@@ -11,7 +11,9 @@ A "lift" is one person; with 8 persons per call, one call gives 8 lifts.
 The lifters run on their default backend (``Lifter(backend="auto")``: the C kernel where
 it is built, see docs/model.md "Network backends"); ``default (onnxruntime)`` and
 ``default (torchscript)`` are the default model with its network on ONNX Runtime and on
-TorchScript, in the same run.
+TorchScript, in the same run; ``default (float32 weights)`` (where the kernel runs the
+refiner from binary16 weights) is the same kernel with every weight in float32
+(``Lifter(native_half=False)``).
 
 A second table splits the default lifter's call into its stages (ms per call, medians
 of interleaved repeats): undistortion + world rays (``views_to_arrays``), robust
@@ -179,6 +181,8 @@ def main() -> int:
         lifters[name] = Lifter(path, threads=args.threads)
         paths[name] = path
         if name == "default":
+            if lifters[name].backend == "native" and lifters[name]._net.half_refiner:
+                lifters["default (float32 weights)"] = Lifter(path, threads=args.threads, native_half=False)
             for backend in ("onnxruntime", "torchscript"):
                 lifters[f"default ({backend})"] = Lifter(path, threads=args.threads, backend=backend)
     rows = []

@@ -516,11 +516,11 @@ BACKENDS = ("auto", "native", "onnxruntime", "torchscript")
 BACKEND_TOLERANCE = 1e-5
 
 
-def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[Any, str]:
+def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule, half: bool = True) -> tuple[Any, str]:
     """(``NativeNetwork``, "") of the fast network (the C kernel ``native/lift_net.c``), or (None, why not).
 
-    The kernel first runs the refiner's second layer from binary16 weights (``half_refiner``,
-    faster); where that does not reproduce the export to ``BACKEND_TOLERANCE`` (a refiner
+    With ``half``, the kernel first runs the refiner's second layer from binary16 weights
+    (``half_refiner``, faster); where that does not reproduce the export to ``BACKEND_TOLERANCE`` (a refiner
     whose corrections are large, so their rounding is too), every weight stays float32.
     """
     from rumpl_ros.native import network as native_network
@@ -529,9 +529,9 @@ def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule) -> tuple[A
     if missing is not None:
         return None, missing
     try:
-        half = native_network.NativeNetwork(fast, half_refiner=True)
-        if half.half_refiner:
-            net, why = _checked(half, module)
+        halved = native_network.NativeNetwork(fast, half_refiner=True) if half else None
+        if halved is not None and halved.half_refiner:
+            net, why = _checked(halved, module)
             if net is not None:
                 return net, ""
             log.info("native network: the refiner's binary16 weights do not reproduce the export (%s); "
@@ -593,6 +593,9 @@ class Lifter:
             at load, see ``model.onnx_network``), ``"torchscript"``, or ``"auto"``: the first
             of these three that is available and reproduces the export, the reasons for
             the others logged. Naming one that cannot be used is an error.
+        native_half: on the native backend, run the refiner's P x P layer from binary16
+            weights where that reproduces the export (faster; docs/model.md "Network
+            backends"); False keeps every weight in float32.
 
     Attributes:
         fast_path: True when the rebuilt fast network is in use (on any backend).
@@ -606,7 +609,13 @@ class Lifter:
     """
 
     def __init__(
-        self, model_path: str | Path | None = None, *, threads: int = 1, fast: bool = True, backend: str = "auto"
+        self,
+        model_path: str | Path | None = None,
+        *,
+        threads: int = 1,
+        fast: bool = True,
+        backend: str = "auto",
+        native_half: bool = True,
     ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -651,7 +660,7 @@ class Lifter:
                 reasons.append(f"{labels[name]}: the fast network is not available")
                 break
             if name == "native":
-                self._net, why = _native_module(fast_module, module)
+                self._net, why = _native_module(fast_module, module, native_half)
             else:
                 stat = path.stat()
                 key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)

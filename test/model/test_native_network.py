@@ -117,6 +117,7 @@ def test_shipped_model_runs_natively_and_lifts_as_torchscript() -> None:
         pytest.skip("no shipped model")
     auto, ts = Lifter(shipped), Lifter(shipped, backend="torchscript")
     assert auto.backend == "native" and auto._net.half_refiner  # its refiner's P x P layer runs from binary16
+    assert not Lifter(shipped, native_half=False)._net.half_refiner
     atol = runtime.BACKEND_TOLERANCE * POSITION_SCALE_M  # the backends' bound, in metres (40 micrometres)
     rng = np.random.default_rng(5)
     for v in (1, 2, 4, 8):
