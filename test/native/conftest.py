@@ -21,3 +21,17 @@ def _require_native(monkeypatch: pytest.MonkeyPatch) -> None:
             pytest.skip(message)
         pytest.fail(message + " (build it with pip install -e .; RUMPL_ALLOW_NO_NATIVE=1 skips)")
     monkeypatch.delenv("RUMPL_NATIVE", raising=False)  # the kernel on, unless a test turns it off
+
+
+@pytest.fixture
+def lift_prep_calls(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """A list that gets one entry per call of the kernel's ``native.lift_prep`` (which still runs)."""
+    calls: list[int] = []
+    real = native.lift_prep
+
+    def spy(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(native, "lift_prep", spy)
+    return calls

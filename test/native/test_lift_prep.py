@@ -280,18 +280,11 @@ def test_shapes_the_kernel_does_not_take_go_to_numpy(monkeypatch: pytest.MonkeyP
     assert features._native_inputs(*bad[:6]) is None
 
 
-def test_switches(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_switches(monkeypatch: pytest.MonkeyPatch, lift_prep_calls: list[int]) -> None:
     """RUMPL_NATIVE=0 and an explicit triangulator keep the kernel out; by default it runs."""
     rng = np.random.default_rng(16)
     arrays = scenes.scene(rng, [3])
-    calls = []
-    real = native.lift_prep
-
-    def spy(*args: object, **kwargs: object) -> object:
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(native, "lift_prep", spy)
+    calls = lift_prep_calls
     build_inputs(*arrays)
     assert calls == [1]
     build_inputs(*arrays, triangulator=default_triangulator)

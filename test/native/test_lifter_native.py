@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rumpl_ros import native
 from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
 from rumpl_ros.model.runtime import Lifter, PersonViews
 
@@ -60,15 +59,10 @@ def _batches() -> list[list[PersonViews]]:
     ]
 
 
-def test_lift_is_the_same_with_and_without_the_kernel(lifter: Lifter, monkeypatch: pytest.MonkeyPatch) -> None:
-    calls = []
-    real = native.lift_prep
-
-    def spy(*args: object, **kwargs: object) -> object:
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(native, "lift_prep", spy)
+def test_lift_is_the_same_with_and_without_the_kernel(
+    lifter: Lifter, monkeypatch: pytest.MonkeyPatch, lift_prep_calls: list[int]
+) -> None:
+    calls = lift_prep_calls
     for persons in _batches():
         n = len(calls)
         got = lifter.lift(persons)
