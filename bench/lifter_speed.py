@@ -26,6 +26,7 @@ others); ``collapsed`` where a 2-thread round took over 10x the 1-thread one (Op
 workers waiting on a core that another process holds) and the rest were skipped.
 
     python bench/lifter_speed.py [--model resource/models/rumpl_default.ts] [--threads 1] [--seconds 1]
+        [--presets default,small,paper] [--extra NAME=MODEL ...] [--no-stages]
 """
 
 from __future__ import annotations
@@ -168,6 +169,10 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
     ap.add_argument("--presets", default="default,small,paper", help="presets to time")
     ap.add_argument("--no-stages", action="store_true", help="skip the per-stage table")
+    ap.add_argument(
+        "--extra", action="append", default=[], metavar="NAME=MODEL",
+        help="also time this TorchScript model as column NAME (repeatable; e.g. trained sizes)",
+    )  # fmt: skip
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
@@ -185,6 +190,11 @@ def main() -> int:
                 lifters["default (float32 weights)"] = Lifter(path, threads=args.threads, native_half=False)
             for backend in ("onnxruntime", "torchscript"):
                 lifters[f"default ({backend})"] = Lifter(path, threads=args.threads, backend=backend)
+    for item in args.extra:
+        name, sep, model = item.partition("=")
+        if not sep or not name or not Path(model).is_file():
+            ap.error(f"--extra {item!r}: expected NAME=MODEL with an existing model file")
+        lifters[name] = Lifter(model, threads=args.threads)
     rows = []
     for v in (2, 4, 8):
         for p in (1, 8):
