@@ -142,8 +142,8 @@ INLINE void gemm(int64_t M, int64_t K, int64_t N, const float *A, int64_t lda, c
 
 /* The refiner's P x P layer from binary16 weights (IEEE half, numpy float16 bits, finite):
  * C (M, N) = A (M, K) . B + bias, B in gemm's panels of NB columns, each K rows of halves.
- * Each row of A runs through each panel by panel_half (one call per row and panel); the
- * conversion to float32 is the F16C / AVX-512 instruction where the CPU has it, else
+ * Blocks of up to HR rows of A run through each panel by panel_half (one call per block and
+ * panel); the conversion to float32 is the F16C / AVX-512 instruction where the CPU has it, else
  * half_to_float. Half the bytes of float32: at batch 1 this layer waits on memory. */
 typedef uint16_t half_t;
 
@@ -159,60 +159,97 @@ INLINE float half_to_float(half_t h) {
     return u.f * 0x1p112f;
 }
 
-/* acc (nb) = sum_k a[k] b[k, :] over one panel of nb columns (row stride nb). */
-static void panel_half_base(int64_t K, int64_t nb, const float *a, const half_t *b, float *acc) {
-    for (int64_t n = 0; n < nb; n++) acc[n] = 0.0f;
-    for (int64_t k = 0; k < K; k++)
-        for (int64_t n = 0; n < nb; n++) acc[n] += a[k] * half_to_float(b[k * nb + n]);
+/* acc[r] (nb) = sum_k a[r][k] b[k, :] over one panel of nb columns (row stride nb), for the
+ * rows r < rows (at most HR) of A at a (row stride lda); acc rows are NB apart. */
+#define HR 4
+static void panel_half_base(int64_t K, int64_t nb, int64_t rows, const float *a, int64_t lda, const half_t *b,
+                            float *acc) {
+    for (int64_t r = 0; r < rows; r++) {
+        float *o = acc + r * NB;
+        const float *x = a + r * lda;
+        for (int64_t n = 0; n < nb; n++) o[n] = 0.0f;
+        for (int64_t k = 0; k < K; k++)
+            for (int64_t n = 0; n < nb; n++) o[n] += x[k] * half_to_float(b[k * nb + n]);
+    }
 }
 
 #ifdef X86_DISPATCH
 #include <immintrin.h>
-__attribute__((target("avx512f"))) static void panel_half_avx512(int64_t K, int64_t nb, const float *a,
-                                                                 const half_t *b, float *acc) {
+/* 16 accumulators: HR rows x 4 vectors of 16 columns; a single row has a loop of its own. */
+__attribute__((target("avx512f"))) static void panel_half_avx512(int64_t K, int64_t nb, int64_t rows,
+                                                                 const float *a, int64_t lda, const half_t *b,
+                                                                 float *acc) {
     if (nb != NB) {
-        panel_half_base(K, nb, a, b, acc);
+        panel_half_base(K, nb, rows, a, lda, b, acc);
         return;
     }
-    __m512 c0 = _mm512_setzero_ps(), c1 = c0, c2 = c0, c3 = c0;
-    for (int64_t k = 0; k < K; k++, b += NB) {
-        const __m512 x = _mm512_set1_ps(a[k]);
-        c0 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)b)), c0);
-        c1 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 16))), c1);
-        c2 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 32))), c2);
-        c3 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 48))), c3);
+    if (rows == 1) {
+        __m512 c0 = _mm512_setzero_ps(), c1 = c0, c2 = c0, c3 = c0;
+        for (int64_t k = 0; k < K; k++, b += NB) {
+            const __m512 x = _mm512_set1_ps(a[k]);
+            c0 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)b)), c0);
+            c1 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 16))), c1);
+            c2 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 32))), c2);
+            c3 = _mm512_fmadd_ps(x, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 48))), c3);
+        }
+        _mm512_storeu_ps(acc, c0), _mm512_storeu_ps(acc + 16, c1), _mm512_storeu_ps(acc + 32, c2);
+        _mm512_storeu_ps(acc + 48, c3);
+        return;
     }
-    _mm512_storeu_ps(acc, c0), _mm512_storeu_ps(acc + 16, c1), _mm512_storeu_ps(acc + 32, c2);
-    _mm512_storeu_ps(acc + 48, c3);
+    const float *x[HR]; /* (a short block repeats its first row; only its own rows are stored) */
+    for (int r = 0; r < HR; r++) x[r] = a + (r < rows ? r : 0) * lda;
+    __m512 c[HR][4];
+    for (int r = 0; r < HR; r++)
+        for (int q = 0; q < 4; q++) c[r][q] = _mm512_setzero_ps();
+    for (int64_t k = 0; k < K; k++, b += NB) {
+        __m512 w[4];
+        for (int q = 0; q < 4; q++) w[q] = _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(b + 16 * q)));
+        for (int r = 0; r < HR; r++) {
+            const __m512 xr = _mm512_set1_ps(x[r][k]);
+            for (int q = 0; q < 4; q++) c[r][q] = _mm512_fmadd_ps(xr, w[q], c[r][q]);
+        }
+    }
+    for (int64_t r = 0; r < rows; r++)
+        for (int q = 0; q < 4; q++) _mm512_storeu_ps(acc + r * NB + 16 * q, c[r][q]);
 }
 
-__attribute__((target("avx2,fma,f16c"))) static void panel_half_avx2(int64_t K, int64_t nb, const float *a,
-                                                                    const half_t *b, float *acc) {
+/* 8 accumulators: one row at a time (16 vector registers leave no room for a second). */
+__attribute__((target("avx2,fma,f16c"))) static void panel_half_avx2(int64_t K, int64_t nb, int64_t rows,
+                                                                    const float *a, int64_t lda, const half_t *b,
+                                                                    float *acc) {
     if (nb != NB) {
-        panel_half_base(K, nb, a, b, acc);
+        panel_half_base(K, nb, rows, a, lda, b, acc);
         return;
     }
-    __m256 c[8];
-    for (int r = 0; r < 8; r++) c[r] = _mm256_setzero_ps();
-    for (int64_t k = 0; k < K; k++, b += NB) {
-        const __m256 x = _mm256_set1_ps(a[k]);
-        for (int r = 0; r < 8; r++)
-            c[r] = _mm256_fmadd_ps(x, _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(b + 8 * r))), c[r]);
+    for (int64_t row = 0; row < rows; row++) {
+        const float *x = a + row * lda;
+        const half_t *p = b;
+        __m256 c[8];
+        for (int r = 0; r < 8; r++) c[r] = _mm256_setzero_ps();
+        for (int64_t k = 0; k < K; k++, p += NB) {
+            const __m256 xk = _mm256_set1_ps(x[k]);
+            for (int r = 0; r < 8; r++)
+                c[r] = _mm256_fmadd_ps(xk, _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(p + 8 * r))), c[r]);
+        }
+        for (int r = 0; r < 8; r++) _mm256_storeu_ps(acc + row * NB + 8 * r, c[r]);
     }
-    for (int r = 0; r < 8; r++) _mm256_storeu_ps(acc + 8 * r, c[r]);
 }
 #endif
 
-typedef void (*panel_half_fn)(int64_t K, int64_t nb, const float *a, const half_t *b, float *acc);
+typedef void (*panel_half_fn)(int64_t K, int64_t nb, int64_t rows, const float *a, int64_t lda, const half_t *b,
+                              float *acc);
 
 INLINE void gemm_half(panel_half_fn panel, int64_t M, int64_t K, int64_t N, const float *A, int64_t lda,
                       const half_t *Bp, const float *bias, float *C, int64_t ldc) {
-    float acc[NB];
+    float acc[HR * NB];
     for (int64_t n0 = 0; n0 < N; n0 += NB) {
         const int64_t nb = N - n0 < NB ? N - n0 : NB;
-        for (int64_t i = 0; i < M; i++) {
-            panel(K, nb, A + i * lda, Bp + n0 * K, acc);
-            for (int64_t n = 0; n < nb; n++) C[i * ldc + n0 + n] = (bias ? bias[n0 + n] : 0.0f) + acc[n];
+        for (int64_t i = 0; i < M; i += HR) {
+            const int64_t rows = M - i < HR ? M - i : HR;
+            panel(K, nb, rows, A + i * lda, lda, Bp + n0 * K, acc);
+            for (int64_t r = 0; r < rows; r++)
+                for (int64_t n = 0; n < nb; n++)
+                    C[(i + r) * ldc + n0 + n] = (bias ? bias[n0 + n] : 0.0f) + acc[r * NB + n];
         }
     }
 }
