@@ -4,6 +4,11 @@ The transformer of CHECKPOINT stays frozen; its outputs on freshly drawn synthet
 (the checkpoint's own training data settings, or --config) are recorded once, and a
 whole-body MLP learns what it leaves on the triangulated joints. Writes OUT/best.pt
 (export it with ``rumpl export``) and OUT/prior.json (validation before and after).
+
+With --refiner-from, nothing is fitted: the refiner of that checkpoint (fitted with
+--zero-tri-head, so it never depended on its transformer) is put on CHECKPOINT's
+transformer as it is, and the triangulated joints are exactly that model's (the fit
+options are then ignored).
 """
 
 from __future__ import annotations
@@ -40,12 +45,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-face", action="store_true",
                    help="the refiner leaves the face keypoints (nose, eyes, ears) alone: the synthetic face is a "
                         "rigid offset model, not a detector's")
+    p.add_argument("--refiner-from", default=None, metavar="CKPT",
+                   help="graft this checkpoint's refiner (fitted with --zero-tri-head) instead of fitting one")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from rumpl_ros.model.errors import ModelFileError
-    from rumpl_ros.model.prior import PriorTrainConfig, train_prior
+    from rumpl_ros.model.prior import PriorTrainConfig, graft_prior, train_prior
     from rumpl_ros.model.train import load_train_config
 
     try:
@@ -54,7 +61,10 @@ def run(args: argparse.Namespace) -> int:
                                max_correction_m=args.max_correction, geometry=args.geometry,
                                zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face)
         data_cfg = load_train_config(args.config) if args.config else None
-        best = train_prior(args.checkpoint, args.out, cfg, data_config=data_cfg)
+        if args.refiner_from:
+            best = graft_prior(args.checkpoint, args.refiner_from, args.out, data_config=data_cfg, threads=args.threads)
+        else:
+            best = train_prior(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:
         print(f"rumpl train-prior: {exc}")
         return 2

@@ -30,7 +30,7 @@ from .features import POSITION_SCALE_M
 from .network import RumplLifter, upgrade_state_dict
 from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors
 
-__all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "train_prior",
+__all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "graft_prior", "train_prior",
            "without_face_corrections"]
 
 log = logging.getLogger("rumpl.prior")
@@ -282,3 +282,79 @@ def train_prior(
                                                 "validation_before": before, "validation_after": after}, indent=1))
     return out / "best.pt"
 
+
+
+def graft_prior(
+    checkpoint: str | Path,
+    refiner_from: str | Path,
+    out_dir: str | Path,
+    *,
+    data_config: TrainConfig | None = None,
+    threads: int = 1,
+) -> Path:
+    """Put the fitted refiner of ``refiner_from`` on the transformer of ``checkpoint`` (no fit).
+
+    Exact where the refiner never depended on its transformer: its inputs are the
+    triangulated start and the rays (``PosePrior.features``), and its targets are what the
+    transformer leaves on the triangulated joints, which is the triangulation itself when
+    that transformer's split head has a zero triangulated-joint part (``train-prior
+    --zero-tri-head``). The result gets the same zero part, the refiner's config (width,
+    geometry inputs, bound) and its weights, so its triangulated joints are those of
+    ``refiner_from`` on every input; only the other joints come from ``checkpoint``.
+    Writes ``out_dir/best.pt`` and ``out_dir/prior.json`` as ``train_prior`` does
+    (validation of ``checkpoint`` as it is, then with the refiner).
+
+    Raises:
+        ModelFileError: a checkpoint cannot be read.
+        ValueError: ``refiner_from`` has no refiner, or its transformer moves triangulated
+            joints, or the two use different correction units.
+    """
+    torch.set_num_threads(threads)
+    source, ckpt = load_checkpoint_model(checkpoint)
+    donor, donor_ckpt = load_checkpoint_model(refiner_from)
+    dc = donor.config
+    if not donor.use_prior:
+        raise ValueError(f"{refiner_from}: no pose-prior refiner to graft")
+    if not dc.split_head or bool(donor.head_tri_weight.any()) or bool(donor.head_tri_bias.any()):
+        raise ValueError(f"{refiner_from}: its transformer moves triangulated joints, so its refiner was fitted to "
+                         "that transformer; fit one for this checkpoint (rumpl train-prior --zero-tri-head)")
+    if dc.correction_scale_tri != source.config.correction_scale_tri:
+        raise ValueError(f"correction units differ: {dc.correction_scale_tri} m ({refiner_from}) against "
+                         f"{source.config.correction_scale_tri} m ({checkpoint})")
+    target_cfg = dataclasses.replace(source.config, prior_width=dc.prior_width, prior_geometry=dc.prior_geometry,
+                                     prior_max_correction_m=dc.prior_max_correction_m, split_head=True)
+    model = RumplLifter(target_cfg)
+    model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
+    with torch.no_grad():
+        model.head_tri_weight.zero_()
+        model.head_tri_bias.zero_()
+    model.prior.load_state_dict(donor.prior.state_dict())
+    model.eval()
+    train_cfg = _train_config(ckpt, data_config)
+    _, val_gen, _, _ = _make_data(train_cfg)
+    val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), train_cfg.val_samples, num_views=v)
+                for v in train_cfg.val_views}
+    before, after = evaluate_sets(source, val_sets), evaluate_sets(model, val_sets)
+    for v in train_cfg.val_views:
+        log.info("grafted refiner, %d views, validation KP* %.1f -> %.1f mm, all joints %.1f -> %.1f mm", v,
+                 before[f"v{v}_lifter_kpstar"], after[f"v{v}_lifter_kpstar"],
+                 before[f"v{v}_lifter_mpjpe"], after[f"v{v}_lifter_mpjpe"])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    entry = {"step": ckpt.get("step"), "prior": True, "grafted_from": str(refiner_from), **after}
+    state = {
+        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "optimizer": None,
+        "step": ckpt.get("step"),
+        "history": [*ckpt.get("history", []), entry],
+        "best": after.get("v2_lifter_kpstar", float("nan")),
+        "model_config": target_cfg.to_dict(),
+        "train_config": ckpt.get("train_config", {}),
+        "prior_config": donor_ckpt.get("prior_config"),
+        "prior_source": f"{refiner_from} (grafted; fitted on {donor_ckpt.get('prior_source')})",
+    }
+    torch.save(state, out / "best.pt")
+    (out / "prior.json").write_text(json.dumps({"grafted_from": str(refiner_from), "source": str(checkpoint),
+                                                "config": donor_ckpt.get("prior_config"),
+                                                "validation_before": before, "validation_after": after}, indent=1))
+    return out / "best.pt"

@@ -136,3 +136,61 @@ def test_real_second_check_trials(tmp_path: Path) -> None:
     calib = Path("S00_Calibration") / "Calib_qualisys.toml"
     (empty / calib).write_bytes((demo / calib).read_bytes())
     assert evaluate_pose2sim_extra(None, empty) == {}  # type: ignore[arg-type]
+
+
+def _save_with_refiner(run_ckpt: Path, out: Path, *, zero_tri_head: bool, seed: int) -> Path:
+    """``run_ckpt``'s transformer with a random geometry refiner (bounded) and a split head, saved as a checkpoint."""
+    from rumpl_ros.model.export import load_checkpoint_model
+
+    plain, ckpt = load_checkpoint_model(run_ckpt)
+    cfg = dataclasses.replace(plain.config, prior_width=32, prior_geometry=True, prior_max_correction_m=0.1,
+                              split_head=True)
+    model = RumplLifter(cfg)
+    model.load_state_dict(upgrade_state_dict(plain.state_dict(), plain.config, cfg))
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        model.prior.out.weight.normal_(0, 0.05)
+        if zero_tri_head:
+            model.head_tri_weight.zero_()
+            model.head_tri_bias.zero_()
+        else:
+            model.head_tri_weight.normal_(0, 0.05)
+    torch.save({**ckpt, "model": model.state_dict(), "model_config": cfg.to_dict(),
+                "prior_config": {"width": 32}, "prior_source": str(run_ckpt)}, out)
+    return out
+
+
+def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, tmp_path: Path) -> None:
+    """``train-prior --refiner-from``: the donor's refiner on another transformer, no fit. Triangulated joints
+    are exactly the donor's, the other joints the new transformer's; a donor whose transformer moves
+    triangulated joints, or one without a refiner, is refused."""
+    from rumpl_ros.cli.main import main
+    from rumpl_ros.model.export import load_checkpoint_model
+    from rumpl_ros.model.prior import graft_prior
+    from rumpl_ros.model.train import load_train_config, train
+
+    train(load_train_config(tiny_config, steps=2), tmp_path / "a", progress=False)
+    train(load_train_config(tiny_config, steps=2, seed=1), tmp_path / "b", progress=False)
+    donor_path = _save_with_refiner(tmp_path / "a" / "last.pt", tmp_path / "donor.pt", zero_tri_head=True, seed=0)
+    out = tmp_path / "grafted"
+    assert main(["train-prior", str(tmp_path / "b" / "last.pt"), "--refiner-from", str(donor_path),
+                 "--out", str(out), "--threads", "1"]) == 0
+    grafted, ckpt = load_checkpoint_model(out / "best.pt")
+    donor, _ = load_checkpoint_model(donor_path)
+    new, _ = load_checkpoint_model(tmp_path / "b" / "last.pt")
+    assert ckpt["model_config"]["prior_geometry"] is True and ckpt["model_config"]["prior_max_correction_m"] == 0.1
+    x = _inputs(4, 3, seed=5)
+    x = (_unit_dirs(x[0]), *x[1:])
+    with torch.no_grad():
+        y, want_tri, want_other = grafted(*x), donor(*x), new(*x)
+    tri = x[4][..., 0] > 0.5
+    assert tri.any() and (~tri).any()
+    torch.testing.assert_close(y[tri], want_tri[tri], rtol=0, atol=0)
+    torch.testing.assert_close(y[~tri], want_other[~tri], rtol=0, atol=0)
+    assert not torch.equal(want_tri[~tri], want_other[~tri])  # (the two transformers differ)
+    moving = _save_with_refiner(tmp_path / "a" / "last.pt", tmp_path / "moving.pt", zero_tri_head=False, seed=0)
+    for bad, why in ((moving, "moves triangulated joints"), (tmp_path / "a" / "last.pt", "no pose-prior refiner")):
+        with pytest.raises(ValueError, match=why):
+            graft_prior(tmp_path / "b" / "last.pt", bad, tmp_path / "refused")
+        assert main(["train-prior", str(tmp_path / "b" / "last.pt"), "--refiner-from", str(bad),
+                     "--out", str(tmp_path / "refused")]) == 2
