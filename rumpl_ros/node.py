@@ -18,6 +18,7 @@ import rclpy
 import rclpy.time
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
@@ -194,6 +195,10 @@ class LifterNode(Node):
 
 
 
+#: rcl's error type (rclpy exposes it only through its C extension).
+_RCLError: type[Exception] = _rclpy_impl.RCLError
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else ["lifter_node", *argv])
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -211,6 +216,12 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _RCLError:
+        # A SIGTERM / SIGINT shuts the context down from rclpy's signal handler; when that lands
+        # while the executor builds its wait set, rcl reports the shut-down context as an error.
+        # That is the requested stop, not a failure; any other rcl error is.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

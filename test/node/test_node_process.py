@@ -1,0 +1,53 @@
+"""``lifter_node`` as its own process: a SIGTERM (what ``ros2 launch`` and process managers send)
+or a SIGINT ends it cleanly, exit status 0 and no traceback.
+
+The diagnostics timer at 500 Hz keeps the executor rebuilding its wait set, so a signal often
+lands there: rclpy's handler shuts the context down and rcl then reports the shut-down
+context as an error, which the node used to end on with a traceback (``RCLError``).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from node_scenario import rig
+
+from rumpl_ros.geometry.calibration import save_cameras_yaml
+
+
+def _start(tmp_path: Path) -> subprocess.Popen:
+    cams = rig(2)
+    save_cameras_yaml(cams, tmp_path / "rig.yaml")
+    args = ["--ros-args", "-p", f"cameras:=[{','.join(c.name for c in cams)}]",
+            "-p", f"calibration_file:={tmp_path / 'rig.yaml'}", "-p", "diagnostics_period_s:=0.002"]  # fmt: skip
+    for c in cams:
+        args += ["-p", f"{c.name}.keypoints_topic:=/rumpl_signal_test/{c.name}/keypoints",
+                 "-p", f"{c.name}.format:=keypoints_cloud"]
+    return subprocess.Popen([sys.executable, "-m", "rumpl_ros.node", *args], env=dict(os.environ),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_signal_ends_the_node_cleanly(sig: signal.Signals, tmp_path: Path) -> None:
+    outputs = []
+    for wait_s in (4.0, 4.7):  # (signals at different moments after start-up)
+        proc = _start(tmp_path)
+        time.sleep(float(wait_s))
+        assert proc.poll() is None, f"the node stopped by itself:\n{proc.communicate()[0]}"
+        proc.send_signal(sig)
+        try:
+            out, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+            pytest.fail(f"the node did not stop within 20 s of {sig.name}:\n{out}")
+        outputs.append(out)
+        assert proc.returncode == 0, f"exit status {proc.returncode} after {sig.name}:\n{out}"
+        assert "Traceback" not in out, f"traceback after {sig.name}:\n{out}"
+    assert any("lifter" in out.lower() for out in outputs)  # it had started and logged
