@@ -260,26 +260,40 @@ def train_prior(
     for v in train_cfg.val_views:
         log.info("prior, %d views, validation KP* on triangulated joints: %.1f -> %.1f mm (triangulation %.1f)", v,
                  before[f"v{v}_lifter_kpstar_on_tri"], after[f"v{v}_lifter_kpstar_on_tri"], after[f"v{v}_tri_kpstar"])
+    entry = {"train_loss_mm": loss_mm, "elapsed_s": time.perf_counter() - t0}
+    summary = {"config": dataclasses.asdict(cfg), "source": str(checkpoint), "samples": int(data.features.shape[0]),
+               "train_loss_mm": loss_mm, "fitting_error_before_mm": base_mm, "fitting_error_after_mm": fitted_mm,
+               "validation_before": before, "validation_after": after}
+    return _save_refined(out_dir, model, ckpt, entry, after, dataclasses.asdict(cfg), str(checkpoint), summary)
+
+
+def _save_refined(
+    out_dir: str | Path,
+    model: RumplLifter,
+    ckpt: dict[str, Any],
+    entry: dict[str, Any],
+    after: dict[str, float],
+    prior_config: Any,
+    prior_source: str,
+    summary: dict[str, Any],
+) -> Path:
+    """Write ``out_dir/best.pt`` (a training checkpoint of ``model``, ``ckpt``'s history plus one
+    entry: ``entry`` and the validation ``after``) and ``out_dir/prior.json`` (``summary``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    entry = {"step": ckpt.get("step"), "prior": True, "train_loss_mm": loss_mm,
-             "elapsed_s": time.perf_counter() - t0, **after}
     state = {
         "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "optimizer": None,
         "step": ckpt.get("step"),
-        "history": [*ckpt.get("history", []), entry],
+        "history": [*ckpt.get("history", []), {"step": ckpt.get("step"), "prior": True, **entry, **after}],
         "best": after.get("v2_lifter_kpstar", float("nan")),
-        "model_config": target_cfg.to_dict(),
+        "model_config": model.config.to_dict(),
         "train_config": ckpt.get("train_config", {}),
-        "prior_config": dataclasses.asdict(cfg),
-        "prior_source": str(checkpoint),
+        "prior_config": prior_config,
+        "prior_source": prior_source,
     }
     torch.save(state, out / "best.pt")
-    (out / "prior.json").write_text(json.dumps({"config": dataclasses.asdict(cfg), "source": str(checkpoint),
-                                                "samples": int(data.features.shape[0]), "train_loss_mm": loss_mm,
-                                                "fitting_error_before_mm": base_mm, "fitting_error_after_mm": fitted_mm,
-                                                "validation_before": before, "validation_after": after}, indent=1))
+    (out / "prior.json").write_text(json.dumps(summary, indent=1))
     return out / "best.pt"
 
 
@@ -339,22 +353,8 @@ def graft_prior(
         log.info("grafted refiner, %d views, validation KP* %.1f -> %.1f mm, all joints %.1f -> %.1f mm", v,
                  before[f"v{v}_lifter_kpstar"], after[f"v{v}_lifter_kpstar"],
                  before[f"v{v}_lifter_mpjpe"], after[f"v{v}_lifter_mpjpe"])
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    entry = {"step": ckpt.get("step"), "prior": True, "grafted_from": str(refiner_from), **after}
-    state = {
-        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "optimizer": None,
-        "step": ckpt.get("step"),
-        "history": [*ckpt.get("history", []), entry],
-        "best": after.get("v2_lifter_kpstar", float("nan")),
-        "model_config": target_cfg.to_dict(),
-        "train_config": ckpt.get("train_config", {}),
-        "prior_config": donor_ckpt.get("prior_config"),
-        "prior_source": f"{refiner_from} (grafted; fitted on {donor_ckpt.get('prior_source')})",
-    }
-    torch.save(state, out / "best.pt")
-    (out / "prior.json").write_text(json.dumps({"grafted_from": str(refiner_from), "source": str(checkpoint),
-                                                "config": donor_ckpt.get("prior_config"),
-                                                "validation_before": before, "validation_after": after}, indent=1))
-    return out / "best.pt"
+    summary = {"grafted_from": str(refiner_from), "source": str(checkpoint), "config": donor_ckpt.get("prior_config"),
+               "validation_before": before, "validation_after": after}
+    return _save_refined(out_dir, model, ckpt, {"grafted_from": str(refiner_from)}, after,
+                         donor_ckpt.get("prior_config"),
+                         f"{refiner_from} (grafted; fitted on {donor_ckpt.get('prior_source')})", summary)
