@@ -179,10 +179,7 @@ static void panel_half_base(int64_t K, int64_t nb, int64_t rows, const float *a,
 __attribute__((target("avx512f"))) static void panel_half_avx512(int64_t K, int64_t nb, int64_t rows,
                                                                  const float *a, int64_t lda, const half_t *b,
                                                                  float *acc) {
-    if (nb != NB) {
-        panel_half_base(K, nb, rows, a, lda, b, acc);
-        return;
-    }
+    (void)nb; /* (always NB: gemm_half gives narrower panels to panel_half_base) */
     if (rows == 1) {
         __m512 c0 = _mm512_setzero_ps(), c1 = c0, c2 = c0, c3 = c0;
         for (int64_t k = 0; k < K; k++, b += NB) {
@@ -217,10 +214,7 @@ __attribute__((target("avx512f"))) static void panel_half_avx512(int64_t K, int6
 __attribute__((target("avx2,fma,f16c"))) static void panel_half_avx2(int64_t K, int64_t nb, int64_t rows,
                                                                     const float *a, int64_t lda, const half_t *b,
                                                                     float *acc) {
-    if (nb != NB) {
-        panel_half_base(K, nb, rows, a, lda, b, acc);
-        return;
-    }
+    (void)nb; /* (always NB, as above) */
     for (int64_t row = 0; row < rows; row++) {
         const float *x = a + row * lda;
         const half_t *p = b;
@@ -246,7 +240,7 @@ INLINE void gemm_half(panel_half_fn panel, int64_t M, int64_t K, int64_t N, cons
         const int64_t nb = N - n0 < NB ? N - n0 : NB;
         for (int64_t i = 0; i < M; i += HR) {
             const int64_t rows = M - i < HR ? M - i : HR;
-            panel(K, nb, rows, A + i * lda, lda, Bp + n0 * K, acc);
+            (nb == NB ? panel : panel_half_base)(K, nb, rows, A + i * lda, lda, Bp + n0 * K, acc);
             for (int64_t r = 0; r < rows; r++)
                 for (int64_t n = 0; n < nb; n++)
                     C[(i + r) * ldc + n0 + n] = (bias ? bias[n0 + n] : 0.0f) + acc[r * NB + n];
