@@ -529,14 +529,15 @@ def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule, half: bool
     if missing is not None:
         return None, missing
     try:
-        halved = native_network.NativeNetwork(fast, half_refiner=True) if half else None
-        if halved is not None and halved.half_refiner:
-            net, why = _checked(halved, module)
-            if net is not None:
-                return net, ""
+        net = native_network.NativeNetwork(fast, half_refiner=half)
+        if net.half_refiner:
+            checked, why = _checked(net, module)
+            if checked is not None:
+                return checked, ""
             log.info("native network: the refiner's binary16 weights do not reproduce the export (%s); "
                      "running it in float32", why)
-        return _checked(native_network.NativeNetwork(fast, half_refiner=False), module)
+            net = native_network.NativeNetwork(fast, half_refiner=False)
+        return _checked(net, module)
     except (RuntimeError, ValueError) as exc:
         return None, str(exc)
 
