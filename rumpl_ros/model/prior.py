@@ -28,7 +28,7 @@ from rumpl_ros.skeleton import FACE_INDICES
 from .export import load_checkpoint_model
 from .features import POSITION_SCALE_M
 from .network import RumplLifter, upgrade_state_dict
-from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors
+from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors, validation_sets
 
 __all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "graft_prior", "train_prior",
            "without_face_corrections"]
@@ -240,8 +240,7 @@ def train_prior(
     model.eval()
     train_cfg = _train_config(ckpt, data_config)
     train_gen, val_gen, _, _ = _make_data(train_cfg)
-    val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), train_cfg.val_samples, num_views=v)
-                for v in train_cfg.val_views}
+    val_sets = validation_sets(val_gen, train_cfg)
     before = evaluate_sets(model, val_sets)
     t0 = time.perf_counter()
     data = collect_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)
@@ -297,7 +296,6 @@ def _save_refined(
     return out / "best.pt"
 
 
-
 def graft_prior(
     checkpoint: str | Path,
     refiner_from: str | Path,
@@ -346,8 +344,7 @@ def graft_prior(
     model.eval()
     train_cfg = _train_config(ckpt, data_config)
     _, val_gen, _, _ = _make_data(train_cfg)
-    val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), train_cfg.val_samples, num_views=v)
-                for v in train_cfg.val_views}
+    val_sets = validation_sets(val_gen, train_cfg)
     before, after = evaluate_sets(source, val_sets), evaluate_sets(model, val_sets)
     for v in train_cfg.val_views:
         log.info("grafted refiner, %d views, validation KP* %.1f -> %.1f mm, all joints %.1f -> %.1f mm", v,

@@ -36,6 +36,7 @@ __all__ = [
     "pose_pools",
     "resolve_device",
     "train",
+    "validation_sets",
 ]
 
 log = logging.getLogger("rumpl.train")
@@ -229,6 +230,12 @@ def evaluate_sets(model: torch.nn.Module, sets: dict[int, Any]) -> dict[str, flo
     return out
 
 
+def validation_sets(val_gen: Any, cfg: TrainConfig) -> dict[int, Any]:
+    """The validation batches of ``cfg`` (``val_samples`` persons per view count of ``val_views``),
+    the same seeded ones for every run and model: view count -> batch of ``val_gen``."""
+    return {v: val_gen.sample(np.random.default_rng(10_000 + v), cfg.val_samples, num_views=v) for v in cfg.val_views}
+
+
 def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
     import matplotlib  # deferred: only needed when plotting
 
@@ -388,8 +395,7 @@ class Trainer:
         cfg = self.cfg
         train_gen, val_gen, n_train, n_val = _make_data(cfg)
         log.info("pose pools: %d train, %d validation frames", n_train, n_val)
-        val_sets = {v: val_gen.sample(np.random.default_rng(10_000 + v), cfg.val_samples, num_views=v)
-                    for v in cfg.val_views}
+        val_sets = validation_sets(val_gen, cfg)
         self.model.train()
         batches = _batch_stream(train_gen, cfg, self.rng, self.step)
         running: list[float] = []
