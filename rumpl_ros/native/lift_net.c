@@ -10,7 +10,7 @@
  * Loaded with ctypes (rumpl_ros/native/network.py). Built by setup.py as the optional
  * extension rumpl_ros.native._lift_net. On x86-64 (gcc, clang) the forward is compiled for
  * AVX-512, AVX2 + FMA + F16C and baseline x86-64, chosen at the first call by the CPU's
- * features (rumpl_lift_net_isa says which); elsewhere once.
+ * features (rumpl_lift_net_use_isa says which, or forces one); elsewhere once.
  */
 #include <Python.h> /* only for the empty module init at the end */
 
