@@ -27,16 +27,20 @@ CONFIGS = {
 }  # fmt: skip
 
 
-def _export(cfg: LifterConfig, path: Path, seed: int) -> Path:
-    """An export with random weights everywhere (non-zero head, embeddings, fusion token, refiner)."""
+def _export(cfg: LifterConfig, path: Path, seed: int, prior_out_std: float = 1.0) -> Path:
+    """An export with random weights everywhere (non-zero head, embeddings, fusion token, refiner).
+
+    The refiner's last layer starts at zero; ``prior_out_std`` 1 gives corrections long enough to
+    be bounded (metres), 0.01 a few centimetres like a trained refiner's.
+    """
     torch.manual_seed(seed)
     model = RumplLifter(cfg)
     with torch.no_grad():
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.05)
         model.head_weight.normal_(0, 0.05)
-        if cfg.prior_width:  # the refiner's last layer starts at zero; long enough corrections to be bounded
-            model.prior.out.weight.normal_(0, 1.0)
+        if cfg.prior_width:
+            model.prior.out.weight.normal_(0, prior_out_std)
     return export_model(model, path)
 
 

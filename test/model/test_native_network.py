@@ -21,7 +21,6 @@ from test_fast_network import (
     _export,
     _geometry_inputs,
     _inputs,
-    _model_config,
     assert_geometry_reaches_the_output,
     assert_numpy_network_matches_export,
 )
@@ -30,9 +29,7 @@ from rumpl_ros import resources
 from rumpl_ros.model import runtime
 from rumpl_ros.model.config import LifterConfig
 from rumpl_ros.model.errors import ModelError
-from rumpl_ros.model.export import export_model
 from rumpl_ros.model.features import POSITION_SCALE_M
-from rumpl_ros.model.network import RumplLifter
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.native import network as native_network
 
@@ -151,14 +148,8 @@ def test_kernel_that_does_not_reproduce_the_export_is_not_used(
 def _small_refiner_export(path: Path, seed: int) -> Path:
     """A refiner model whose corrections are a few centimetres, like a trained one (the shipped
     model's are at most 0.2 m), and whose P x P layer is wide enough to matter."""
-    cfg = dataclasses.replace(NATIVE_CONFIGS["prior_geometry"], prior_width=256)
-    torch.manual_seed(seed)
-    model = RumplLifter(cfg)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(torch.randn_like(p) * 0.05)
-        model.prior.out.weight.normal_(0, 0.01)
-    return export_model(model, path)
+    return _export(dataclasses.replace(NATIVE_CONFIGS["prior_geometry"], prior_width=256), path, seed,
+                   prior_out_std=0.01)
 
 
 def test_refiner_runs_from_binary16_weights_where_that_reproduces_the_export(tmp_path: Path) -> None:
@@ -168,9 +159,7 @@ def test_refiner_runs_from_binary16_weights_where_that_reproduces_the_export(tmp
     lifter = Lifter(path, backend="native")
     assert lifter._net.half_refiner
     assert_numpy_network_matches_export(lifter._net, path, seed=3)
-    exact = native_network.NativeNetwork(runtime._fast_module(torch.jit.load(str(path)).eval(),
-                                                              {"model_config": _model_config(path)}),
-                                         half_refiner=False)
+    exact = Lifter(path, backend="native", native_half=False)._net
     assert not exact.half_refiner
     args = [a.numpy() for a in _inputs(3, 4, seed=8)]
     export = torch.jit.load(str(path)).eval()
