@@ -40,6 +40,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="bound of one joint's correction in metres, applied when the model runs (0: none)")
     p.add_argument("--geometry", action="store_true",
                    help="the refiner also reads each triangulated joint's uncertainty shape and ray offset")
+    p.add_argument("--yaw", action="store_true",
+                   help="the refiner works in the person's horizontal frame (facing +x), not the world axes")
     p.add_argument("--zero-tri-head", action="store_true",
                    help="the transformer leaves triangulated joints at the triangulation; only the refiner moves them")
     p.add_argument("--no-face", action="store_true",
@@ -58,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, threads=args.threads,
-                               max_correction_m=args.max_correction, geometry=args.geometry,
+                               max_correction_m=args.max_correction, geometry=args.geometry, yaw=args.yaw,
                                zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face)
         data_cfg = load_train_config(args.config) if args.config else None
         if args.refiner_from:

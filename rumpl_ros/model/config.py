@@ -46,6 +46,9 @@ class LifterConfig:
             ``I - d d^T`` over its views' unit ray directions ``d``, 6 values, log-compressed)
             and its mean ray offset (how far the rays miss the triangulated point), so it can
             correct along the direction the views leave uncertain (``network.PosePrior``).
+        prior_yaw: the refiner works in the person's horizontal frame (turned about world z
+            so that the triangulated hips and shoulders face +x, ``network.yaw_frame``), so
+            it need not learn every facing direction separately.
     """
 
     dim: int = 128
@@ -63,6 +66,7 @@ class LifterConfig:
     prior_width: int = 0
     prior_max_correction_m: float = 0.0
     prior_geometry: bool = False
+    prior_yaw: bool = False
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:

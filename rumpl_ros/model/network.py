@@ -25,7 +25,7 @@ from torch import Tensor, nn
 from .config import LifterConfig
 from .features import POSITION_SCALE_M
 
-__all__ = ["Block", "PosePrior", "RumplLifter", "upgrade_state_dict"]
+__all__ = ["Block", "PosePrior", "RumplLifter", "rotate_z", "upgrade_state_dict", "yaw_frame"]
 
 
 class Attention(nn.Module):
@@ -114,6 +114,51 @@ def triangulation_geometry(ray_features: Tensor, confidence: Tensor, token_mask:
     return torch.cat([inv, offset.unsqueeze(-1)], dim=-1)
 
 
+#: Shortest horizontal across-body vector (network units, 2.5 mm) that sets the refiner's
+#: yaw frame; a person whose hips and shoulders give less keeps the world axes.
+YAW_MIN_ACROSS = 0.000625
+
+
+def yaw_frame(init_joints: Tensor, triangulated: Tensor, min_across: float = YAW_MIN_ACROSS) -> Tensor:
+    """(B, 2) ``(cos, sin)`` of the rotation about world z that turns a person's left to +y.
+
+    The across-body vector is left minus right hip plus left minus right shoulder of
+    the triangulated start (pairs where both are triangulated), horizontal part; the
+    rotation takes its direction to +y, so the person faces +x (REP-103: x forward,
+    y left). Persons without such a pair, or whose vector is shorter than
+    ``min_across`` (network units), get ``(1, 0)`` (the world axes). No trigonometry: ``cos`` and
+    ``sin`` are the vector's normalised components (every backend computes the same).
+
+    Args:
+        init_joints: (B, J, 3) recentred starting estimate, network units (COCO order).
+        triangulated: (B, J) 1 where the joint has a triangulated start.
+    """
+    hips = (triangulated[:, 11] * triangulated[:, 12]).unsqueeze(-1) * (init_joints[:, 11, :2] - init_joints[:, 12, :2])
+    arms = (triangulated[:, 5] * triangulated[:, 6]).unsqueeze(-1) * (init_joints[:, 5, :2] - init_joints[:, 6, :2])
+    across = hips + arms
+    length = torch.linalg.vector_norm(across, dim=-1)
+    good = length > min_across
+    safe = torch.where(good, length, torch.ones_like(length))
+    cos = torch.where(good, across[:, 1] / safe, torch.ones_like(length))
+    sin = torch.where(good, across[:, 0] / safe, torch.zeros_like(length))
+    return torch.stack([cos, sin], dim=-1)
+
+
+def rotate_z(points: Tensor, frame: Tensor, inverse: bool = False) -> Tensor:
+    """``points`` (B, ..., 3) rotated about z by ``frame`` (B, 2) = ``(cos, sin)`` of ``yaw_frame``.
+
+    ``x' = c x - s y``, ``y' = s x + c y`` (world to the person's frame); ``inverse``
+    goes back. Works on positions and on directions.
+    """
+    shape = [frame.shape[0]] + [1] * (points.dim() - 2)
+    c = frame[:, 0].reshape(shape)
+    s = frame[:, 1].reshape(shape)
+    if inverse:
+        s = -s
+    x, y = points[..., 0], points[..., 1]
+    return torch.stack([c * x - s * y, s * x + c * y, points[..., 2]], dim=-1)
+
+
 class PosePrior(nn.Module):
     """Pose-prior refiner: an MLP over a person's whole triangulated start.
 
@@ -124,13 +169,19 @@ class PosePrior(nn.Module):
     ``correction_scale_tri``) for the triangulated joints (zero for the rest). The last
     layer starts at zero, so adding a refiner to a trained lifter leaves its outputs
     unchanged until the refiner is trained.
+
+    With ``yaw`` it works in the person's own horizontal frame (``yaw_frame``): the start
+    and the rays are turned about world z so that the person faces +x, the correction is
+    turned back. The prior then need not learn every facing direction separately (world
+    z, gravity, stays what it is).
     """
 
-    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale", "geometry_ridge"]
+    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale", "geometry_ridge", "yaw"]
 
-    def __init__(self, num_joints: int, width: int, geometry: bool = False) -> None:
+    def __init__(self, num_joints: int, width: int, geometry: bool = False, yaw: bool = False) -> None:
         super().__init__()
         self.geometry = bool(geometry)
+        self.yaw = bool(yaw)
         self.geometry_scale = GEOMETRY_FEATURE_SCALE
         self.geometry_ridge = GEOMETRY_RIDGE
         self.fc1 = nn.Linear((13 if self.geometry else 6) * num_joints, width)
@@ -142,9 +193,17 @@ class PosePrior(nn.Module):
     def features(
         self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
     ) -> Tensor:
-        """(B, 6 J) or (B, 13 J) refiner input from the network inputs (see ``RumplLifter.forward``)."""
+        """(B, 6 J) or (B, 13 J) refiner input from the network inputs (see ``RumplLifter.forward``).
+
+        With ``yaw``, in the person's frame (``frame``): positions and ray directions turned.
+        """
         b, j = init_joints.shape[0], init_joints.shape[1]
         tri = init_state[..., 0]
+        if self.yaw:
+            frame = yaw_frame(init_joints, tri)
+            init_joints = rotate_z(init_joints, frame)
+            if self.geometry:  # (the geometry reads the directions 0-2 and the length of 9-11)
+                ray_features = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], dim=-1)
         present = token_mask.to(confidence.dtype)
         parts = [
             (init_joints * tri.unsqueeze(-1)).reshape(b, 3 * j),
@@ -157,8 +216,15 @@ class PosePrior(nn.Module):
             parts.append((geo * (tri * self.geometry_scale).unsqueeze(-1)).reshape(b, 7 * j))
         return torch.cat(parts, dim=-1)
 
+    def frame(self, init_joints: Tensor, init_state: Tensor) -> Tensor:
+        """(B, 2) the refiner's frame (``yaw_frame``; ``(1, 0)``, the world axes, without ``yaw``)."""
+        if self.yaw:
+            return yaw_frame(init_joints, init_state[..., 0])
+        ones = torch.ones_like(init_joints[:, 0, 0])
+        return torch.stack([ones, torch.zeros_like(ones)], dim=-1)
+
     def correct(self, feats: Tensor, triangulated: Tensor) -> Tensor:
-        """(B, J, 3) correction, zero where ``triangulated`` (B, J) is 0."""
+        """(B, J, 3) correction in the refiner's frame, zero where ``triangulated`` (B, J) is 0."""
         b, j = triangulated.shape[0], triangulated.shape[1]
         out = self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(b, j, 3)
         return out * triangulated.unsqueeze(-1)
@@ -166,8 +232,12 @@ class PosePrior(nn.Module):
     def forward(
         self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
     ) -> Tensor:
+        """(B, J, 3) correction in the recentred world axes."""
         feats = self.features(ray_features, confidence, token_mask, init_joints, init_state)
-        return self.correct(feats, init_state[..., 0])
+        corr = self.correct(feats, init_state[..., 0])
+        if self.yaw:
+            corr = rotate_z(corr, yaw_frame(init_joints, init_state[..., 0]), inverse=True)
+        return corr
 
 
 class RumplLifter(nn.Module):
@@ -215,7 +285,7 @@ class RumplLifter(nn.Module):
         self.use_prior = cfg.prior_width > 0
         self.prior_cap = float(cfg.prior_max_correction_m) / POSITION_SCALE_M  # network units
         if self.use_prior:
-            self.prior = PosePrior(cfg.num_joints, cfg.prior_width, cfg.prior_geometry)
+            self.prior = PosePrior(cfg.num_joints, cfg.prior_width, cfg.prior_geometry, cfg.prior_yaw)
         self.scale_tri = cfg.correction_scale_tri
         self.scale_other = cfg.correction_scale_other
         self.init_scale = float(cfg.init_input_scale)
@@ -282,12 +352,12 @@ def upgrade_state_dict(state: dict[str, Any], source: LifterConfig, target: Lift
     if diff:
         raise ValueError(f"cannot map weights between different network sizes: {diff}")
     out = {k: v.clone() for k, v in state.items()}
-    new_inputs = target.prior_geometry != source.prior_geometry
+    new_inputs = target.prior_geometry != source.prior_geometry or target.prior_yaw != source.prior_yaw
     if target.prior_width != source.prior_width or (target.prior_width and new_inputs):
         out = {k: v for k, v in out.items() if not k.startswith("prior.")}
         if target.prior_width:  # a fresh refiner: zero output, so the outputs stay the same
-            fresh = PosePrior(target.num_joints, target.prior_width, target.prior_geometry).state_dict()
-            out.update({f"prior.{k}": v for k, v in fresh.items()})
+            fresh = PosePrior(target.num_joints, target.prior_width, target.prior_geometry, target.prior_yaw)
+            out.update({f"prior.{k}": v for k, v in fresh.state_dict().items()})
     if target.split_head and not source.split_head:
         out["head_tri_weight"] = out["head_weight"].clone()
         out["head_tri_bias"] = out["head_bias"].clone()

@@ -27,7 +27,7 @@ from rumpl_ros.skeleton import FACE_INDICES
 
 from .export import load_checkpoint_model
 from .features import POSITION_SCALE_M
-from .network import RumplLifter, upgrade_state_dict
+from .network import RumplLifter, rotate_z, upgrade_state_dict
 from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors, validation_sets
 
 __all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "graft_prior", "train_prior",
@@ -61,6 +61,7 @@ class PriorTrainConfig:
             triangulation put them (a split head whose triangulated-joint part is zero), so
             only the refiner moves them. Its corrections there were measured to be
             sub-millimetre noise on synthetic data (docs/model.md).
+        yaw: the refiner works in the person's horizontal frame (``LifterConfig.prior_yaw``).
         face_corrections: the refiner also corrects the face keypoints. Off, their rows of
             its last layer are set to zero after the fit (the fit itself is unchanged): the
             synthetic face keypoints are fixed offsets in the head frame, so a prior learns
@@ -82,6 +83,7 @@ class PriorTrainConfig:
     max_correction_m: float = 0.2
     geometry: bool = False
     zero_tri_head: bool = False
+    yaw: bool = False
     face_corrections: bool = True
 
     def __post_init__(self) -> None:
@@ -99,6 +101,9 @@ class PriorSamples(NamedTuple):
         triangulated: (N, J) 1 where the joint has a triangulated start.
         base: (N, J, 3) the lifter's output without the refiner, network units.
         target: (N, J, 3) true joints, network units (recentred, / ``POSITION_SCALE_M``).
+
+    ``base`` and ``target`` are in the refiner's frame (``PosePrior.frame``: turned about
+    world z for a ``yaw`` refiner), where its corrections are; the error is the same.
     """
 
     features: torch.Tensor
@@ -139,9 +144,13 @@ def collect_samples(
             tensors = to_tensors(inp)
             base = base_model(*tensors)
             feats = helper.features(*tensors)
-            target = (batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M
+            target = torch.from_numpy(((batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M)
+                                      .astype(np.float32))
+            if helper.yaw:
+                frame = helper.frame(tensors[3], tensors[4])
+                base, target = rotate_z(base, frame), rotate_z(target, frame)
             k = torch.from_numpy(keep)
-            parts.append((feats[k], tensors[4][..., 0][k], base[k], torch.from_numpy(target.astype(np.float32))[k]))
+            parts.append((feats[k], tensors[4][..., 0][k], base[k], target[k]))
     if not parts:
         raise ValueError("no sample with a triangulated joint was drawn")
     return PriorSamples(*(torch.cat([part[i] for part in parts]) for i in range(4)))
@@ -227,12 +236,12 @@ def train_prior(
     torch.manual_seed(cfg.seed)
     source, ckpt = load_checkpoint_model(checkpoint)
     target_cfg = dataclasses.replace(source.config, prior_width=cfg.width, prior_max_correction_m=0.0,
-                                     prior_geometry=cfg.geometry,
+                                     prior_geometry=cfg.geometry, prior_yaw=cfg.yaw,
                                      split_head=source.config.split_head or cfg.zero_tri_head)
     model = RumplLifter(target_cfg)
     model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
     if source.config.prior_width == cfg.width and source.use_prior:  # refit from scratch
-        model.prior = type(model.prior)(target_cfg.num_joints, cfg.width, cfg.geometry)
+        model.prior = type(model.prior)(target_cfg.num_joints, cfg.width, cfg.geometry, cfg.yaw)
     if cfg.zero_tri_head:
         with torch.no_grad():
             model.head_tri_weight.zero_()
@@ -334,7 +343,8 @@ def graft_prior(
         raise ValueError(f"correction units differ: {dc.correction_scale_tri} m ({refiner_from}) against "
                          f"{source.config.correction_scale_tri} m ({checkpoint})")
     target_cfg = dataclasses.replace(source.config, prior_width=dc.prior_width, prior_geometry=dc.prior_geometry,
-                                     prior_max_correction_m=dc.prior_max_correction_m, split_head=True)
+                                     prior_yaw=dc.prior_yaw, prior_max_correction_m=dc.prior_max_correction_m,
+                                     split_head=True)
     model = RumplLifter(target_cfg)
     model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
     with torch.no_grad():

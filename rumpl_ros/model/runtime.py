@@ -27,7 +27,7 @@ from rumpl_ros.skeleton import NUM_JOINTS
 from .errors import ModelError, ModelFileError
 from .export import FEATURE_VERSION, META_FILE
 from .features import POSITION_SCALE_M, LifterInputs, build_inputs
-from .network import GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE, triangulation_geometry
+from .network import GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE, rotate_z, triangulation_geometry, yaw_frame
 
 __all__ = ["LiftResult", "Lifter", "PersonViews", "views_to_arrays"]
 
@@ -388,6 +388,8 @@ class _FastLifter(nn.Module):
         self.prior_geometry = self.use_prior and bool(config.get("prior_geometry", False))
         self.geometry_scale = GEOMETRY_FEATURE_SCALE
         self.geometry_ridge = GEOMETRY_RIDGE
+        # With ``prior_yaw`` it works in the person's horizontal frame (``network.yaw_frame``).
+        self.prior_yaw = self.use_prior and bool(config.get("prior_yaw", False))
         self.scale_tri = float(config["correction_scale_tri"])
         self.prior_cap = float(config.get("prior_max_correction_m", 0.0)) / POSITION_SCALE_M  # network units
         self.dim = d
@@ -431,15 +433,23 @@ class _FastLifter(nn.Module):
         out = torch.addcmul(init_joints, delta, scale)
         if self.use_prior:  # network.PosePrior: whole-body MLP on the triangulated start
             present = token_mask.to(confidence.dtype)
-            parts = [(init_joints * tri).reshape(b, 3 * j), tri.reshape(b, j),
+            start, rays, frame = init_joints, ray_features, torch.zeros(0)
+            if self.prior_yaw:  # in the person's frame; the correction is turned back below
+                frame = yaw_frame(init_joints, init_state[..., 0])
+                start = rotate_z(init_joints, frame)
+                if self.prior_geometry:
+                    rays = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], -1)
+            parts = [(start * tri).reshape(b, 3 * j), tri.reshape(b, j),
                      (confidence * present).sum(1), present.sum(1)]
             if self.prior_geometry:
-                geo = triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge)
+                geo = triangulation_geometry(rays, confidence, token_mask, self.geometry_ridge)
                 parts.append((geo * (tri * self.geometry_scale)).reshape(b, 7 * j))
             feats = torch.cat(parts, -1)
             hid = F.gelu(torch.addmm(self.prior_b1, feats, self.prior_w1))
             hid = F.gelu(torch.addmm(self.prior_b2, hid, self.prior_w2))
             corr = torch.addmm(self.prior_b3, hid, self.prior_w3).reshape(b, j, 3) * (tri * self.scale_tri)
+            if self.prior_yaw:
+                corr = rotate_z(corr, frame, True)
             if self.prior_cap > 0.0:
                 length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
                 corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)

@@ -5,7 +5,8 @@
  * on probe inputs). Inputs and output as RumplLifter.forward, network units (recentred,
  * divided by features.POSITION_SCALE_M); all arrays C-contiguous float32 (the mask: one
  * byte per token, 0 or 1). The pose-prior refiner may read the triangulation geometry
- * (network.triangulation_geometry, computed here in double: see geometry()).
+ * (network.triangulation_geometry, computed here in double: see geometry()) and work in
+ * the person's horizontal frame (network.yaw_frame: see yaw_frame()).
  *
  * Loaded with ctypes (rumpl_ros/native/network.py). Built by setup.py as the optional
  * extension rumpl_ros.native._lift_net. On x86-64 (gcc, clang) the forward is compiled for
@@ -19,7 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define RUMPL_LIFT_NET_ABI 4
+#define RUMPL_LIFT_NET_ABI 5
 
 /* The forward is compiled once per instruction set below (forward_avx512, forward_avx2,
  * forward_base: the same inlined body) and picked once by the CPU's features; gcc's
@@ -43,6 +44,7 @@ typedef struct {
     int64_t dim, heads, joints, feats, hidden, pft_depth, split_head, prior_width;
     int64_t prior_geometry; /* the refiner also reads each joint's triangulation geometry (7 values) */
     int64_t prior_half;     /* the refiner's second layer (prior_w2) is stored as binary16 */
+    int64_t prior_yaw;      /* the refiner works in the person's horizontal frame (network.yaw_frame) */
     double eps, scale_tri, scale_other, prior_cap;
     double geometry_scale, geometry_ridge; /* network.GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE */
     /* token embedding: (F + 1, D) rows [ray features..., confidence], bias (D) */
@@ -327,19 +329,36 @@ INLINE void softmax(int64_t n, float *s) {
 /* sign(c) log1p(|c|) */
 INLINE double signed_log1p(double c) { return c < 0.0 ? -log1p(-c) : log1p(c); }
 
+/* network.YAW_MIN_ACROSS: the shortest across-body vector that sets the refiner's frame */
+#define YAW_MIN_ACROSS 0.000625f
+
+/* network.yaw_frame of one person: (cos, sin) of the rotation about z that turns its
+ * across-body vector (left minus right hip plus left minus right shoulder, horizontal part,
+ * pairs both triangulated) to +y; (1, 0) where it is shorter than YAW_MIN_ACROSS.
+ * ij (J, 3) start, is (J, 2) state; COCO order (hips 11, 12; shoulders 5, 6). */
+INLINE void yaw_frame(const float *ij, const float *is, float *cs) {
+    const float th = is[11 * 2] * is[12 * 2], ta = is[5 * 2] * is[6 * 2];
+    const float ax = th * (ij[11 * 3] - ij[12 * 3]) + ta * (ij[5 * 3] - ij[6 * 3]);
+    const float ay = th * (ij[11 * 3 + 1] - ij[12 * 3 + 1]) + ta * (ij[5 * 3 + 1] - ij[6 * 3 + 1]);
+    const float len = sqrtf(ax * ax + ay * ay);
+    const int good = len > YAW_MIN_ACROSS;
+    cs[0] = good ? ay / len : 1.0f;
+    cs[1] = good ? ax / len : 0.0f;
+}
+
 /* network.triangulation_geometry of one joint, times `factor` (its triangulated flag times the
  * geometry scale), into out[0..7): with w = confidence x present and d = ray_features[0:3] of
- * each view, A = sum w (I - d d^T) / sum w; C = (A + ridge I)^-1 by the adjugate formula, as
+ * each view (turned into the person's frame by cs = (cos, sin): x' = c x - s y, y' = s x + c y), A = sum w (I - d d^T) / sum w; C = (A + ridge I)^-1 by the adjugate formula, as
  * C00, C11, C22, C01, C02, C12, each sign(c) log1p(|c|); then the w-weighted mean of
  * |ray_features[9:12]|. In double (the export's float32 differs from it by float32 rounding).
  * rf, cf, mk point at view 0 of the joint; views are J tokens apart. */
 INLINE void geometry(int64_t V, int64_t J, int64_t F, const float *rf, const float *cf, const uint8_t *mk,
-                     double ridge, float factor, float *out) {
+                     const float *cs, double ridge, float factor, float *out) {
     double wsum = 0.0, xx = 0.0, yy = 0.0, zz = 0.0, xy = 0.0, xz = 0.0, yz = 0.0, off = 0.0;
     for (int64_t v = 0; v < V; v++) {
         const float *r = rf + v * J * F;
         const double wv = (double)(cf[v * J] * (mk[v * J] ? 1.0f : 0.0f));
-        const double dx = r[0], dy = r[1], dz = r[2];
+        const double dx = cs[0] * r[0] - cs[1] * r[1], dy = cs[1] * r[0] + cs[0] * r[1], dz = r[2];
         wsum += wv;
         xx += wv * dx * dx, yy += wv * dy * dy, zz += wv * dz * dz;
         xy += wv * dx * dy, xz += wv * dx * dz, yz += wv * dy * dz;
@@ -363,6 +382,7 @@ INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V
     const int64_t D = w->dim, H = w->heads, J = w->joints, F = w->feats, Hd = w->hidden, P = w->prior_width;
     if (D <= 0 || H <= 0 || D % H || J <= 0 || F <= 0 || Hd <= 0 || B < 0 || V < 0 || P < 0) return -1;
     if (P > 0 && w->prior_geometry && F < 12) return -1; /* (the geometry reads ray features 0-2 and 9-11) */
+    if (P > 0 && w->prior_yaw && J < 13) return -1;      /* (the frame reads the hips and shoulders) */
     if (B == 0) return 0;
     /* Layer by layer over all B persons (M = B J token rows), so each weight matrix is read
      * once per call; only the attention runs person by person. */
@@ -372,7 +392,7 @@ INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V
     const float eps = (float)w->eps;
     int64_t wide = 3 * D > Hd ? 3 * D : Hd;
     size_t need = (size_t)(T * (F + 1) + 2 * T * D + T * H + J * (1 + V) * H + J * H * D + 3 * M * D + M * wide +
-                           J * JP + 2 * dh * JP + 5 * M + B * (FP + 2 * P + 3 * J) + 64);
+                           J * JP + 2 * dh * JP + 5 * M + B * (FP + 2 * P + 3 * J + 2) + 64);
     float *buf = (float *)malloc(need * sizeof(float));
     if (!buf) return -3;
     float *tok_in = buf;                     /* (T, F + 1) one person's view tokens' inputs */
@@ -394,6 +414,7 @@ INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V
     float *h1 = feat + B * FP;               /* (B, P) */
     float *h2 = h1 + B * P;                  /* (B, P) */
     float *corr = h2 + B * P;                /* (B, 3 J) */
+    float *frame = corr + B * 3 * J;         /* (B, 2) the refiner's frame of each person */
 
     /* View Fusion (one block, fusion-token output only), person by person: x rows = attention output */
     for (int64_t b = 0; b < B; b++) {
@@ -507,10 +528,15 @@ INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V
             const float *cf = confidence + b * T, *ij = init_joints + b * J * 3, *is = init_state + b * J * 2;
             const float *rf = ray_features + b * T * F;
             const uint8_t *mk = mask + b * T;
-            float *fb = feat + b * FP;
+            float *fb = feat + b * FP, *cs = frame + b * 2;
+            cs[0] = 1.0f, cs[1] = 0.0f;
+            if (w->prior_yaw) yaw_frame(ij, is, cs);
             for (int64_t j = 0; j < J; j++) {
                 float tri = is[j * 2], csum = 0.0f, cnt = 0.0f;
-                for (int k = 0; k < 3; k++) fb[j * 3 + k] = ij[j * 3 + k] * tri;
+                const float px = ij[j * 3], py = ij[j * 3 + 1];
+                fb[j * 3] = (cs[0] * px - cs[1] * py) * tri;
+                fb[j * 3 + 1] = (cs[1] * px + cs[0] * py) * tri;
+                fb[j * 3 + 2] = ij[j * 3 + 2] * tri;
                 fb[3 * J + j] = tri;
                 for (int64_t v = 0; v < V; v++) {
                     float present = mk[v * J + j] ? 1.0f : 0.0f;
@@ -519,7 +545,7 @@ INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V
                 }
                 fb[4 * J + j] = csum;
                 fb[5 * J + j] = cnt;
-                if (w->prior_geometry) geometry(V, J, F, rf + j * F, cf + j, mk + j, w->geometry_ridge,
+                if (w->prior_geometry) geometry(V, J, F, rf + j * F, cf + j, mk + j, cs, w->geometry_ridge,
                                                 tri * (float)w->geometry_scale, fb + 6 * J + 7 * j);
             }
         }
@@ -533,8 +559,9 @@ INLINE int forward(panel_half_fn panel, const rumpl_net *w, int64_t B, int64_t V
         gemm(B, P, 3 * J, h2, P, w->prior_w3, w->prior_b3, corr, 3 * J, 0);
         const float cap = (float)w->prior_cap, scale_tri = (float)w->scale_tri;
         for (int64_t r = 0; r < M; r++) {
-            float f = init_state[r * 2] * scale_tri;
-            float c0 = corr[r * 3] * f, c1 = corr[r * 3 + 1] * f, c2 = corr[r * 3 + 2] * f;
+            const float f = init_state[r * 2] * scale_tri, *cs = frame + (r / J) * 2;
+            const float u = corr[r * 3] * f, v = corr[r * 3 + 1] * f; /* back from the person's frame */
+            float c0 = cs[0] * u + cs[1] * v, c1 = cs[0] * v - cs[1] * u, c2 = corr[r * 3 + 2] * f;
             if (cap > 0.0f) {
                 float len = sqrtf(c0 * c0 + c1 * c1 + c2 * c2);
                 float g = cap / (len > 1e-12f ? len : 1e-12f);

@@ -1,7 +1,7 @@
 """ctypes wrapper of the C kernel ``lift_net.c``: the lifter network in one call.
 
 The kernel runs ``model.runtime._FastLifter`` (one VFT block, any PFT depth, optional
-split head and pose-prior refiner, with or without its geometry inputs) in float32 with
+split head and pose-prior refiner, with or without its geometry inputs and yaw frame) in float32 with
 its weights, person by person, with no per-operation overhead. It is built by
 ``setup.py`` as the optional extension ``rumpl_ros.native._lift_net`` (loaded with
 ``ctypes``; nothing of it is imported as a Python module). ``model.runtime.Lifter`` uses
@@ -26,10 +26,10 @@ __all__ = ["ABI", "EXTENSION", "ISA_NAMES", "NativeNetwork", "network_missing", 
 #: Module name of the built kernel.
 EXTENSION = "rumpl_ros.native._lift_net"
 #: Signature version the wrapper expects (``RUMPL_LIFT_NET_ABI`` in ``lift_net.c``).
-ABI = 4
+ABI = 5
 
 _SIZES = ("dim", "heads", "joints", "feats", "hidden", "pft_depth", "split_head", "prior_width", "prior_geometry",
-          "prior_half")  # fmt: skip
+          "prior_half", "prior_yaw")  # fmt: skip
 _SCALARS = ("eps", "scale_tri", "scale_other", "prior_cap", "geometry_scale", "geometry_ridge")
 _POINTERS = (
     "embed_t", "embed_b",
@@ -160,7 +160,7 @@ class NativeNetwork:
             dim=d, heads=int(fb.heads), joints=int(fast.joint_b.shape[1]), feats=int(fast.embed_t.shape[0]) - 1,
             hidden=int(fb.fc1_t.shape[1]), pft_depth=len(blocks), split_head=int(fast.split_head),
             prior_width=int(fast.prior_w1.shape[1]) if fast.use_prior else 0,
-            prior_geometry=int(fast.prior_geometry), prior_half=int(half),
+            prior_geometry=int(fast.prior_geometry), prior_half=int(half), prior_yaw=int(fast.prior_yaw),
             eps=float(fast.eps), scale_tri=float(fast.scale_tri), scale_other=float(fast.scale_other),
             prior_cap=float(fast.prior_cap),
             geometry_scale=float(fast.geometry_scale), geometry_ridge=float(fast.geometry_ridge),

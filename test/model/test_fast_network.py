@@ -24,6 +24,9 @@ CONFIGS = {
     # a refiner that also reads the triangulation geometry (network.PosePrior with geometry), unbounded
     "prior_geometry": LifterConfig(dim=48, heads=3, vft_depth=1, pft_depth=2, mlp_ratio=1.5, prior_width=40,
                                    prior_geometry=True),
+    # the same refiner in the person's horizontal frame (network.yaw_frame)
+    "prior_yaw": LifterConfig(dim=48, heads=3, vft_depth=1, pft_depth=2, mlp_ratio=1.5, prior_width=40,
+                              prior_geometry=True, prior_yaw=True),
 }  # fmt: skip
 
 

@@ -37,7 +37,8 @@ if native_network.network_missing() is not None and os.environ.get("RUMPL_ALLOW_
     pytest.skip(f"C network kernel: {native_network.network_missing()}", allow_module_level=True)
 
 #: Configs of the kernel: the presets with one VFT block, a split head and a refiner with its bound,
-#: the same with the refiner's geometry inputs, and an unbounded refiner with geometry inputs.
+#: the same with the refiner's geometry inputs (and its yaw frame), and unbounded refiners with
+#: geometry inputs (and the yaw frame).
 NATIVE_CONFIGS = {
     "default": CONFIGS["default"],
     "small": CONFIGS["small"],
@@ -47,6 +48,10 @@ NATIVE_CONFIGS = {
                                          prior_width=40, prior_max_correction_m=0.01, init_input_scale=10.0,
                                          prior_geometry=True),
     "prior_geometry": CONFIGS["prior_geometry"],
+    "split_prior_yaw": LifterConfig(dim=48, heads=3, vft_depth=1, pft_depth=2, mlp_ratio=1.5, split_head=True,
+                                    prior_width=40, prior_max_correction_m=0.01, init_input_scale=10.0,
+                                    prior_geometry=True, prior_yaw=True),
+    "prior_yaw": CONFIGS["prior_yaw"],
 }  # fmt: skip
 
 
