@@ -44,15 +44,22 @@ def smooth(points: np.ndarray, config: OneEuroConfig | None) -> np.ndarray:
     return np.stack([f(round(i * 1e9 / FPS), points[i]) for i in range(len(points))])
 
 
-def trial_table(lifter: Lifter, trial: Path, trc_glob: str) -> dict[str, np.ndarray]:
-    """Per setting: mean over pairs of [lifter, triangulation] x [vs other cameras, vs all 4], mm."""
-    cams, px, cf = load_pose2sim_trial(None, trial, trc_glob)
-    frames, views = px.shape[:2]
+def triangulator(cams: list, px: np.ndarray, cf: np.ndarray):
+    """A function of camera indices -> (valid (F, 17), points (F, 17, 3) world metres, NaN where not valid):
+    the robust triangulation of a trial's frames from those cameras."""
 
     def triangulate(idx: list[int]) -> tuple[np.ndarray, np.ndarray]:
         t = triangulate_pixels([cams[k] for k in idx], px[:, idx], cf[:, idx])
         return t.valid, np.where(t.valid[..., None], t.points_world, np.nan)
 
+    return triangulate
+
+
+def trial_table(lifter: Lifter, trial: Path, trc_glob: str) -> dict[str, np.ndarray]:
+    """Per setting: mean over pairs of [lifter, triangulation] x [vs other cameras, vs all 4], mm."""
+    cams, px, cf = load_pose2sim_trial(None, trial, trc_glob)
+    frames, views = px.shape[:2]
+    triangulate = triangulator(cams, px, cf)
     all_ok, all_pts = triangulate(list(range(views)))
     scores: dict[str, list[list[float]]] = {k: [] for k in SETTINGS}
     for a, b in combinations(range(views), 2):
