@@ -197,10 +197,21 @@ class PosePrior(nn.Module):
 
         With ``yaw``, in the person's frame (``frame``): positions and ray directions turned.
         """
+        return self._features(ray_features, confidence, token_mask, init_joints, init_state,
+                              self.frame(init_joints, init_state))
+
+    def _features(
+        self,
+        ray_features: Tensor,
+        confidence: Tensor,
+        token_mask: Tensor,
+        init_joints: Tensor,
+        init_state: Tensor,
+        frame: Tensor,
+    ) -> Tensor:
         b, j = init_joints.shape[0], init_joints.shape[1]
         tri = init_state[..., 0]
         if self.yaw:
-            frame = yaw_frame(init_joints, tri)
             init_joints = rotate_z(init_joints, frame)
             if self.geometry:  # (the geometry reads the directions 0-2 and the length of 9-11)
                 ray_features = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], dim=-1)
@@ -233,10 +244,11 @@ class PosePrior(nn.Module):
         self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
     ) -> Tensor:
         """(B, J, 3) correction in the recentred world axes."""
-        feats = self.features(ray_features, confidence, token_mask, init_joints, init_state)
-        corr = self.correct(feats, init_state[..., 0])
+        frame = self.frame(init_joints, init_state)
+        corr = self.correct(self._features(ray_features, confidence, token_mask, init_joints, init_state, frame),
+                            init_state[..., 0])
         if self.yaw:
-            corr = rotate_z(corr, yaw_frame(init_joints, init_state[..., 0]), inverse=True)
+            corr = rotate_z(corr, frame, inverse=True)
         return corr
 
 

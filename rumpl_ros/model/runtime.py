@@ -449,7 +449,7 @@ class _FastLifter(nn.Module):
             hid = F.gelu(torch.addmm(self.prior_b2, hid, self.prior_w2))
             corr = torch.addmm(self.prior_b3, hid, self.prior_w3).reshape(b, j, 3) * (tri * self.scale_tri)
             if self.prior_yaw:
-                corr = rotate_z(corr, frame, True)
+                corr = rotate_z(corr, frame, inverse=True)
             if self.prior_cap > 0.0:
                 length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
                 corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)

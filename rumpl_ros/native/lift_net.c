@@ -348,7 +348,8 @@ INLINE void yaw_frame(const float *ij, const float *is, float *cs) {
 
 /* network.triangulation_geometry of one joint, times `factor` (its triangulated flag times the
  * geometry scale), into out[0..7): with w = confidence x present and d = ray_features[0:3] of
- * each view (turned into the person's frame by cs = (cos, sin): x' = c x - s y, y' = s x + c y), A = sum w (I - d d^T) / sum w; C = (A + ridge I)^-1 by the adjugate formula, as
+ * each view, turned into the person's frame by cs = (cos, sin) (x' = c x - s y, y' = s x + c y),
+ * A = sum w (I - d d^T) / sum w; C = (A + ridge I)^-1 by the adjugate formula, as
  * C00, C11, C22, C01, C02, C12, each sign(c) log1p(|c|); then the w-weighted mean of
  * |ray_features[9:12]|. In double (the export's float32 differs from it by float32 rounding).
  * rf, cf, mk point at view 0 of the joint; views are J tokens apart. */
