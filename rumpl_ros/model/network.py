@@ -25,7 +25,7 @@ from torch import Tensor, nn
 from .config import LifterConfig
 from .features import POSITION_SCALE_M
 
-__all__ = ["Block", "PosePrior", "RumplLifter", "rotate_z", "upgrade_state_dict", "yaw_frame"]
+__all__ = ["Block", "PosePrior", "RumplLifter", "rotate_z", "to_yaw_frame", "upgrade_state_dict", "yaw_frame"]
 
 
 class Attention(nn.Module):
@@ -159,6 +159,18 @@ def rotate_z(points: Tensor, frame: Tensor, inverse: bool = False) -> Tensor:
     return torch.stack([c * x - s * y, s * x + c * y, points[..., 2]], dim=-1)
 
 
+def to_yaw_frame(init_joints: Tensor, ray_features: Tensor, frame: Tensor, geometry: bool) -> tuple[Tensor, Tensor]:
+    """What the refiner reads, turned into the person's frame (``rotate_z`` by ``frame``).
+
+    The start (B, J, 3) and, where the refiner reads the geometry, the ray directions
+    (``ray_features[..., 0:3]``; it reads the offsets 9-11 only by their length). Shared by
+    ``PosePrior`` and the runtime's rebuilt network.
+    """
+    if geometry:
+        ray_features = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], dim=-1)
+    return rotate_z(init_joints, frame), ray_features
+
+
 class PosePrior(nn.Module):
     """Pose-prior refiner: an MLP over a person's whole triangulated start.
 
@@ -212,9 +224,7 @@ class PosePrior(nn.Module):
         b, j = init_joints.shape[0], init_joints.shape[1]
         tri = init_state[..., 0]
         if self.yaw:
-            init_joints = rotate_z(init_joints, frame)
-            if self.geometry:  # (the geometry reads the directions 0-2 and the length of 9-11)
-                ray_features = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], dim=-1)
+            init_joints, ray_features = to_yaw_frame(init_joints, ray_features, frame, self.geometry)
         present = token_mask.to(confidence.dtype)
         parts = [
             (init_joints * tri.unsqueeze(-1)).reshape(b, 3 * j),

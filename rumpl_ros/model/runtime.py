@@ -27,7 +27,14 @@ from rumpl_ros.skeleton import NUM_JOINTS
 from .errors import ModelError, ModelFileError
 from .export import FEATURE_VERSION, META_FILE
 from .features import POSITION_SCALE_M, LifterInputs, build_inputs
-from .network import GEOMETRY_FEATURE_SCALE, GEOMETRY_RIDGE, rotate_z, triangulation_geometry, yaw_frame
+from .network import (
+    GEOMETRY_FEATURE_SCALE,
+    GEOMETRY_RIDGE,
+    rotate_z,
+    to_yaw_frame,
+    triangulation_geometry,
+    yaw_frame,
+)
 
 __all__ = ["LiftResult", "Lifter", "PersonViews", "views_to_arrays"]
 
@@ -436,9 +443,7 @@ class _FastLifter(nn.Module):
             start, rays, frame = init_joints, ray_features, torch.zeros(0)
             if self.prior_yaw:  # in the person's frame; the correction is turned back below
                 frame = yaw_frame(init_joints, init_state[..., 0])
-                start = rotate_z(init_joints, frame)
-                if self.prior_geometry:
-                    rays = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], -1)
+                start, rays = to_yaw_frame(init_joints, ray_features, frame, self.prior_geometry)
             parts = [(start * tri).reshape(b, 3 * j), tri.reshape(b, j),
                      (confidence * present).sum(1), present.sum(1)]
             if self.prior_geometry:
