@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -33,20 +34,42 @@ def _start(tmp_path: Path) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+#: The node's log line once it is built (after rclpy's signal handlers are installed), before it spins.
+READY = "publishing skeletons on"
+
+
+def _read_lines(proc: subprocess.Popen, lines: list[str], ready: threading.Event) -> None:
+    for line in proc.stdout:  # until the process closes its output
+        lines.append(line)
+        if READY in line:
+            ready.set()
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_signal_ends_the_node_cleanly(sig: signal.Signals, tmp_path: Path) -> None:
     outputs = []
-    for wait_s in (4.0, 4.7):  # (signals at different moments after start-up)
+    for wait_s in (0.0, 0.7):  # (signals at different moments after start-up)
         proc = _start(tmp_path)
-        time.sleep(float(wait_s))
-        assert proc.poll() is None, f"the node stopped by itself:\n{proc.communicate()[0]}"
+        lines: list[str] = []
+        ready = threading.Event()
+        reader = threading.Thread(target=_read_lines, args=(proc, lines, ready), daemon=True)
+        reader.start()
+        if not ready.wait(timeout=90.0):  # (a cold start, e.g. a fresh virtual environment, takes seconds)
+            proc.kill()
+            reader.join(timeout=5.0)
+            pytest.fail("the node did not log that it is ready within 90 s:\n" + "".join(lines))
+        time.sleep(wait_s)
+        assert proc.poll() is None, "the node stopped by itself:\n" + "".join(lines)
         proc.send_signal(sig)
         try:
-            out, _ = proc.communicate(timeout=20)
+            proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
-            out, _ = proc.communicate()
-            pytest.fail(f"the node did not stop within 20 s of {sig.name}:\n{out}")
+            proc.wait()
+            reader.join(timeout=5.0)
+            pytest.fail(f"the node did not stop within 20 s of {sig.name}:\n" + "".join(lines))
+        reader.join(timeout=5.0)
+        out = "".join(lines)
         outputs.append(out)
         assert proc.returncode == 0, f"exit status {proc.returncode} after {sig.name}:\n{out}"
         assert "Traceback" not in out, f"traceback after {sig.name}:\n{out}"
