@@ -128,7 +128,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "lifter_node = rumpl_ros.node:main",
+            "lifter_node = rumpl_ros.cli.lifter_node:main",
             "rumpl = rumpl_ros.cli.main:main",
         ],
     },

@@ -74,7 +74,7 @@ def main() -> int:
     for c in cams:
         node_args += ["-p", f"{c.name}.keypoints_topic:=/bench/{c.name}/keypoints", "-p",
                       f"{c.name}.format:=keypoints_cloud"]
-    node = subprocess.Popen([sys.executable, "-m", "rumpl_ros.node", *node_args], env=dict(os.environ))
+    node = subprocess.Popen([sys.executable, "-m", "rumpl_ros.cli.lifter_node", *node_args], env=dict(os.environ))
     rclpy.init()
     factory = RclpyTypes()
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -11,13 +11,16 @@ ROS-free core also used by bag replay); it publishes what the session returns.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import rclpy
 import rclpy.time
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -199,6 +202,21 @@ class LifterNode(Node):
 _RCLError: type[Exception] = _rclpy_impl.RCLError
 
 
+@contextmanager
+def _stop_signals_deferred() -> Iterator[None]:
+    """Hold SIGINT / SIGTERM back while the block runs; one that arrived meanwhile lands after it.
+
+    rclpy's executor cannot be interrupted half-built: a KeyboardInterrupt raised inside its
+    constructor leaves an object whose finaliser prints a traceback at exit.
+    """
+    stops = {signal.SIGINT, signal.SIGTERM}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else ["lifter_node", *argv])
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -207,13 +225,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.parse_args(own)
     rclpy.init(args=argv)
     node = None
+    executor = None
     try:
+        with _stop_signals_deferred():
+            executor = SingleThreadedExecutor()
         try:
             node = LifterNode()
         except Exception as exc:  # start-up failure: say what is wrong, no traceback
             print(f"lifter_node: cannot start: {exc}", file=sys.stderr)
             return 1
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _RCLError:
@@ -223,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         if node is None or node.context.ok():
             raise
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

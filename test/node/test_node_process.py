@@ -1,9 +1,13 @@
 """``lifter_node`` as its own process: a SIGTERM (what ``ros2 launch`` and process managers send)
-or a SIGINT ends it cleanly, exit status 0 and no traceback.
+or a SIGINT ends it cleanly, exit status 0 and no traceback: while it still imports, just after it
+is up, and while it spins.
 
 The diagnostics timer at 500 Hz keeps the executor rebuilding its wait set, so a signal often
 lands there: rclpy's handler shuts the context down and rcl then reports the shut-down
-context as an error, which the node used to end on with a traceback (``RCLError``).
+context as an error, which the node used to end on with a traceback (``RCLError``). A signal
+just after start-up used to land while rclpy built its executor, whose half-built finaliser then
+printed a traceback; one during the imports (seconds of torch and rclpy) raised a
+KeyboardInterrupt traceback or killed the process (SIGTERM).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ def _start(tmp_path: Path) -> subprocess.Popen:
     for c in cams:
         args += ["-p", f"{c.name}.keypoints_topic:=/rumpl_signal_test/{c.name}/keypoints",
                  "-p", f"{c.name}.format:=keypoints_cloud"]
-    return subprocess.Popen([sys.executable, "-m", "rumpl_ros.node", *args], env=dict(os.environ),
+    return subprocess.Popen([sys.executable, "-m", "rumpl_ros.cli.lifter_node", *args], env=dict(os.environ),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -45,32 +49,44 @@ def _read_lines(proc: subprocess.Popen, lines: list[str], ready: threading.Event
             ready.set()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_signal_ends_the_node_cleanly(sig: signal.Signals, tmp_path: Path) -> None:
-    outputs = []
-    for wait_s in (0.0, 0.7):  # (signals at different moments after start-up)
-        proc = _start(tmp_path)
-        lines: list[str] = []
-        ready = threading.Event()
-        reader = threading.Thread(target=_read_lines, args=(proc, lines, ready), daemon=True)
-        reader.start()
+#: When each signal is sent: (seconds after the process starts, while it still imports torch and
+#: rclpy), or (None, seconds after it logs that it is ready).
+MOMENTS = [(1.5, None), (None, 0.0), (None, 0.7)]
+
+
+def _stop_at(tmp_path: Path, sig: signal.Signals, after_start_s: float | None, after_ready_s: float | None) -> str:
+    proc = _start(tmp_path)
+    lines: list[str] = []
+    ready = threading.Event()
+    reader = threading.Thread(target=_read_lines, args=(proc, lines, ready), daemon=True)
+    reader.start()
+    if after_start_s is not None:
+        time.sleep(after_start_s)
+    else:
         if not ready.wait(timeout=90.0):  # (a cold start, e.g. a fresh virtual environment, takes seconds)
             proc.kill()
             reader.join(timeout=5.0)
             pytest.fail("the node did not log that it is ready within 90 s:\n" + "".join(lines))
-        time.sleep(wait_s)
-        assert proc.poll() is None, "the node stopped by itself:\n" + "".join(lines)
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            reader.join(timeout=5.0)
-            pytest.fail(f"the node did not stop within 20 s of {sig.name}:\n" + "".join(lines))
+        time.sleep(after_ready_s)
+    assert proc.poll() is None, "the node stopped by itself:\n" + "".join(lines)
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
         reader.join(timeout=5.0)
-        out = "".join(lines)
-        outputs.append(out)
-        assert proc.returncode == 0, f"exit status {proc.returncode} after {sig.name}:\n{out}"
-        assert "Traceback" not in out, f"traceback after {sig.name}:\n{out}"
-    assert any("lifter" in out.lower() for out in outputs)  # it had started and logged
+        pytest.fail(f"the node did not stop within 20 s of {sig.name}:\n" + "".join(lines))
+    reader.join(timeout=5.0)
+    out = "".join(lines)
+    assert proc.returncode == 0, f"exit status {proc.returncode} after {sig.name}:\n{out}"
+    assert "Traceback" not in out, f"traceback after {sig.name}:\n{out}"
+    return out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_signal_ends_the_node_cleanly(sig: signal.Signals, tmp_path: Path) -> None:
+    outputs = [_stop_at(tmp_path, sig, *moment) for moment in MOMENTS]
+    assert all("lifter" in out.lower() for out in outputs[1:])  # it had started and logged
+    early = outputs[0]
+    assert READY in early or f"{sig.name} during start-up" in early  # (a fast machine may be up by then)
