@@ -26,13 +26,14 @@ def main() -> int:
     stops = (signal.SIGINT, signal.SIGTERM)
     previous = {s: signal.signal(s, _request_stop) for s in stops}
     try:
-        from rumpl_ros import node
+        try:
+            from rumpl_ros import node
+        finally:  # (a signal that lands while the handlers are put back is caught below too)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
     except _StopSignalError as stop:
         print(f"lifter_node: {stop} during start-up; stopped before running", file=sys.stderr)
         return 0
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     return node.main()
 
 
