@@ -5,6 +5,9 @@ The transformer of CHECKPOINT stays frozen; its outputs on freshly drawn synthet
 whole-body MLP learns what it leaves on the triangulated joints. Writes OUT/best.pt
 (export it with ``rumpl export``) and OUT/prior.json (validation before and after).
 
+With --init-refiner, the fit starts from an earlier fit's refiner instead of a fresh one
+(a warm start: more steps on fresh persons, without redoing the earlier ones).
+
 With --refiner-from, nothing is fitted: the refiner of that checkpoint (fitted with
 --zero-tri-head, so it never depended on its transformer) is put on CHECKPOINT's
 transformer as it is, and the triangulated joints are exactly that model's (the fit
@@ -47,6 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-face", action="store_true",
                    help="the refiner leaves the face keypoints (nose, eyes, ears) alone: the synthetic face is a "
                         "rigid offset model, not a detector's")
+    p.add_argument("--init-refiner", default=None, metavar="CKPT",
+                   help="warm start: begin the fit from this checkpoint's refiner (fitted with --zero-tri-head, "
+                        "same --width / --geometry / --yaw); give a new --seed for fresh persons")
     p.add_argument("--refiner-from", default=None, metavar="CKPT",
                    help="graft this checkpoint's refiner (fitted with --zero-tri-head) instead of fitting one")
     p.set_defaults(func=run)
@@ -61,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, threads=args.threads,
                                max_correction_m=args.max_correction, geometry=args.geometry, yaw=args.yaw,
-                               zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face)
+                               zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face,
+                               init_refiner=args.init_refiner)
         data_cfg = load_train_config(args.config) if args.config else None
         if args.refiner_from:
             best = graft_prior(args.checkpoint, args.refiner_from, args.out, data_config=data_cfg, threads=args.threads)

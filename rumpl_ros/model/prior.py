@@ -25,6 +25,7 @@ import torch
 
 from rumpl_ros.skeleton import FACE_INDICES
 
+from .config import LifterConfig
 from .export import load_checkpoint_model
 from .features import POSITION_SCALE_M
 from .network import RumplLifter, rotate_z, upgrade_state_dict
@@ -67,6 +68,11 @@ class PriorTrainConfig:
             synthetic face keypoints are fixed offsets in the head frame, so a prior learns
             that rigid face, not a real detector's (measured on the real recordings:
             docs/model.md). The face keypoints stay refiner inputs.
+        init_refiner: warm start: the fit begins from the refiner of this checkpoint (fitted
+            with ``zero_tri_head``, of the same width, geometry and yaw settings) instead of
+            a fresh one. With a new ``seed`` the fit sees fresh persons, so a warm start
+            extends an earlier fit's steps and data (the fit was measured to be
+            step-limited: docs/model.md). None: a fresh refiner.
     """
 
     width: int = 1024
@@ -85,6 +91,7 @@ class PriorTrainConfig:
     zero_tri_head: bool = False
     yaw: bool = False
     face_corrections: bool = True
+    init_refiner: str | None = None
 
     def __post_init__(self) -> None:
         if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 2:
@@ -207,6 +214,38 @@ def without_face_corrections(prior: torch.nn.Module) -> None:
             prior.out.bias[3 * j:3 * j + 3] = 0.0
 
 
+def _check_transformer_free_refiner(donor: RumplLifter, donor_path: str | Path, config: LifterConfig,
+                                    checkpoint: str | Path) -> None:
+    """Raise ValueError unless ``donor``'s refiner never depended on its transformer (fitted with
+    ``zero_tri_head``) and uses the correction units of ``config`` (the model of ``checkpoint``)."""
+    dc = donor.config
+    if not donor.use_prior:
+        raise ValueError(f"{donor_path}: no pose-prior refiner to graft")
+    if not dc.split_head or bool(donor.head_tri_weight.any()) or bool(donor.head_tri_bias.any()):
+        raise ValueError(f"{donor_path}: its transformer moves triangulated joints, so its refiner was fitted to "
+                         "that transformer; fit one for this checkpoint (rumpl train-prior --zero-tri-head)")
+    if dc.correction_scale_tri != config.correction_scale_tri:
+        raise ValueError(f"correction units differ: {dc.correction_scale_tri} m ({donor_path}) against "
+                         f"{config.correction_scale_tri} m ({checkpoint})")
+
+
+def _warm_start(model: RumplLifter, cfg: PriorTrainConfig, checkpoint: str | Path) -> None:
+    """Load the refiner of ``cfg.init_refiner`` into ``model`` (in place), after checking it fits."""
+    assert cfg.init_refiner is not None
+    donor, _ = load_checkpoint_model(cfg.init_refiner)
+    _check_transformer_free_refiner(donor, cfg.init_refiner, model.config, checkpoint)
+    if not cfg.zero_tri_head:
+        raise ValueError("--init-refiner needs --zero-tri-head: the warm-started refiner was fitted to the "
+                         "triangulated joints, not to this transformer's corrections of them")
+    dc, mc = donor.config, model.config
+    got = (dc.prior_width, dc.prior_geometry, dc.prior_yaw)
+    want = (mc.prior_width, mc.prior_geometry, mc.prior_yaw)
+    if got != want:
+        raise ValueError(f"{cfg.init_refiner}: its refiner (width, geometry, yaw) = {got} differs from the fit's "
+                         f"{want}; pass the same --width / --geometry / --yaw")
+    model.prior.load_state_dict(donor.prior.state_dict())
+
+
 def _train_config(ckpt: dict[str, Any], data_config: TrainConfig | None) -> TrainConfig:
     if data_config is not None:
         return data_config
@@ -246,6 +285,8 @@ def train_prior(
         with torch.no_grad():
             model.head_tri_weight.zero_()
             model.head_tri_bias.zero_()
+    if cfg.init_refiner:
+        _warm_start(model, cfg, checkpoint)
     model.eval()
     train_cfg = _train_config(ckpt, data_config)
     train_gen, val_gen, _, _ = _make_data(train_cfg)
@@ -334,14 +375,7 @@ def graft_prior(
     source, ckpt = load_checkpoint_model(checkpoint)
     donor, donor_ckpt = load_checkpoint_model(refiner_from)
     dc = donor.config
-    if not donor.use_prior:
-        raise ValueError(f"{refiner_from}: no pose-prior refiner to graft")
-    if not dc.split_head or bool(donor.head_tri_weight.any()) or bool(donor.head_tri_bias.any()):
-        raise ValueError(f"{refiner_from}: its transformer moves triangulated joints, so its refiner was fitted to "
-                         "that transformer; fit one for this checkpoint (rumpl train-prior --zero-tri-head)")
-    if dc.correction_scale_tri != source.config.correction_scale_tri:
-        raise ValueError(f"correction units differ: {dc.correction_scale_tri} m ({refiner_from}) against "
-                         f"{source.config.correction_scale_tri} m ({checkpoint})")
+    _check_transformer_free_refiner(donor, refiner_from, source.config, checkpoint)
     target_cfg = dataclasses.replace(source.config, prior_width=dc.prior_width, prior_geometry=dc.prior_geometry,
                                      prior_yaw=dc.prior_yaw, prior_max_correction_m=dc.prior_max_correction_m,
                                      split_head=True)

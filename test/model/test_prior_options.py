@@ -194,3 +194,35 @@ def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, t
             graft_prior(tmp_path / "b" / "last.pt", bad, tmp_path / "refused")
         assert main(["train-prior", str(tmp_path / "b" / "last.pt"), "--refiner-from", str(bad),
                      "--out", str(tmp_path / "refused")]) == 2
+
+
+def test_warm_started_fit_begins_from_the_given_refiner(tiny_config: Path, tmp_path: Path) -> None:
+    """``train-prior --init-refiner``: the fit starts from that refiner, not a fresh one (a vanishing learning
+    rate keeps it); a refiner of another shape, or one fitted without --zero-tri-head, is refused."""
+    from rumpl_ros.cli.main import main
+    from rumpl_ros.model.export import load_checkpoint_model
+    from rumpl_ros.model.train import load_train_config, train
+
+    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
+    run = str(tmp_path / "run" / "last.pt")
+    common = ["--samples", "1500", "--width", "64", "--threads", "1", "--geometry", "--zero-tri-head", "--yaw"]
+    assert main(["train-prior", run, "--out", str(tmp_path / "first"), "--steps", "200", "--lr", "0.003",
+                 *common]) == 0
+    first = tmp_path / "first" / "best.pt"
+    for name, extra in (("warm", ["--init-refiner", str(first)]), ("fresh", [])):
+        assert main(["train-prior", run, "--out", str(tmp_path / name), "--steps", "2", "--lr", "1e-9",
+                     "--seed", "1", *common, *extra]) == 0
+    want = load_checkpoint_model(first)[0].prior.state_dict()
+    warm = load_checkpoint_model(tmp_path / "warm" / "best.pt")[0].prior.state_dict()
+    fresh = load_checkpoint_model(tmp_path / "fresh" / "best.pt")[0].prior.state_dict()
+    for key, value in want.items():
+        torch.testing.assert_close(warm[key], value, atol=1e-6, rtol=0)
+    assert (fresh["out.weight"] - want["out.weight"]).abs().max() > 1e-3
+    ckpt = torch.load(tmp_path / "warm" / "best.pt", weights_only=False)
+    assert ckpt["prior_config"]["init_refiner"] == str(first)  # the provenance is kept
+    # Another width, no yaw frame, or no --zero-tri-head: refused (exit 2, nothing written).
+    for args in ([*common, "--width", "32"], [a for a in common if a != "--yaw"],
+                 [a for a in common if a != "--zero-tri-head"]):
+        assert main(["train-prior", run, "--out", str(tmp_path / "refused"), "--steps", "2", *args,
+                     "--init-refiner", str(first)]) == 2
+    assert not (tmp_path / "refused" / "best.pt").exists()
