@@ -11,7 +11,7 @@ With --init-refiner, the fit starts from an earlier fit's refiner instead of a f
 With --refiner-from, nothing is fitted: the refiner of that checkpoint (fitted with
 --zero-tri-head, so it never depended on its transformer) is put on CHECKPOINT's
 transformer as it is, and the triangulated joints are exactly that model's (the fit
-options are then ignored).
+options are then ignored; --max-correction, if given, replaces the donor's bound).
 """
 
 from __future__ import annotations
@@ -39,8 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
-    p.add_argument("--max-correction", type=float, default=d.max_correction_m,
-                   help="bound of one joint's correction in metres, applied when the model runs (0: none)")
+    p.add_argument("--max-correction", type=float, default=None,
+                   help=f"bound of one joint's correction in metres, applied when the model runs (0: none; "
+                        f"default {d.max_correction_m:g}; with --refiner-from: the donor's)")
     p.add_argument("--geometry", action="store_true",
                    help="the refiner also reads each triangulated joint's uncertainty shape and ray offset")
     p.add_argument("--yaw", action="store_true",
@@ -63,15 +64,17 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.model.prior import PriorTrainConfig, graft_prior, train_prior
     from rumpl_ros.model.train import load_train_config
 
+    bound = PriorTrainConfig().max_correction_m if args.max_correction is None else args.max_correction
     try:
         cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, threads=args.threads,
-                               max_correction_m=args.max_correction, geometry=args.geometry, yaw=args.yaw,
+                               max_correction_m=bound, geometry=args.geometry, yaw=args.yaw,
                                zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face,
                                init_refiner=args.init_refiner)
         data_cfg = load_train_config(args.config) if args.config else None
         if args.refiner_from:
-            best = graft_prior(args.checkpoint, args.refiner_from, args.out, data_config=data_cfg, threads=args.threads)
+            best = graft_prior(args.checkpoint, args.refiner_from, args.out, data_config=data_cfg, threads=args.threads,
+                               max_correction_m=args.max_correction)
         else:
             best = train_prior(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:

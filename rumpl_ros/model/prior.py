@@ -86,7 +86,7 @@ class PriorTrainConfig:
     seed: int = 0
     threads: int = 2
     chunk: int = 1024
-    max_correction_m: float = 0.2
+    max_correction_m: float = 2.0
     geometry: bool = False
     zero_tri_head: bool = False
     yaw: bool = False
@@ -353,6 +353,7 @@ def graft_prior(
     *,
     data_config: TrainConfig | None = None,
     threads: int = 1,
+    max_correction_m: float | None = None,
 ) -> Path:
     """Put the fitted refiner of ``refiner_from`` on the transformer of ``checkpoint`` (no fit).
 
@@ -363,6 +364,9 @@ def graft_prior(
     --zero-tri-head``). The result gets the same zero part, the refiner's config (width,
     geometry inputs, bound) and its weights, so its triangulated joints are those of
     ``refiner_from`` on every input; only the other joints come from ``checkpoint``.
+    ``max_correction_m`` replaces the donor's bound of one joint's correction (metres, 0:
+    none); the fit never depended on it (it is applied only when the model runs), so the
+    result is the donor's refiner with another bound. None keeps the donor's.
     Writes ``out_dir/best.pt`` and ``out_dir/prior.json`` as ``train_prior`` does
     (validation of ``checkpoint`` as it is, then with the refiner).
 
@@ -376,9 +380,9 @@ def graft_prior(
     donor, donor_ckpt = load_checkpoint_model(refiner_from)
     dc = donor.config
     _check_transformer_free_refiner(donor, refiner_from, source.config, checkpoint)
+    bound = dc.prior_max_correction_m if max_correction_m is None else float(max_correction_m)
     target_cfg = dataclasses.replace(source.config, prior_width=dc.prior_width, prior_geometry=dc.prior_geometry,
-                                     prior_yaw=dc.prior_yaw, prior_max_correction_m=dc.prior_max_correction_m,
-                                     split_head=True)
+                                     prior_yaw=dc.prior_yaw, prior_max_correction_m=bound, split_head=True)
     model = RumplLifter(target_cfg)
     model.load_state_dict(upgrade_state_dict(source.state_dict(), source.config, target_cfg))
     with torch.no_grad():
@@ -394,8 +398,10 @@ def graft_prior(
         log.info("grafted refiner, %d views, validation KP* %.1f -> %.1f mm, all joints %.1f -> %.1f mm", v,
                  before[f"v{v}_lifter_kpstar"], after[f"v{v}_lifter_kpstar"],
                  before[f"v{v}_lifter_mpjpe"], after[f"v{v}_lifter_mpjpe"])
-    summary = {"grafted_from": str(refiner_from), "source": str(checkpoint), "config": donor_ckpt.get("prior_config"),
+    prior_config = donor_ckpt.get("prior_config")
+    if max_correction_m is not None and isinstance(prior_config, dict):
+        prior_config = {**prior_config, "max_correction_m": bound}
+    summary = {"grafted_from": str(refiner_from), "source": str(checkpoint), "config": prior_config,
                "validation_before": before, "validation_after": after}
-    return _save_refined(out_dir, model, ckpt, {"grafted_from": str(refiner_from)}, after,
-                         donor_ckpt.get("prior_config"),
+    return _save_refined(out_dir, model, ckpt, {"grafted_from": str(refiner_from)}, after, prior_config,
                          f"{refiner_from} (grafted; fitted on {donor_ckpt.get('prior_source')})", summary)

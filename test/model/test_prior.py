@@ -52,7 +52,7 @@ def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -
     assert report["fitting_error_after_mm"] < report["fitting_error_before_mm"] - 0.4  # mm, seeded
     ckpt = torch.load(out / "best.pt", weights_only=False)
     assert ckpt["model_config"]["prior_width"] == 256 and ckpt["history"][-1]["prior"] is True
-    assert ckpt["model_config"]["prior_max_correction_m"] == 0.2  # the default bound
+    assert ckpt["model_config"]["prior_max_correction_m"] == 2.0  # the default bound
     lifter = Lifter(export_checkpoint(out / "best.pt", tmp_path / "prior.ts"))
     assert lifter.meta["model_config"]["prior_width"] == 256
     # A missing checkpoint is a clear error, not a traceback.

@@ -188,6 +188,20 @@ def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, t
     torch.testing.assert_close(y[tri], want_tri[tri], rtol=0, atol=0)
     torch.testing.assert_close(y[~tri], want_other[~tri], rtol=0, atol=0)
     assert not torch.equal(want_tri[~tri], want_other[~tri])  # (the two transformers differ)
+    # --max-correction replaces the donor's bound (0.1 m, not reached here) and nothing else: 1 mm is.
+    rebound = tmp_path / "rebound"
+    assert main(["train-prior", str(tmp_path / "b" / "last.pt"), "--refiner-from", str(donor_path),
+                 "--out", str(rebound), "--threads", "1", "--max-correction", "0.001"]) == 0
+    tight, tight_ckpt = load_checkpoint_model(rebound / "best.pt")
+    assert tight_ckpt["model_config"]["prior_max_correction_m"] == 0.001
+    assert tight_ckpt["prior_config"]["max_correction_m"] == 0.001
+    tight_cfg = dataclasses.replace(donor.config, prior_max_correction_m=0.001)
+    tight_donor = RumplLifter(tight_cfg).eval()
+    tight_donor.load_state_dict(donor.state_dict())
+    with torch.no_grad():
+        y_tight, want_tight = tight(*x), tight_donor(*x)
+    torch.testing.assert_close(y_tight[tri], want_tight[tri], rtol=0, atol=0)
+    assert (y_tight[tri] - y[tri]).abs().max() > 0  # the 1 mm bound was active
     moving = _save_with_refiner(tmp_path / "a" / "last.pt", tmp_path / "moving.pt", zero_tri_head=False, seed=0)
     for bad, why in ((moving, "moves triangulated joints"), (tmp_path / "a" / "last.pt", "no pose-prior refiner")):
         with pytest.raises(ValueError, match=why):
