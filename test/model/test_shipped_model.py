@@ -5,7 +5,7 @@ selection), seeded rigs and seeded 2D errors; the lifter and the robust
 triangulation see exactly the same inputs. Fails if the lifter does not beat
 triangulation by a margin over all ground-truth joints (it also returns the
 joints a single view sees), or if it does not improve the joints triangulation
-returns by a margin (the pose-prior refiner's work; 0.910x / 0.958x measured here).
+returns by a margin (the pose-prior refiner's work; 0.893x / 0.955x measured here).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def test_lifter_beats_robust_triangulation(results, views: int) -> None:
     assert lifter > tri + 5.0, f"{views} views: PCK@150 of all joints, lifter {lifter:.1f} vs triangulation {tri:.1f}"
 
 
-@pytest.mark.parametrize(("views", "ratio"), [(2, 0.93), (3, 0.97)])
+@pytest.mark.parametrize(("views", "ratio"), [(2, 0.915), (3, 0.97)])
 def test_lifter_improves_triangulated_joints(results, views: int, ratio: float) -> None:
     """On the joints triangulation returns, KP* MPJPE at most ``ratio`` x triangulation's."""
     lifter = results[views]["lifter_on_tri"]["mpjpe_kpstar_mm"]
@@ -61,7 +61,7 @@ def test_real_recording_lifts_are_closer_to_the_reference_than_triangulation() -
     """Pose2Sim single-participant trial: 2-camera lifts vs 2-camera triangulation, mean over the 6 pairs.
 
     The reference is the 4-camera robust triangulation (it shares each pair's detections);
-    measured 45.7 vs 48.0 mm (all joints both return), KP* 47.1 vs 49.4.
+    measured 45.6 vs 48.0 mm (all joints both return), KP* 47.0 vs 49.4.
     """
     from rumpl_ros.datasets import pose2sim_demo_dir
     from rumpl_ros.evaluation.real import evaluate_pose2sim
