@@ -529,14 +529,20 @@ BACKENDS = ("auto", "native", "onnxruntime", "torchscript")
 #: The native and ONNX Runtime networks must give the export's outputs to this, network units
 #: (40 micrometres; their float32 rounding differs from TorchScript's by about 3e-7).
 BACKEND_TOLERANCE = 1e-5
+#: The native kernel with the refiner's P x P layer in binary16 (``half_refiner``) must give the export's
+#: outputs to this, network units (100 micrometres). Its rounding grows with the refiner's correction: the
+#: shipped model (corrections bounded at 2.0 m) differs from its float32 kernel by at most 52 micrometres on
+#: 6,000 synthetic test persons (docs/model.md "Binary16 refiner weights").
+HALF_REFINER_TOLERANCE = 2.5e-5
 
 
 def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule, half: bool = True) -> tuple[Any, str]:
     """(``NativeNetwork``, "") of the fast network (the C kernel ``native/lift_net.c``), or (None, why not).
 
     With ``half``, the kernel first runs the refiner's second layer from binary16 weights
-    (``half_refiner``, faster); where that does not reproduce the export to ``BACKEND_TOLERANCE`` (a refiner
-    whose corrections are large, so their rounding is too), every weight stays float32.
+    (``half_refiner``, faster); where that does not reproduce the export to ``HALF_REFINER_TOLERANCE`` (a
+    refiner whose corrections are metres on the probes, so their rounding is large too), every weight stays
+    float32 and must reproduce it to ``BACKEND_TOLERANCE``.
     """
     from rumpl_ros.native import network as native_network
 
@@ -546,7 +552,7 @@ def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule, half: bool
     try:
         net = native_network.NativeNetwork(fast, half_refiner=half)
         if net.half_refiner:
-            checked, why = _checked(net, module)
+            checked, why = _checked(net, module, HALF_REFINER_TOLERANCE)
             if checked is not None:
                 return checked, ""
             log.info("native network: the refiner's binary16 weights do not reproduce the export (%s); "
@@ -557,10 +563,10 @@ def _native_module(fast: _FastLifter, module: torch.jit.ScriptModule, half: bool
         return None, str(exc)
 
 
-def _checked(net: Any, module: torch.jit.ScriptModule) -> tuple[Any, str]:
-    """(``net``, "") where it gives the export's outputs to ``BACKEND_TOLERANCE``, else (None, why not)."""
-    if not _matches(net, module, atol=BACKEND_TOLERANCE):
-        return None, f"its outputs differ from the export by more than {BACKEND_TOLERANCE} network units"
+def _checked(net: Any, module: torch.jit.ScriptModule, atol: float = BACKEND_TOLERANCE) -> tuple[Any, str]:
+    """(``net``, "") where it gives the export's outputs to ``atol`` (network units), else (None, why not)."""
+    if not _matches(net, module, atol=atol):
+        return None, f"its outputs differ from the export by more than {atol} network units"
     return net, ""
 
 

@@ -132,12 +132,15 @@ def _geometry_inputs(b: int, v: int, seed: int) -> tuple[torch.Tensor, ...]:
 
 
 def assert_numpy_network_matches_export(network: object, path: Path, seed: int) -> float:
-    """A numpy network (``Lifter._net``: C kernel or ONNX Runtime) gives the export's outputs to the backend tolerance.
+    """A numpy network (``Lifter._net``: C kernel or ONNX Runtime) gives the export's outputs to the backend tolerance
+    (``HALF_REFINER_TOLERANCE`` for the kernel with binary16 refiner weights).
 
     On 1-8 persons and 1-8 views (padded views, unseen joints), float32 and finite; random
     inputs and ``_geometry_inputs``. Returns the largest difference.
     """
     export = torch.jit.load(str(path)).eval()
+    half = bool(getattr(network, "half_refiner", False))  # the C kernel with binary16 refiner weights
+    atol = runtime.HALF_REFINER_TOLERANCE if half else runtime.BACKEND_TOLERANCE
     worst = 0.0
     for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
         for make in (_inputs, _geometry_inputs):
@@ -146,7 +149,7 @@ def assert_numpy_network_matches_export(network: object, path: Path, seed: int) 
             with torch.inference_mode():
                 want = export(*args).numpy()
             assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
-            np.testing.assert_allclose(got, want, rtol=0, atol=runtime.BACKEND_TOLERANCE)
+            np.testing.assert_allclose(got, want, rtol=0, atol=atol)
             assert np.isfinite(got).all()
             worst = max(worst, float(np.abs(got - want).max()))
     return worst

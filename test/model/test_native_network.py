@@ -118,17 +118,22 @@ def test_shipped_model_runs_natively_and_lifts_as_torchscript() -> None:
     except resources.ResourceNotFoundError:
         pytest.skip("no shipped model")
     auto, ts = Lifter(shipped), Lifter(shipped, backend="torchscript")
+    exact = Lifter(shipped, native_half=False)
     assert auto.backend == "native" and auto._net.half_refiner  # its refiner's P x P layer runs from binary16
-    assert not Lifter(shipped, native_half=False)._net.half_refiner
-    atol = runtime.BACKEND_TOLERANCE * POSITION_SCALE_M  # the backends' bound, in metres (40 micrometres)
+    assert not exact._net.half_refiner
+    # The backends' bounds, in metres: 100 micrometres with binary16 refiner weights, 40 with float32.
+    atol_half = runtime.HALF_REFINER_TOLERANCE * POSITION_SCALE_M
+    atol = runtime.BACKEND_TOLERANCE * POSITION_SCALE_M
     rng = np.random.default_rng(5)
     for v in (1, 2, 4, 8):
         cams = rig(v, seed=v + 21)
         persons = [_person(cams, rng, kind) for kind in ("clean", "damaged", "nan_conf", "unseen", "all_nan")]
         for batch in (persons[:1], persons):
-            a, b = auto.lift(batch), ts.lift(batch)
+            a, b, c = auto.lift(batch), ts.lift(batch), exact.lift(batch)
             np.testing.assert_array_equal(a.valid, b.valid)
-            np.testing.assert_allclose(a.joints_world_m, b.joints_world_m, rtol=0, atol=atol)  # NaN alike
+            np.testing.assert_array_equal(c.valid, b.valid)
+            np.testing.assert_allclose(a.joints_world_m, b.joints_world_m, rtol=0, atol=atol_half)  # NaN alike
+            np.testing.assert_allclose(c.joints_world_m, b.joints_world_m, rtol=0, atol=atol)
 
 
 def test_kernel_that_does_not_reproduce_the_export_is_not_used(
@@ -178,9 +183,9 @@ def test_refiner_runs_from_binary16_weights_where_that_reproduces_the_export(tmp
 def test_refiner_with_large_corrections_keeps_float32_weights(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    """Corrections of metres (random weights): their binary16 rounding exceeds the tolerance, so the
+    """Corrections of tens of metres (random weights): their binary16 rounding exceeds the tolerance, so the
     kernel keeps every weight in float32, says so, and still reproduces the export."""
-    path = _export(NATIVE_CONFIGS["prior_geometry"], tmp_path / "large.ts", seed=9)
+    path = _export(NATIVE_CONFIGS["prior_geometry"], tmp_path / "large.ts", seed=9, prior_out_std=10.0)
     with caplog.at_level(logging.INFO, logger="rumpl.lifter"):
         lifter = Lifter(path, backend="native")
     assert lifter.backend == "native" and not lifter._net.half_refiner
