@@ -71,8 +71,8 @@ class PriorTrainConfig:
         init_refiner: warm start: the fit begins from the refiner of this checkpoint (fitted
             with ``zero_tri_head``, of the same width, geometry and yaw settings) instead of
             a fresh one. With a new ``seed`` the fit sees fresh persons, so a warm start
-            extends an earlier fit's steps and data (the fit was measured to be
-            step-limited: docs/model.md). None: a fresh refiner.
+            extends an earlier fit's steps and data (measured on the shipped refiner: 48,000
+            more steps moved validation by 0.1 mm; docs/model.md). None: a fresh refiner.
     """
 
     width: int = 1024
@@ -220,7 +220,7 @@ def _check_transformer_free_refiner(donor: RumplLifter, donor_path: str | Path, 
     ``zero_tri_head``) and uses the correction units of ``config`` (the model of ``checkpoint``)."""
     dc = donor.config
     if not donor.use_prior:
-        raise ValueError(f"{donor_path}: no pose-prior refiner to graft")
+        raise ValueError(f"{donor_path}: no pose-prior refiner to start from")
     if not dc.split_head or bool(donor.head_tri_weight.any()) or bool(donor.head_tri_bias.any()):
         raise ValueError(f"{donor_path}: its transformer moves triangulated joints, so its refiner was fitted to "
                          "that transformer; fit one for this checkpoint (rumpl train-prior --zero-tri-head)")
