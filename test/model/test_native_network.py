@@ -76,6 +76,8 @@ def test_native_network_matches_export(name: str, tmp_path: Path) -> None:
     lifter = Lifter(path, backend="native")
     assert lifter.backend == "native" and lifter.fast_path
     assert_numpy_network_matches_export(lifter._net, path, seed=2)
+    if lifter._net.half_refiner:  # the float32 kernel too, to its own (tighter) tolerance
+        assert_numpy_network_matches_export(Lifter(path, backend="native", native_half=False)._net, path, seed=2)
     export = torch.jit.load(str(path)).eval()
     empty = lifter._net(*(a[:0].numpy() for a in _inputs(1, 3, seed=0)))
     assert empty.shape == (0, 17, 3)
