@@ -232,11 +232,11 @@ def _check_transformer_free_refiner(donor: RumplLifter, donor_path: str | Path, 
 def _warm_start(model: RumplLifter, cfg: PriorTrainConfig, checkpoint: str | Path) -> None:
     """Load the refiner of ``cfg.init_refiner`` into ``model`` (in place), after checking it fits."""
     assert cfg.init_refiner is not None
-    donor, _ = load_checkpoint_model(cfg.init_refiner)
-    _check_transformer_free_refiner(donor, cfg.init_refiner, model.config, checkpoint)
-    if not cfg.zero_tri_head:
+    if not cfg.zero_tri_head:  # (checked before the donor file is read)
         raise ValueError("--init-refiner needs --zero-tri-head: the warm-started refiner was fitted to the "
                          "triangulated joints, not to this transformer's corrections of them")
+    donor, _ = load_checkpoint_model(cfg.init_refiner)
+    _check_transformer_free_refiner(donor, cfg.init_refiner, model.config, checkpoint)
     dc, mc = donor.config, model.config
     got = (dc.prior_width, dc.prior_geometry, dc.prior_yaw)
     want = (mc.prior_width, mc.prior_geometry, mc.prior_yaw)

@@ -158,8 +158,9 @@ def test_kernel_that_does_not_reproduce_the_export_is_not_used(
 
 
 def _small_refiner_export(path: Path, seed: int) -> Path:
-    """A refiner model whose corrections are a few centimetres, like a trained one (the shipped
-    model's are at most 0.2 m), and whose P x P layer is wide enough to matter."""
+    """A refiner model whose corrections are a few centimetres, like most of a trained one's (the
+    shipped model's median is about 15 mm on the real recording), and whose P x P layer is wide
+    enough to matter."""
     return _export(dataclasses.replace(NATIVE_CONFIGS["prior_geometry"], prior_width=256), path, seed,
                    prior_out_std=0.01)
 
