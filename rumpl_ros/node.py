@@ -217,6 +217,10 @@ def _stop_signals_deferred() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)
 
 
+#: What the node says when a stop signal ends it before it is built.
+STOPPED_DURING_START = "lifter_node: stop signal during start-up; stopped before running"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else ["lifter_node", *argv])
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -231,8 +235,16 @@ def main(argv: list[str] | None = None) -> int:
             executor = SingleThreadedExecutor()
         try:
             node = LifterNode()
-        except Exception as exc:  # start-up failure: say what is wrong, no traceback
-            print(f"lifter_node: cannot start: {exc}", file=sys.stderr)
+        except KeyboardInterrupt:  # a SIGINT while the node was built
+            print(STOPPED_DURING_START, file=sys.stderr)
+            return 0
+        except Exception as exc:
+            if not rclpy.ok():
+                # A SIGTERM / SIGINT shut the context down (rclpy's signal handler, on whichever thread
+                # the signal reached) while the node created its subscriptions: the requested stop.
+                print(STOPPED_DURING_START, file=sys.stderr)
+                return 0
+            print(f"lifter_node: cannot start: {exc}", file=sys.stderr)  # say what is wrong, no traceback
             return 1
         executor.add_node(node)
         executor.spin()
