@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
         label = "lifter" if choice.trained else "zero-correction stand-in for the lifter"
         rows = (("MPJPE mm", "mpjpe_mm"), ("MPJPE KP* mm", "mpjpe_kpstar_mm"), ("PA-MPJPE mm", "pa_mpjpe_mm"),
                 ("PCK@100 %", "pck100"), ("PCK@100 KP* %", "pck100_kpstar"), ("coverage %", "coverage"),
-                ("MPJPE common mm", "mpjpe_common_mm"))
+                ("MPJPE common mm", "mpjpe_common_mm"), ("KP* common mm", "mpjpe_kpstar_common_mm"))
         head = f"{'':16}{'live node':>14}{'offline eval':>14}{'triangulation':>15}"
         print(f"accuracy against the bag's ground truth ({live_scores['rows']} skeletons; {label}):")
         print(head)
@@ -243,7 +243,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:16}{_fmt(live_scores['lifter'].get(key)):>14}{_fmt(offline['lifter'][key]):>14}"
                   f"{_fmt(offline['triangulation'][key]):>15}")
         print("(coverage: % of true joints with an estimate; 'common': on the joints the lifter and triangulation "
-              "both have)")
+              "both have;\n the lifter's other rows also count the joints only one camera sees, which triangulation "
+              "does not return)")
     print(f"\nlive vs offline: {same} of {n_off} offline frames have a live frame with the same stamp; "
           f"largest joint difference {worst:.3f} mm")
     if dropped or worst > 1.0:

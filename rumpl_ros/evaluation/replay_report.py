@@ -8,7 +8,9 @@ greedily by mean joint distance. The lifter and the robust triangulation of the
 same synchronised sets are scored on the same rows with
 :func:`rumpl_ros.evaluation.metrics.summarize` (MPJPE, PA-MPJPE, PCK@50/100/150
 mm, all joints and KP*), plus per joint, plus on the joints both have
-(``mpjpe_common_mm``), since the lifter also outputs joints seen by one view.
+(``mpjpe_common_mm``, KP* ``mpjpe_kpstar_common_mm``), since the lifter also outputs joints
+seen by one view: its all-joint and KP* rows include those (larger) errors, which the
+triangulation does not return, so only the common rows compare like with like.
 """
 
 from __future__ import annotations
@@ -139,6 +141,7 @@ def _method(pred: np.ndarray, truth: np.ndarray, other: np.ndarray | None) -> di
     if other is not None:
         common = has_truth & np.all(np.isfinite(pred), axis=-1) & np.all(np.isfinite(other), axis=-1)
         out["mpjpe_common_mm"] = mpjpe_mm(pred, truth, common)
+        out["mpjpe_kpstar_common_mm"] = mpjpe_mm(pred, truth, common, KPSTAR_INDICES)
     out["per_joint"] = {
         name: {
             "mpjpe_mm": mpjpe_mm(pred, truth, has_truth, [j]),
@@ -188,6 +191,7 @@ def format_report(scores: Mapping[str, Any]) -> str:
     for key, label in (("mpjpe_mm", "MPJPE mm"), ("mpjpe_kpstar_mm", "MPJPE KP* mm"),
                        ("pa_mpjpe_mm", "PA-MPJPE mm"), ("pa_mpjpe_kpstar_mm", "PA-MPJPE KP* mm"),
                        ("mpjpe_common_mm", "MPJPE mm, joints both have"),
+                       ("mpjpe_kpstar_common_mm", "MPJPE KP* mm, joints both have"),
                        ("pck50", "PCK@50 %"), ("pck100", "PCK@100 %"), ("pck150", "PCK@150 %"),
                        ("pck100_kpstar", "PCK@100 KP* %"), ("coverage", "coverage %")):
         lines.append(f"| {label} | " + " | ".join(_f(scores[m].get(key)) for m in methods) + " |")
