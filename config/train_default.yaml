@@ -1,7 +1,7 @@
 # Training config of the shipped default model (rumpl train --config config/train_default.yaml).
 # Sizes: see rumpl_ros/model/config.py presets. Units: metres; steps are optimiser steps.
-model: small            # D=64, H=4, VFT 1 block, PFT 2 blocks: the shipped transformer since session 6
-                        # (docs/model.md "Accuracy against size"; sessions 1-5 shipped `default`, D=128, PFT 3)
+model: small            # D=64, H=4, VFT 1 block, PFT 2 blocks: the shipped transformer
+                        # (why this size: docs/experiments/2026-12-13-transformer-size.md)
 steps: 7000
 batch_size: 256
 lr: 0.0007              # AdamW peak, linear warm-up then cosine decay

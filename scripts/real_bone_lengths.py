@@ -8,7 +8,7 @@ least, in each joint's two-view information metric, to have those lengths
 (``known_shape_floor.fit_bone_lengths``). Scored, KP* MPJPE in mm, mean over the 6 pairs,
 against the other two cameras' triangulation (no shared detection) and against the
 4-camera triangulation. Every ``--stride``-th frame (the fit takes about 0.1 s per frame).
-Used for docs/model.md ("What 0.7 x triangulation at 2 views would need"). Needs the
+Used for docs/experiments/2026-12-13-two-view-floor.md. Needs the
 shared data (RUMPL_SHARED_DATA).
 
     .venv/bin/python scripts/real_bone_lengths.py [--model MODEL] [--stride 2]
