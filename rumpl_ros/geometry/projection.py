@@ -12,8 +12,6 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from rumpl_ros.native import undistort as _native
-
 from .camera import Camera
 
 __all__ = [
@@ -191,9 +189,7 @@ class CameraBatch:
         polynomial: indices of the distorted plumb_bob / rational_polynomial cameras.
         coefficients: (len(polynomial), 8, 1) their ``k1 k2 p1 p2 k3 k4 k5 k6`` (plumb_bob zero-padded).
         tolerance: (len(polynomial), 1) re-distortion tolerance, normalised units (``UNDISTORT_TOL_PX / f``).
-        native_params: (C, ``native.undistort.PARAMS``) the per-camera constants of the native
-            undistortion kernel (kind, intrinsics, tolerance, coefficients; ``undistort.c``).
-        equidistant: indices of the ``equidistant`` cameras (left to OpenCV on the kernel's path).
+        equidistant: indices of the ``equidistant`` cameras.
     """
 
     def __init__(self, cameras: Sequence[Camera]) -> None:
@@ -218,18 +214,6 @@ class CameraBatch:
         self._rational = bool(np.any(coeffs[:, 5:8]))
         self._tangential = bool(np.any(coeffs[:, 2:4]))
         self.equidistant = tuple(i for i in self.distorted if i not in self.polynomial)
-        params = np.zeros((len(self.cameras), _native.PARAMS))
-        params[:, 1:6] = self.intrinsics[..., 0]
-        params[:, 6] = [UNDISTORT_TOL_PX / float(max(cam.K[0, 0], cam.K[1, 1])) for cam in self.cameras]
-        for i in self.equidistant:
-            params[i, 0] = _native.KIND_SKIP
-        for row, i in enumerate(self.polynomial):
-            rational = self.cameras[i].distortion_model == "rational_polynomial"
-            params[i, 0] = _native.KIND_RATIONAL if rational else _native.KIND_PLUMB_BOB
-            params[i, 7:15] = coeffs[row]
-        params.setflags(write=False)
-        self.native_params = params
-        self._native_addr = params.ctypes.data  # (kept alive by native_params)
 
 
 def _distort_polynomial_xy(xy: np.ndarray, batch: CameraBatch) -> tuple[np.ndarray, np.ndarray]:
@@ -263,9 +247,6 @@ def _opencv_undistort(camera: Camera, target: np.ndarray) -> np.ndarray:
     return np.asarray(und, dtype=np.float64).reshape(-1, 2)
 
 
-_NATIVE_MANY = _native.MANY  # None where the kernel is not built
-
-
 def pixels_to_normalized_many(cameras: Sequence[Camera] | CameraBatch, pixels: np.ndarray) -> np.ndarray:
     """``pixels_to_normalized`` for C cameras at once: (C, ..., 2) raw pixels -> (C, ..., 2) normalised.
 
@@ -275,25 +256,15 @@ def pixels_to_normalized_many(cameras: Sequence[Camera] | CameraBatch, pixels: n
     cameras without distortion skip OpenCV. Pass a ``CameraBatch`` to reuse the
     stacked constants across calls.
 
-    Where the native kernel is built (``rumpl_ros.native.undistort``) and ``RUMPL_NATIVE``
-    is not ``0``, the pinhole, plumb_bob and rational_polynomial cameras are undistorted
-    in one C call with the same arithmetic (OpenCV's iteration reproduced bit for bit,
-    then the same check and Newton polish; docs/geometry.md, section 6); ``equidistant``
-    cameras still go through OpenCV. The code below the kernel call is the reference.
+    This is the reference implementation (numpy and OpenCV only). The C kernel
+    ``rumpl_ros.native.undistort`` computes the same values; ``model.preprocessing.select``
+    chooses between the two.
     """
     batch = cameras if isinstance(cameras, CameraBatch) else CameraBatch(cameras)
     px = _check_last("pixels", pixels, 2)
     c = len(batch.cameras)
     if px.ndim < 2 or px.shape[0] != c:
         raise ValueError(f"pixels: expected ({c}, ..., 2) for {c} cameras, got {px.shape}")
-    if _NATIVE_MANY is not None and px.size and _native.enabled():
-        src = px if px.flags.c_contiguous else np.ascontiguousarray(px)
-        out = np.empty(px.shape)
-        if _NATIVE_MANY(c, px.size // (2 * c), batch._native_addr, _native.address(src), _native.address(out)) < 0:
-            raise RuntimeError("native undistortion: bad arguments")
-        for i in batch.equidistant:
-            out[i] = pixels_to_normalized(batch.cameras[i], src[i])
-        return out
     if px.size == 0:
         return np.full(px.shape, np.nan)
     flat = px.reshape(c, -1, 2)

@@ -21,22 +21,20 @@ dims  feature
 The starting estimate of a joint is its robust triangulation where at least two
 views agree; for a joint seen by one view, the point of its ray nearest to the
 person centre (a single-ray guess); else the centre itself.
+
+``build_inputs`` is the reference implementation (numpy only). The C kernel
+``rumpl_ros.native.lift_prep`` computes its default path; ``model.preprocessing.select``
+chooses between the two.
 """
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
-from rumpl_ros import native
-from rumpl_ros.geometry.triangulation import (
-    DEFAULT_CONF_THRESHOLD,
-    DEFAULT_REPROJ_THRESHOLD_M,
-    triangulate_robust_points,
-)
+from rumpl_ros.geometry.triangulation import triangulate_robust_points
 
 __all__ = ["OFFSET_SCALE_M", "POSITION_SCALE_M", "LifterInputs", "build_inputs", "default_triangulator"]
 
@@ -46,8 +44,6 @@ POSITION_SCALE_M = 4.0
 OFFSET_SCALE_M = 0.02
 #: Assumed body height (metres) for the single-view centre guess.
 _BODY_HEIGHT_M = 1.6
-
-log = logging.getLogger("rumpl.features")
 
 #: (points_norm (N,V,2), projections (N,V,3,4), weights (N,V), focal_px (N,V)) -> (points (N,3), valid (N,))
 Triangulator = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -110,60 +106,6 @@ def _single_view_centre(dirs: np.ndarray, origins: np.ndarray, mask: np.ndarray)
     return out
 
 
-_native_unavailable_logged = False
-
-
-def _native_inputs(
-    ray_dirs: np.ndarray,
-    cam_centres: np.ndarray,
-    confidence: np.ndarray,
-    joint_mask: np.ndarray,
-    points_norm: np.ndarray,
-    projections: np.ndarray,
-) -> LifterInputs | None:
-    """``build_inputs`` with the default triangulation through the C kernel (``rumpl_ros.native``).
-
-    None where the kernel is unavailable, disabled (``RUMPL_NATIVE=0``) or declines the
-    inputs (shapes other than the documented ones, empty batches, non-finite projections):
-    the caller then runs the numpy code, the reference the kernel is tested against.
-    """
-    global _native_unavailable_logged
-    if not native.enabled():
-        if not _native_unavailable_logged and not native.available():
-            log.info("native preprocessing kernel unavailable, using numpy: %s", native.unavailable_reason())
-            _native_unavailable_logged = True
-        return None
-
-    def fallback_centre(persons: np.ndarray) -> np.ndarray:  # persons without a triangulated joint (rare)
-        mask = np.asarray(joint_mask, dtype=bool)[persons]
-        dirs = np.asarray(ray_dirs, dtype=np.float64)[persons]
-        if not np.isfinite(dirs).all():
-            dirs = np.nan_to_num(dirs)
-        dirs = np.where(mask[..., None], dirs, 0.0)
-        return _single_view_centre(dirs, np.asarray(cam_centres, dtype=np.float64)[persons], mask)
-
-    try:
-        out = native.lift_prep(
-            ray_dirs, cam_centres, confidence, joint_mask, points_norm, projections,
-            conf_threshold=DEFAULT_CONF_THRESHOLD, reproj_threshold_m=DEFAULT_REPROJ_THRESHOLD_M, min_views=2,
-            position_scale_m=POSITION_SCALE_M, offset_scale_m=OFFSET_SCALE_M, centre_fallback=fallback_centre,
-        )  # fmt: skip
-    except ValueError:  # not the kernel's input form: the numpy code handles (or rejects) it
-        return None
-    if out is None:
-        return None
-    return LifterInputs(
-        ray_features=out.ray_features,
-        confidence=out.confidence,
-        token_mask=out.joint_mask,
-        init_joints=out.init_joints,
-        init_state=out.init_state,
-        centre_world=out.centre_world,
-        triangulated_world=out.triangulated_world,
-        observed=out.observed,
-    )
-
-
 def build_inputs(
     ray_dirs: np.ndarray,
     cam_centres: np.ndarray,
@@ -190,14 +132,9 @@ def build_inputs(
     Returns:
         ``LifterInputs``.
 
-    With the default triangulation this runs as one compiled C call where the optional
-    kernel ``rumpl_ros.native`` is built (same values to rounding; ``RUMPL_NATIVE=0``
-    disables it); the numpy code below is the reference and the fallback.
+    The reference implementation: ``model.preprocessing.select().build_inputs`` gives the
+    same values (to rounding) through the C kernel where it is built.
     """
-    if triangulator is None:
-        fast = _native_inputs(ray_dirs, cam_centres, confidence, joint_mask, points_norm, projections)
-        if fast is not None:
-            return fast
     tri = triangulator or default_triangulator
     dirs = np.asarray(ray_dirs, dtype=np.float64)
     b, v, j, _ = dirs.shape

@@ -1,27 +1,24 @@
-"""Optional compiled kernels (plain C99, loaded with ``ctypes``).
+"""Optional compiled kernels of the lifter's preprocessing (plain C99, loaded with ``ctypes``).
 
-``lift_prep``: the lifter's per-call preprocessing, ``model.features.build_inputs`` with
-the default robust triangulation, in one C call (same results as the numpy code to
-rounding; ``docs/geometry.md``). ``build_inputs`` uses it by itself when it is
-available; ``RUMPL_NATIVE=0`` in the environment disables it (the numpy code runs).
+``lift_prep`` (``kernels``): ``model.features.build_inputs`` with the default robust
+triangulation in one C call (same results as the numpy code to rounding;
+``docs/geometry.md``).
 
 ``undistort``: ``geometry.projection.pixels_to_normalized_many`` for pinhole, plumb_bob
 and rational_polynomial cameras in one C call (OpenCV's iteration reproduced bit for bit,
-then the same re-distortion check and Newton polish); ``pixels_to_normalized_many`` uses
-it by itself, ``RUMPL_NATIVE=0`` disables it too. Its own ``available()`` /
+then the same re-distortion check and Newton polish). Its own ``available()`` /
 ``unavailable_reason()`` are in ``rumpl_ros.native.undistort``.
 
-``network`` (``lift_net.c``): the lifter network (``model.runtime._FastLifter``) in one C
-call; ``model.runtime.Lifter`` runs it as its ``"native"`` backend where it reproduces the
-TorchScript export (``docs/model.md`` "Network backends"). ``RUMPL_NATIVE`` does not
-switch it; ``Lifter(backend=...)`` does.
+The numpy functions are the references; ``rumpl_ros.model.preprocessing.select`` is the
+one place that chooses between them and these kernels, and wraps the kernels so that
+they take every input the references take.
 
 The kernels are built by ``setup.py`` (``pip install -e .``, colcon) where a C compiler
 is found; without one the install still succeeds and :func:`available` is False, with
 the reason in :func:`unavailable_reason`.
 """
 
-from . import undistort
-from .kernels import LiftPrep, available, enabled, lift_prep, unavailable_reason
+from . import kernels, undistort
+from .kernels import LiftPrep, available, lift_prep, unavailable_reason
 
-__all__ = ["LiftPrep", "available", "enabled", "lift_prep", "unavailable_reason", "undistort"]
+__all__ = ["LiftPrep", "available", "kernels", "lift_prep", "unavailable_reason", "undistort"]

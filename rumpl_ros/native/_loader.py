@@ -15,7 +15,7 @@ def open_kernel(extension: str, abi_function: str, abi: int) -> tuple[ctypes.CDL
     """The kernel library of ``extension`` whose ``abi_function()`` (int64) returns ``abi``, or None and why not.
 
     Args:
-        extension: module name of the built extension, e.g. ``rumpl_ros.native._lift_net``.
+        extension: module name of the built extension, e.g. ``rumpl_ros.native._lift_prep``.
         abi_function: name of the kernel's ABI-version function.
         abi: the version the Python wrapper was written for.
     """

@@ -6,7 +6,8 @@ single-ray guesses, the 14 ray features, the state flags and the other
 ``LifterInputs`` fields) in one call, with the numpy code's arithmetic. It is built by
 ``setup.py`` as the extension ``rumpl_ros.native._lift_prep`` (optional: the install
 goes on without a compiler) and loaded here with ``ctypes``; nothing of it is imported
-as a Python module.
+as a Python module. ``rumpl_ros.model.preprocessing`` decides where it runs; the numpy
+``build_inputs`` is the reference it is tested against.
 
 Frames and units: world frame (REP-103, z up), metres; normalised image coordinates
 are undistorted ``[x, y]`` with ``[x, y, 1]`` along the optical ray; projections are
@@ -16,7 +17,6 @@ world-to-optical ``[R | t]``.
 from __future__ import annotations
 
 import ctypes
-import os
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -25,15 +25,12 @@ import numpy as np
 from ._loader import address as _addr
 from ._loader import open_kernel
 
-__all__ = ["LiftPrep", "available", "enabled", "lift_prep", "unavailable_reason"]
+__all__ = ["LiftPrep", "available", "lift_prep", "unavailable_reason"]
 
 #: Module name of the built kernel (a setuptools extension, loaded with ctypes).
 EXTENSION = "rumpl_ros.native._lift_prep"
 #: Signature version the wrapper expects (``RUMPL_LIFT_PREP_ABI`` in ``lift_prep.c``).
 ABI = 2
-#: Environment variable; ``0`` (or ``false`` / ``no`` / ``off``) disables the kernel.
-ENV_VAR = "RUMPL_NATIVE"
-_OFF = frozenset({"0", "false", "no", "off"})
 
 _ERRORS = {-1: "bad arguments", -2: "non-finite projection matrix", -3: "out of memory"}
 
@@ -97,18 +94,13 @@ _LAYOUT = _LIB.rumpl_lift_prep_layout if _LIB is not None else None
 
 
 def available() -> bool:
-    """Whether the compiled kernel is built and loaded (whatever ``RUMPL_NATIVE`` says)."""
+    """Whether the compiled kernel is built and loaded."""
     return _LIB is not None
 
 
 def unavailable_reason() -> str:
     """Why the kernel is not available ("" when it is)."""
     return _REASON
-
-
-def enabled() -> bool:
-    """Whether callers should use the kernel: available and not disabled by ``RUMPL_NATIVE=0``."""
-    return _LIB is not None and os.environ.get(ENV_VAR, "1").strip().lower() not in _OFF
 
 
 class _Layout(NamedTuple):
@@ -139,8 +131,6 @@ def _layout(b: int, v: int, j: int) -> _Layout:
         _LAYOUTS.clear()
     _LAYOUTS[(b, v, j)] = out
     return out
-
-
 
 
 def kernel_asinh(values: np.ndarray) -> np.ndarray:

@@ -8,14 +8,15 @@ the re-distortion check against ``UNDISTORT_TOL_PX`` and the damped Newton polis
 points that fail it (NaN where there is no solution). ``equidistant`` (fisheye) cameras
 are left to the caller (OpenCV). It is built by ``setup.py`` as the extension
 ``rumpl_ros.native._undistort`` (optional: the install goes on without a compiler) and
-loaded here with ``ctypes``. ``projection.pixels_to_normalized_many`` uses it where it is
-available and ``RUMPL_NATIVE`` is not ``0`` (docs/geometry.md, section 6).
+loaded here with ``ctypes``. ``rumpl_ros.model.preprocessing`` decides where it runs;
+``projection.pixels_to_normalized_many`` is the numpy / OpenCV reference it is tested against.
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ __all__ = [
     "PARAMS",
     "address",
     "available",
-    "enabled",
+    "camera_params",
     "opencv_fixed_point",
     "unavailable_reason",
     "undistort_many",
@@ -43,9 +44,6 @@ ABI = 1
 PARAMS = 16
 #: Camera kinds (parameter 0): no distortion, plumb_bob, rational_polynomial, left to the caller.
 KIND_PINHOLE, KIND_PLUMB_BOB, KIND_RATIONAL, KIND_SKIP = 0.0, 1.0, 2.0, -1.0
-#: Environment variable shared with the other kernels; ``0`` (``false`` / ``no`` / ``off``) disables it.
-ENV_VAR = "RUMPL_NATIVE"
-_OFF = frozenset({"0", "false", "no", "off"})
 
 _i64, _ptr = ctypes.c_int64, ctypes.c_void_p
 
@@ -73,7 +71,7 @@ MANY = _LIB.rumpl_undistort_many if _LIB is not None else None
 
 
 def available() -> bool:
-    """Whether the compiled kernel is built and loaded (whatever ``RUMPL_NATIVE`` says)."""
+    """Whether the compiled kernel is built and loaded."""
     return _LIB is not None
 
 
@@ -82,30 +80,28 @@ def unavailable_reason() -> str:
     return _REASON
 
 
-# ``os.environ.get`` of an unset variable costs about 2 us (a KeyError raised and caught inside
-# Mapping.get), as much as the rest of a 4-camera call's Python side: read the mapping behind
-# os.environ (``_data``, kept in step by os.environ's setters and monkeypatch) where it exists.
-_ENV_DATA = getattr(os.environ, "_data", None)
-_ENV_KEY = os.environ.encodekey(ENV_VAR) if _ENV_DATA is not None and hasattr(os.environ, "encodekey") else None
-if _ENV_KEY is None:
-    _ENV_DATA = None
+def camera_params(cameras: Sequence[Any], tolerance_px: float) -> np.ndarray:
+    """The kernel's (C, PARAMS) per-camera constants of C cameras (``undistort.c``: ``RUMPL_UNDISTORT_PARAMS``).
 
-
-def _switch() -> str:
-    """The raw ``RUMPL_NATIVE`` value, "1" where unset."""
-    if _ENV_DATA is not None:
-        raw = _ENV_DATA.get(_ENV_KEY)
-        return "1" if raw is None else os.environ.get(ENV_VAR, "1")
-    return os.environ.get(ENV_VAR, "1")
-
-
-def enabled() -> bool:
-    """Whether callers should use the kernel: available and not disabled by ``RUMPL_NATIVE=0`` (read at every call)."""
-    return _LIB is not None and _switch().strip().lower() not in _OFF
-
-
-
-
+    Per camera: kind (``KIND_*``: equidistant cameras are ``KIND_SKIP``, left to the caller;
+    cameras with all-zero or no coefficients ``KIND_PINHOLE``), ``fx fy cx cy skew``, the
+    re-distortion tolerance ``tolerance_px / max(fx, fy)`` in normalised units, and
+    ``k1 k2 p1 p2 k3 k4 k5 k6`` (zero-padded). ``cameras`` are ``geometry.Camera``-like
+    (``K``, ``D``, ``distortion_model``). The array is read-only.
+    """
+    params = np.zeros((len(cameras), PARAMS))
+    for i, cam in enumerate(cameras):
+        K = np.asarray(cam.K, dtype=np.float64)
+        D = np.asarray(cam.D, dtype=np.float64).reshape(-1)
+        params[i, 1:6] = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
+        params[i, 6] = tolerance_px / float(max(K[0, 0], K[1, 1]))
+        if cam.distortion_model == "equidistant":
+            params[i, 0] = KIND_SKIP
+        elif np.any(D):
+            params[i, 0] = KIND_RATIONAL if cam.distortion_model == "rational_polynomial" else KIND_PLUMB_BOB
+            params[i, 7 : 7 + D.size] = D
+    params.setflags(write=False)
+    return params
 
 
 def _require() -> ctypes.CDLL:
@@ -117,8 +113,8 @@ def _require() -> ctypes.CDLL:
 def undistort_many(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, int]:
     """Run the kernel: ``params`` (C, PARAMS), ``pixels`` (C, M, 2) -> ((C, M, 2) normalised, polished count).
 
-    Rows of ``KIND_SKIP`` cameras come back NaN. For tests and tools; ``pixels_to_normalized_many``
-    calls the kernel directly.
+    Rows of ``KIND_SKIP`` cameras come back NaN. For tests and tools; ``model.preprocessing``
+    calls ``MANY`` directly (no copies, no checks beyond its own).
     """
     lib = _require()
     par = np.ascontiguousarray(params, dtype=np.float64)

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
 from rumpl_ros.geometry import Camera, pixels_to_normalized
-from rumpl_ros.geometry.projection import CameraBatch, pixels_to_normalized_many
+from rumpl_ros.geometry.projection import CameraBatch
 from rumpl_ros.geometry.triangulation import triangulate_robust, triangulate_robust_points
+from rumpl_ros.model import preprocessing
+from rumpl_ros.model.errors import ModelError
 
 from .rigs import ring_rig
 from .triangulation_cases import OPTIONS, inputs
@@ -26,8 +30,18 @@ def _mixed_rig() -> list[Camera]:
     return cams
 
 
-def test_pixels_to_normalized_many_equals_per_camera_calls(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("RUMPL_NATIVE", "0")  # the vectorised numpy / OpenCV code (the C kernel: test/native)
+def _normalize(kind: str) -> Callable[..., np.ndarray]:
+    """``pixels_to_normalized_many`` itself ("numpy") or the undistortion kernel's wrapper ("native")."""
+    try:
+        return preprocessing.select(kind).normalize
+    except ModelError as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.mark.parametrize("kind", ["numpy", "native"])
+def test_pixels_to_normalized_many_equals_per_camera_calls(kind: str) -> None:
+    """The reference (numpy / OpenCV) and the kernel's wrapper (test/native: more cases) == per-camera calls."""
+    many = _normalize(kind)
     cams = _mixed_rig()
     rng = np.random.default_rng(0)
     # Pixels inside, far outside (beyond the lens models' range) and NaN, in every camera.
@@ -37,19 +51,23 @@ def test_pixels_to_normalized_many_equals_per_camera_calls(monkeypatch: pytest.M
     want = np.stack([pixels_to_normalized(c, px[i]) for i, c in enumerate(cams)])
     assert np.isnan(want).any() and np.isfinite(want).any()
     for arg in (cams, CameraBatch(cams)):
-        got = pixels_to_normalized_many(arg, px)
+        got = many(arg, px)
         np.testing.assert_array_equal(got, want)  # bit for bit, NaN where per-camera is NaN
-    got = pixels_to_normalized_many(cams, px.reshape(len(cams), 20, 20, 2))
+    got = many(cams, px.reshape(len(cams), 20, 20, 2))
     np.testing.assert_array_equal(got.reshape(px.shape), want)
 
 
-def test_pixels_to_normalized_many_shapes() -> None:
+@pytest.mark.parametrize("kind", ["numpy", "native"])
+def test_pixels_to_normalized_many_shapes(kind: str) -> None:
+    many = _normalize(kind)
     cams = ring_rig(2)
-    assert pixels_to_normalized_many(cams, np.zeros((2, 0, 2))).shape == (2, 0, 2)
+    assert many(cams, np.zeros((2, 0, 2))).shape == (2, 0, 2)
     with pytest.raises(ValueError, match="2 cameras"):
-        pixels_to_normalized_many(cams, np.zeros((3, 5, 2)))
+        many(cams, np.zeros((3, 5, 2)))
     with pytest.raises(ValueError, match="pixels"):
-        pixels_to_normalized_many(cams, np.zeros((2, 5, 3)))
+        many(cams, np.zeros((2, 5, 3)))
+    with pytest.raises(ValueError, match="pixels"):
+        many(cams, np.zeros(2))
 
 
 def test_camera_batch_flags_the_cameras_that_need_opencv() -> None:

@@ -5,11 +5,17 @@ seen by its own number of views (padded to V with views of centre 0, ``[I | 0]``
 length 1 and no rays, as ``views_to_arrays`` pads), J joints. Rays are formed as the
 runtime forms them: ``d = R^T [x, y, 1] / |.|`` from the normalised points, mask =
 finite point and confidence > 0, confidence clipped to 1 under the mask.
+``rays_from_views`` forms the same arrays from ``PersonViews`` and a ``normalize``
+function (``preprocessing.select(kind).normalize``), for end-to-end checks.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
+
+from rumpl_ros.geometry.projection import CameraBatch
 
 Scene = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -61,6 +67,29 @@ def assemble(
     conf_m = np.where(mask, np.minimum(cf, 1.0), 0.0)
     pn = np.where(mask[..., None], pn, np.nan)
     return dirs, C, conf_m, mask, pn, proj, focal
+
+
+def rays_from_views(persons: Sequence, normalize: Callable[[CameraBatch, np.ndarray], np.ndarray]) -> Scene:
+    """The scene of ``PersonViews`` (cameras, raw pixels, confidences), undistorted by ``normalize``.
+
+    Each person's pixels are undistorted in one ``normalize`` call over its own cameras;
+    then as :func:`assemble`, with the cameras' rotations, centres and focal lengths
+    (mean of fx and fy).
+    """
+    rots, centres, norm, conf = [], [], [], []
+    for person in persons:
+        cams = list(person.cameras)
+        px = np.asarray(person.pixels, dtype=np.float64)
+        xy = normalize(CameraBatch(cams), px.reshape(len(cams), 1, *px.shape[1:]))
+        rots.append(np.stack([c.R for c in cams]))
+        centres.append(np.stack([c.centre_world for c in cams]))
+        norm.append(xy.reshape(px.shape))
+        conf.append(np.asarray(person.confidence, dtype=np.float64))
+    out = assemble(rots, centres, norm, conf, max(len(p.cameras) for p in persons))
+    focal = np.ones(out[6].shape)
+    for i, person in enumerate(persons):
+        focal[i, : len(person.cameras)] = [0.5 * (c.K[0, 0] + c.K[1, 1]) for c in person.cameras]
+    return (*out[:6], focal)
 
 
 def project(rots: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
-"""The C kernel (``rumpl_ros.native``) gives what ``build_inputs``' numpy code gives.
+"""The C kernel (``rumpl_ros.native``) gives what the numpy reference ``features.build_inputs`` gives.
 
-Every ``LifterInputs`` field of the kernel path (``triangulator=None``, kernel on) against
-the numpy path (``RUMPL_NATIVE=0``) on the same arrays: bool fields exactly, float64
+Every ``LifterInputs`` field of ``preprocessing.select("native").build_inputs`` (the kernel,
+``triangulator=None``) against the reference on the same arrays: bool fields exactly, float64
 fields within 1e-9 (relative and absolute), float32 fields within 1e-6, NaN patterns
 exactly. Seeded scenes cover B = 1 and B > 1 with different view counts per person
 (padded views), 1 to 9 views, 1 to 30 joints, NaN points, zero / low / threshold / NaN
@@ -20,7 +20,7 @@ import pytest
 
 from rumpl_ros import native
 from rumpl_ros.geometry import triangulation
-from rumpl_ros.model import features
+from rumpl_ros.model import preprocessing
 from rumpl_ros.model.features import LifterInputs, build_inputs, default_triangulator
 
 from . import scenes
@@ -29,22 +29,18 @@ F64_TOL = 1e-9
 F32_TOL = 1e-6
 
 
-def numpy_inputs(arrays: scenes.Scene, monkeypatch: pytest.MonkeyPatch) -> LifterInputs:
-    """``build_inputs`` through the numpy code (``RUMPL_NATIVE=0``)."""
-    with monkeypatch.context() as m:
-        m.setenv("RUMPL_NATIVE", "0")
-        assert not native.enabled()
-        return build_inputs(*arrays)
+def numpy_inputs(arrays: scenes.Scene, monkeypatch: pytest.MonkeyPatch | None = None) -> LifterInputs:
+    """The reference ``features.build_inputs`` (numpy only: it never calls the kernel)."""
+    return build_inputs(*arrays)
 
 
 def native_inputs(arrays: scenes.Scene) -> LifterInputs:
-    """``build_inputs`` through the kernel (asserting that it ran)."""
-    assert native.enabled()
-    out = features._native_inputs(*arrays[:6])
+    """``select("native").build_inputs`` (asserting that the kernel ran, not the reference)."""
+    out = preprocessing._kernel_inputs(*arrays[:6])
     assert out is not None, "the kernel declined the arrays"
-    via_build = build_inputs(*arrays)
-    for name, a, b in zip(out._fields, out, via_build, strict=True):
-        np.testing.assert_array_equal(a, b, err_msg=f"{name}: build_inputs did not take the kernel")
+    via_select = preprocessing.select("native").build_inputs(*arrays)
+    for name, a, b in zip(out._fields, out, via_select, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=f"{name}: select('native') did not take the kernel")
     return out
 
 
@@ -253,9 +249,9 @@ def test_non_finite_projection_falls_back_to_numpy(monkeypatch: pytest.MonkeyPat
     arrays[5][0, 1, 0, 0] = np.nan
     kwargs = dict(conf_threshold=0.3, reproj_threshold_m=0.1, min_views=2, position_scale_m=4.0, offset_scale_m=0.02)
     assert native.lift_prep(*arrays[:6], **kwargs, centre_fallback=lambda p: np.zeros((len(p), 3))) is None
-    assert features._native_inputs(*arrays[:6]) is None
+    assert preprocessing._kernel_inputs(*arrays[:6]) is None
     want = numpy_inputs(tuple(arrays), monkeypatch)
-    for name, a, b in zip(want._fields, build_inputs(*arrays), want, strict=True):
+    for name, a, b in zip(want._fields, preprocessing.select("native").build_inputs(*arrays), want, strict=True):
         np.testing.assert_array_equal(a, b, err_msg=name)
 
 
@@ -273,30 +269,34 @@ def test_other_dtypes_and_layouts(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_shapes_the_kernel_does_not_take_go_to_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(15)
     arrays = scenes.scene(rng, [3])
+    native_build = preprocessing.select("native").build_inputs
     empty = tuple(a[:0] for a in arrays)
-    assert features._native_inputs(*empty[:6]) is None
+    assert preprocessing._kernel_inputs(*empty[:6]) is None
+    assert native_build(*empty).ray_features.shape == (0, 3, 17, 14)
     assert build_inputs(*empty).ray_features.shape == (0, 3, 17, 14)
     bad = (arrays[0], arrays[1][0], *arrays[2:])  # (V, 3) centres: not the kernel's form
-    assert features._native_inputs(*bad[:6]) is None
+    assert preprocessing._kernel_inputs(*bad[:6]) is None
+    for name, a, b in zip(LifterInputs._fields, native_build(*bad), build_inputs(*bad), strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=f"{name}: the wrapper runs the reference (it broadcasts)")
 
 
-def test_switches(monkeypatch: pytest.MonkeyPatch, lift_prep_calls: list[int]) -> None:
-    """RUMPL_NATIVE=0 and an explicit triangulator keep the kernel out; by default it runs."""
+def test_who_calls_the_kernel(lift_prep_calls: list[int]) -> None:
+    """select("native") runs the kernel; with an explicit triangulator it runs the reference, which never
+    calls the kernel (the same values: the default triangulator is the kernel's)."""
     rng = np.random.default_rng(16)
-    arrays = scenes.scene(rng, [3])
+    arrays = scenes.scene(rng, [3, 2])
     calls = lift_prep_calls
-    build_inputs(*arrays)
+    native_build = preprocessing.select("native").build_inputs
+    got = native_build(*arrays)
     assert calls == [1]
-    build_inputs(*arrays, triangulator=default_triangulator)
-    for off in ("0", "false", "OFF"):
-        monkeypatch.setenv("RUMPL_NATIVE", off)
-        assert not native.enabled() and native.available()
-        build_inputs(*arrays)
+    explicit = native_build(*arrays, triangulator=default_triangulator)
+    reference = build_inputs(*arrays)
+    preprocessing.select("numpy").build_inputs(*arrays)
     assert calls == [1]
-    monkeypatch.setenv("RUMPL_NATIVE", "1")
-    build_inputs(*arrays)
-    assert calls == [1, 1]
-    assert native.unavailable_reason() == ""
+    assert_same(got, reference)
+    for name, a, b in zip(reference._fields, explicit, build_inputs(*arrays, triangulator=default_triangulator),
+                          strict=True):  # fmt: skip
+        np.testing.assert_array_equal(a, b, err_msg=name)
 
 
 def test_outputs_are_fresh_arrays() -> None:

@@ -1,8 +1,10 @@
-"""End to end: ``Lifter.lift`` gives the same joints with and without the native kernel.
+"""End to end: the shipped lifter gives the same joints from the kernels' preprocessing as from the references'.
 
-The shipped model on persons from real ``Camera`` objects (distortion, several persons
-with their own cameras, damaged keypoints, an unseen person): joints within 1e-6 m,
-validity, view counts and the triangulation (1e-9 m) equal.
+``preprocessing.select("native")`` against ``select("numpy")`` (undistortion, then the
+network inputs, then ``Lifter.lift_inputs``) on persons from real ``Camera`` objects
+(distortion, several persons with their own cameras, damaged keypoints, an unseen
+person): joints within 1e-6 m, validity, view counts, output confidences and the
+triangulation (1e-9 m) equal.
 """
 
 from __future__ import annotations
@@ -11,7 +13,10 @@ import numpy as np
 import pytest
 
 from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
-from rumpl_ros.model.runtime import Lifter, PersonViews
+from rumpl_ros.model import preprocessing
+from rumpl_ros.model.runtime import Lifter, LiftResult, PersonViews, joint_confidence
+
+from . import scenes
 
 
 def _rig(n: int, rng: np.random.Generator) -> list[Camera]:
@@ -59,17 +64,24 @@ def _batches() -> list[list[PersonViews]]:
     ]
 
 
-def test_lift_is_the_same_with_and_without_the_kernel(
-    lifter: Lifter, monkeypatch: pytest.MonkeyPatch, lift_prep_calls: list[int]
-) -> None:
+def _lift(lifter: Lifter, persons: list[PersonViews], prep: preprocessing.Preprocessing) -> LiftResult:
+    """``Lifter.lift`` with the preprocessing ``prep`` (``Lifter.lift_arrays``, from its public pieces)."""
+    arrays = scenes.rays_from_views(persons, prep.normalize)
+    inp = prep.build_inputs(*arrays)
+    joints = lifter.lift_inputs(inp)
+    valid = inp.observed & np.all(np.isfinite(joints), axis=-1)
+    conf = np.where(valid, joint_confidence(arrays[2], arrays[3]), 0.0)
+    return LiftResult(np.where(valid[..., None], joints, np.nan), conf, valid, inp.triangulated_world,
+                      arrays[3].sum(axis=1))  # fmt: skip
+
+
+def test_lift_is_the_same_with_and_without_the_kernel(lifter: Lifter, lift_prep_calls: list[int]) -> None:
     calls = lift_prep_calls
     for persons in _batches():
         n = len(calls)
-        got = lifter.lift(persons)
+        got = _lift(lifter, persons, preprocessing.select("native"))
         assert len(calls) == n + 1, "the lift did not use the kernel"
-        with monkeypatch.context() as m:
-            m.setenv("RUMPL_NATIVE", "0")
-            want = lifter.lift(persons)
+        want = _lift(lifter, persons, preprocessing.select("numpy"))
         assert len(calls) == n + 1
         np.testing.assert_array_equal(got.valid, want.valid)
         np.testing.assert_array_equal(got.num_views, want.num_views)
@@ -79,3 +91,6 @@ def test_lift_is_the_same_with_and_without_the_kernel(
             got.triangulated_world_m, want.triangulated_world_m, atol=1e-9, rtol=1e-9, equal_nan=True
         )
         assert np.isfinite(got.joints_world_m[got.valid]).all()
+        runtime = lifter.lift(persons)  # (_lift follows the runtime: same joints, to the rays' rounding)
+        np.testing.assert_array_equal(runtime.valid, want.valid)
+        np.testing.assert_allclose(runtime.joints_world_m, want.joints_world_m, atol=1e-6, rtol=0, equal_nan=True)

@@ -1,13 +1,14 @@
 """The native undistortion kernel (``rumpl_ros/native/undistort.c``) == the numpy / OpenCV reference.
 
-``pixels_to_normalized_many`` with the kernel against ``RUMPL_NATIVE=0`` (the reference
-code) on seeded random cameras: plumb_bob (k1..k3, p1, p2), rational_polynomial
+``preprocessing.select("native").normalize`` (the kernel) against the reference
+``pixels_to_normalized_many`` on seeded random cameras: plumb_bob (k1..k3, p1, p2), rational_polynomial
 (k4..k6), skew, zero distortion, mixed batches with equidistant cameras; pixels inside,
 on the edge of and far outside the image, NaN / inf pixels, strong barrel distortion
 beyond the fold (NaN). Finite results agree to 1e-10 (they are in fact bit-identical:
 the kernel reproduces OpenCV's iteration and the Newton polish operation by operation)
-and NaN exactly where the reference gives NaN. End to end, ``Lifter.lift`` gives the
-same joints with and without it. Fails without the kernel unless ``RUMPL_ALLOW_NO_NATIVE=1``.
+and NaN exactly where the reference gives NaN. End to end, the shipped lifter gives the
+same joints from the kernels' preprocessing as from the references'. Fails without the
+kernel unless ``RUMPL_ALLOW_NO_NATIVE=1``.
 """
 
 from __future__ import annotations
@@ -20,8 +21,11 @@ import pytest
 
 from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world, projection
 from rumpl_ros.geometry.projection import CameraBatch, pixels_to_normalized, pixels_to_normalized_many
+from rumpl_ros.model import preprocessing
 from rumpl_ros.model.runtime import Lifter, PersonViews
 from rumpl_ros.native import undistort
+
+from . import scenes
 
 W, H = 1280, 720
 TOL = 1e-10  # normalised units (the kernel is bit-identical on these cases; this is the promise)
@@ -68,13 +72,22 @@ def _pixels(rng: np.random.Generator, c: int) -> np.ndarray:
 
 
 def _both(monkeypatch: pytest.MonkeyPatch, batch: CameraBatch, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(kernel, reference) results of pixels_to_normalized_many."""
-    monkeypatch.delenv("RUMPL_NATIVE", raising=False)
-    got = pixels_to_normalized_many(batch, px)
-    monkeypatch.setenv("RUMPL_NATIVE", "0")
-    ref = pixels_to_normalized_many(batch, px)
-    monkeypatch.delenv("RUMPL_NATIVE")
-    return got, ref
+    """(kernel, reference) results: ``select("native").normalize`` and ``pixels_to_normalized_many``."""
+    return preprocessing.select("native").normalize(batch, px), pixels_to_normalized_many(batch, px)
+
+
+@pytest.fixture
+def kernel_calls(monkeypatch: pytest.MonkeyPatch) -> list[tuple[object, ...]]:
+    """A list that gets the arguments of each call of the undistortion kernel (which still runs)."""
+    calls: list[tuple[object, ...]] = []
+    real = preprocessing._UNDISTORT_MANY
+
+    def spy(*args: object) -> int:
+        calls.append(args)
+        return real(*args)
+
+    monkeypatch.setattr(preprocessing, "_UNDISTORT_MANY", spy)
+    return calls
 
 
 def _assert_same(got: np.ndarray, ref: np.ndarray) -> float:
@@ -87,29 +100,45 @@ def _assert_same(got: np.ndarray, ref: np.ndarray) -> float:
     return diff
 
 
-def test_dispatch_uses_the_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The kernel runs by default and RUMPL_NATIVE=0 turns it off (read at every call)."""
-    calls = []
-    real = projection._NATIVE_MANY
-
-    def spy(*args: object) -> int:
-        calls.append(args)
-        return real(*args)
-
-    monkeypatch.setattr(projection, "_NATIVE_MANY", spy)
-    batch = CameraBatch([_camera(np.random.default_rng(0), "plumb_bob", 0)])
-    px = np.full((1, 3, 2), 200.0)
-    monkeypatch.delenv("RUMPL_NATIVE", raising=False)
+def test_who_calls_the_kernel(kernel_calls: list[tuple[object, ...]]) -> None:
+    """select("native").normalize runs the kernel once per call (equidistant rows on OpenCV), the reference never;
+    empty pixels and a Sequence of cameras are handled as by the reference."""
+    rng = np.random.default_rng(0)
+    cams = [_camera(rng, "plumb_bob", 0), _camera(rng, "equidistant", 1), _camera(rng, "rational", 2)]
+    batch = CameraBatch(cams)
+    px = _pixels(rng, 3)
+    normalize = preprocessing.select("native").normalize
+    got = normalize(batch, px)
+    assert len(kernel_calls) == 1
+    np.testing.assert_array_equal(got[1], pixels_to_normalized(cams[1], px[1]))  # the camera left to OpenCV
+    np.testing.assert_array_equal(normalize(cams, px), got)  # a list of cameras: its own CameraBatch
+    assert len(kernel_calls) == 2
     pixels_to_normalized_many(batch, px)
-    assert len(calls) == 1 and undistort.enabled()
-    for off in ("0", "false", "OFF", " no "):
-        monkeypatch.setenv("RUMPL_NATIVE", off)
-        assert not undistort.enabled()
-        pixels_to_normalized_many(batch, px)
-    assert len(calls) == 1
-    monkeypatch.setenv("RUMPL_NATIVE", "1")
-    pixels_to_normalized_many(batch, px)
-    assert len(calls) == 2
+    preprocessing.select("numpy").normalize(batch, px)
+    assert normalize(batch, np.zeros((3, 0, 2))).shape == (3, 0, 2)
+    assert len(kernel_calls) == 2
+    normalize(batch, px.tolist())  # any array-like, as the reference
+    assert len(kernel_calls) == 3
+
+
+def test_camera_params_are_cached_per_batch() -> None:
+    """The kernel's per-camera constants are built once per CameraBatch and match the cameras."""
+    rng = np.random.default_rng(1)
+    cams = [_camera(rng, m, i) for i, m in enumerate(["pinhole", "plumb_bob", "rational", "equidistant"])]
+    batch = CameraBatch(cams)
+    params = undistort.camera_params(cams, projection.UNDISTORT_TOL_PX)
+    assert not params.flags.writeable
+    np.testing.assert_array_equal(
+        params[:, 0], [undistort.KIND_PINHOLE, undistort.KIND_PLUMB_BOB, undistort.KIND_RATIONAL, undistort.KIND_SKIP]
+    )
+    np.testing.assert_array_equal(params[:, 1:6], batch.intrinsics[..., 0])
+    np.testing.assert_array_equal(params[2, 7:15], cams[2].D)
+    np.testing.assert_array_equal(params[1, 7:15], np.pad(cams[1].D, (0, 3)))
+    addr = preprocessing._batch_params(batch)
+    assert preprocessing._batch_params(batch) == addr
+    held, cached, _ = preprocessing._PARAMS[id(batch)]
+    assert held is batch
+    np.testing.assert_array_equal(cached, params)
 
 
 @pytest.mark.parametrize("model", ["plumb_bob", "rational", "pinhole"])
@@ -166,7 +195,7 @@ def test_strong_barrel_beyond_the_fold(monkeypatch: pytest.MonkeyPatch) -> None:
     assert np.isnan(got[0][r[0] > 0.56]).all()  # beyond the fold: no solution
     assert np.isnan(got).any(axis=-1).sum() > 1000
     # the Newton polish ran, and rescued some points and not others
-    out, polished = undistort.undistort_many(batch.native_params, px)
+    out, polished = undistort.undistort_many(undistort.camera_params(cams, projection.UNDISTORT_TOL_PX), px)
     assert polished > 0
     np.testing.assert_array_equal(out, got)
 
@@ -261,7 +290,10 @@ def lifter() -> Lifter:
     return Lifter(threads=1)
 
 
-def test_lifter_same_with_and_without_kernel(monkeypatch: pytest.MonkeyPatch, lifter: Lifter) -> None:
+def test_lifter_same_with_and_without_kernel(
+    lifter: Lifter, kernel_calls: list[tuple[object, ...]], lift_prep_calls: list[int]
+) -> None:
+    """The lifter's joints from the kernels' preprocessing == from the references' (distortion models mixed)."""
     rng = np.random.default_rng(2031)
     cams = _rig(6, rng)
     batches = [
@@ -269,31 +301,23 @@ def test_lifter_same_with_and_without_kernel(monkeypatch: pytest.MonkeyPatch, li
         [_person(cams[:4], rng, True), _person(cams[2:6], rng, True), _person(cams, rng, False)],
         [_person(cams[i : i + 2], rng, i % 2 == 0) for i in range(5)],
     ]
-    calls = []
-    real = projection._NATIVE_MANY
-
-    def spy(*args: object) -> int:
-        calls.append(1)
-        return real(*args)
-
-    monkeypatch.delenv("RUMPL_NATIVE", raising=False)
+    native, reference = preprocessing.select("native"), preprocessing.select("numpy")
     for persons in batches:
-        with monkeypatch.context() as m:
-            m.setattr(projection, "_NATIVE_MANY", spy)
-            got = lifter.lift(persons)
-        assert calls, "the lift did not use the undistortion kernel"
-        with monkeypatch.context() as m:  # only the undistortion kernel off (the other kernels on) ...
-            m.setattr(projection, "_NATIVE_MANY", None)
-            ref_undistort = lifter.lift(persons)
-        with monkeypatch.context() as m:  # ... and every kernel off
-            m.setenv("RUMPL_NATIVE", "0")
-            ref_all = lifter.lift(persons)
-        for want in (ref_undistort, ref_all):
-            np.testing.assert_array_equal(got.valid, want.valid)
-            np.testing.assert_array_equal(got.num_views, want.num_views)
-            np.testing.assert_allclose(got.joints_world_m, want.joints_world_m, atol=1e-6, rtol=0, equal_nan=True)
-            np.testing.assert_allclose(
-                got.triangulated_world_m, want.triangulated_world_m, atol=1e-9, rtol=1e-9, equal_nan=True
-            )
-        # the undistortion alone changes nothing: the same inputs reach the other kernels
-        np.testing.assert_array_equal(got.joints_world_m, ref_undistort.joints_world_m)
+        n = len(kernel_calls)
+        arrays = scenes.rays_from_views(persons, native.normalize)
+        assert len(kernel_calls) > n, "the undistortion kernel did not run"
+        ref_arrays = scenes.rays_from_views(persons, reference.normalize)
+        for a, b in zip(arrays, ref_arrays, strict=True):  # the undistortion is bit-identical
+            np.testing.assert_array_equal(a, b)
+        n = len(lift_prep_calls)
+        inp = native.build_inputs(*arrays)
+        assert len(lift_prep_calls) == n + 1
+        got = lifter.lift_inputs(inp)
+        want_inp = reference.build_inputs(*ref_arrays)
+        want = lifter.lift_inputs(want_inp)
+        assert len(lift_prep_calls) == n + 1
+        np.testing.assert_array_equal(inp.observed, want_inp.observed)
+        np.testing.assert_allclose(got, want, atol=1e-6, rtol=0, equal_nan=True)
+        np.testing.assert_allclose(
+            inp.triangulated_world, want_inp.triangulated_world, atol=1e-9, rtol=1e-9, equal_nan=True
+        )
