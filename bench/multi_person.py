@@ -39,7 +39,7 @@ from rumpl_ros.evaluation.multi_person import (
     person_scores,
 )
 from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
-from rumpl_ros.model.features import build_inputs
+from rumpl_ros.model import preprocessing
 from rumpl_ros.model.runtime import Lifter, PersonViews, views_to_arrays
 from rumpl_ros.pipeline import lifting as lifting_module
 from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig, SetRecord
@@ -213,7 +213,7 @@ def main() -> int:
                                np.stack([rec.views[c].confidence[g[c]] for c in sorted(g)])) for g in rec.members]
         t0 = now()
         if persons:
-            build_inputs(*views_to_arrays(persons))
+            preprocessing.select().build_inputs(*views_to_arrays(persons))
         tri_times.append(now() - t0)
 
     w = args.warmup

@@ -24,6 +24,7 @@ from rumpl_ros import datasets
 from rumpl_ros.geometry import project_points_world
 from rumpl_ros.geometry.calibration import load_calibration_toml
 from rumpl_ros.geometry.triangulation import triangulate_pixels
+from rumpl_ros.model import preprocessing
 from rumpl_ros.model.runtime import Lifter, PersonViews
 from rumpl_ros.skeleton import BODY25B_TO_COCO17, KPSTAR_INDICES
 
@@ -103,7 +104,8 @@ def evaluate_pose2sim(
         """Robust triangulation from ``views`` and its points (NaN where invalid), once per camera set."""
         if views not in done:
             idx = list(views)
-            t = triangulate_pixels([cams[k] for k in idx], px[:, idx], cf[:, idx])
+            t = triangulate_pixels([cams[k] for k in idx], px[:, idx], cf[:, idx],
+                                   normalize=preprocessing.select().normalize)
             done[views] = (t, np.where(t.valid[..., None], t.points_world, np.nan))
         return done[views]
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from rumpl_ros.model.features import build_inputs
+from rumpl_ros.model import preprocessing
 from rumpl_ros.model.runtime import Lifter, RayArrays
 
 from .metrics import summarize
@@ -39,6 +39,7 @@ def evaluate_batch(lifter: Lifter, batch: Any, chunk: int = 512) -> dict[str, di
     exactly the joints the triangulation returns; ``triangulation``: those joints.
     """
     arrays = batch_to_arrays(batch)
+    build_inputs = preprocessing.select().build_inputs
     preds, tris = [], []
     for s in range(0, arrays.ray_dirs.shape[0], chunk):
         part = RayArrays(*(a[s : s + chunk] for a in arrays))

@@ -555,6 +555,7 @@ def triangulate_pixels(
     confidence: np.ndarray,
     *,
     exact_errors: bool = True,
+    normalize: Callable[[Sequence[Camera], np.ndarray], np.ndarray] = pixels_to_normalized_many,
     **robust_options: float | str | np.ndarray,
 ) -> PixelTriangulation:
     """Undistort raw keypoints and triangulate each person's joints with :func:`triangulate_robust`.
@@ -565,6 +566,8 @@ def triangulate_pixels(
         confidence: (P, V, J) keypoint confidences (0 = missing).
         exact_errors: report errors by projecting through each camera's
             distortion model (else the focal-scaled undistorted errors, faster).
+        normalize: the undistortion, ``pixels_to_normalized_many`` or a function with its
+            signature and values (``model.preprocessing.select().normalize``: the C kernel).
         **robust_options: keyword options of :func:`triangulate_robust`
             (``conf_threshold``, ``reproj_threshold_m`` or ``reproj_threshold_px``,
             ``min_views``, ``weight_power``, ``error_model``); a per-view threshold
@@ -582,7 +585,7 @@ def triangulate_pixels(
     conf = np.asarray(confidence, dtype=np.float64)
     if conf.shape != (p, v, j):
         raise ValueError(f"confidence: expected ({p}, {v}, {j}), got {conf.shape}")
-    norm = np.swapaxes(pixels_to_normalized_many(cameras, np.swapaxes(px, 0, 1)), 0, 1)  # (P, V, J, 2)
+    norm = np.swapaxes(normalize(cameras, np.swapaxes(px, 0, 1)), 0, 1)  # (P, V, J, 2)
     proj = np.stack([cam.projection_matrix for cam in cameras])
     flat_norm = norm.transpose(0, 2, 1, 3).reshape(p * j, v, 2)
     flat_conf = conf.transpose(0, 2, 1).reshape(p * j, v)

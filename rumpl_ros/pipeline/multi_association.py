@@ -53,7 +53,8 @@ from typing import NamedTuple
 import numpy as np
 
 from rumpl_ros.geometry import Camera, normalized_to_directions_world, pixels_to_normalized
-from rumpl_ros.geometry.projection import CameraBatch, pixels_to_normalized_many
+from rumpl_ros.geometry.projection import CameraBatch
+from rumpl_ros.model import preprocessing
 from rumpl_ros.skeleton import COCO17_FLIP, NUM_JOINTS
 from rumpl_ros.types import Detections2D
 
@@ -245,7 +246,7 @@ def view_rays(camera: Camera, det: Detections2D) -> ViewRays:
 
 def view_rays_many(cameras: Sequence[Camera], dets: Sequence[Detections2D], batch: CameraBatch | None = None
                    ) -> list[ViewRays]:
-    """``view_rays`` of several views at once: one ``pixels_to_normalized_many`` call, the same values.
+    """``view_rays`` of several views at once: one ``preprocessing.select().normalize`` call, the same values.
 
     Args:
         cameras: the C views' cameras.
@@ -263,7 +264,7 @@ def view_rays_many(cameras: Sequence[Camera], dets: Sequence[Detections2D], batc
     px = np.full((c, most, NUM_JOINTS, 2), np.nan)
     for i, d in enumerate(dets):
         px[i, :sizes[i]] = d.pixels
-    xy = pixels_to_normalized_many(batch if batch is not None else CameraBatch(cameras), px)
+    xy = preprocessing.select().normalize(batch if batch is not None else CameraBatch(cameras), px)
     homog = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
     rot = np.stack([cam.R for cam in cameras])  # p @ R == (R.T @ p.T).T, as normalized_to_directions_world
     d = np.matmul(homog.reshape(c, -1, 3), rot).reshape(homog.shape)
