@@ -32,11 +32,11 @@ import numpy as np
 import torch
 
 from rumpl_ros.model.features import POSITION_SCALE_M
-from rumpl_ros.model.train import batch_to_inputs, load_train_config, pose_pools
 from rumpl_ros.skeleton import KPSTAR_INDICES
 from rumpl_ros.synth import augment as aug
 from rumpl_ros.synth import motion
 from rumpl_ros.synth.dataset import SyntheticBatchGenerator
+from rumpl_ros.training.train import batch_to_inputs, load_train_config, pose_pools
 
 #: Variants: name -> AugmentConfig overrides (None: no augmentation at all).
 VARIANTS: dict[str, dict[str, float] | None] = {

@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rumpl_ros.model.export import export_checkpoint
+    from rumpl_ros.training.export import export_checkpoint
 
     card = _provenance()
     if args.evaluation:

@@ -29,14 +29,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rumpl_ros.model.train import load_train_config, train
+    from rumpl_ros.training.train import load_train_config, train
 
     config = args.config or resources.config_path("train_default.yaml")
     cfg = load_train_config(config, steps=args.steps, batch_size=args.batch_size, threads=args.threads,
                             seed=args.seed, device=args.device, data_workers=args.data_workers,
                             max_minutes=args.max_minutes)
     if args.export_poses:
-        from rumpl_ros.model.train import export_pose_pools
+        from rumpl_ros.training.train import export_pose_pools
 
         n_train, n_val = export_pose_pools(cfg, args.export_poses)
         print(f"wrote {args.export_poses}: {n_train} training and {n_val} validation poses")

@@ -22,7 +22,7 @@ __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from rumpl_ros.model.prior import PriorTrainConfig
+    from rumpl_ros.training.prior import PriorTrainConfig
 
     d = PriorTrainConfig()
     p = sub.add_parser("train-prior", help="fit the pose-prior refiner of a trained lifter", description=__doc__,
@@ -61,8 +61,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from rumpl_ros.model.errors import ModelFileError
-    from rumpl_ros.model.prior import PriorTrainConfig, graft_prior, train_prior
-    from rumpl_ros.model.train import load_train_config
+    from rumpl_ros.training.prior import PriorTrainConfig, graft_prior, train_prior
+    from rumpl_ros.training.train import load_train_config
 
     bound = PriorTrainConfig().max_correction_m if args.max_correction is None else args.max_correction
     try:

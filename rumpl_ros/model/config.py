@@ -1,4 +1,4 @@
-"""Lifter network configuration: one frozen dataclass with named presets."""
+"""Lifter network configuration: one frozen dataclass with named presets; the model file's format constants."""
 
 from __future__ import annotations
 
@@ -6,7 +6,12 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PRESETS", "LifterConfig", "preset"]
+__all__ = ["FEATURE_VERSION", "META_FILE", "PRESETS", "LifterConfig", "preset"]
+
+#: Bumped whenever ``model.features`` changes meaning; checked at load time.
+FEATURE_VERSION = 2
+#: Name of the JSON metadata stored inside the TorchScript archive.
+META_FILE = "rumpl_meta.json"
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from rumpl_ros.geometry.projection import CameraBatch, pixels_to_normalized_many
 from rumpl_ros.skeleton import NUM_JOINTS
 
 from .errors import ModelError, ModelFileError
-from .export import FEATURE_VERSION, META_FILE
+from .config import FEATURE_VERSION, META_FILE
 from .features import POSITION_SCALE_M, LifterInputs, build_inputs
 from .network import (
     GEOMETRY_FEATURE_SCALE,

@@ -1,9 +1,9 @@
-"""Pose-prior refiner: neutral when added, only moves triangulated joints, trains, exports, loads."""
+"""Pose-prior refiner network: neutral when added, only moves triangulated joints, bounded, reads the rig's
+triangulation geometry; the fast runtime reproduces it. (Its fit: test/training/test_prior.py.)"""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 
@@ -38,27 +38,6 @@ def test_added_refiner_is_neutral_then_moves_only_triangulated_joints() -> None:
         LifterConfig(prior_width=-1)
 
 
-def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -> None:
-    from rumpl_ros.cli.main import main
-    from rumpl_ros.model.export import export_checkpoint
-    from rumpl_ros.model.runtime import Lifter
-    from rumpl_ros.model.train import load_train_config, train
-
-    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
-    out = tmp_path / "prior"
-    assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "3000",
-                 "--steps", "600", "--width", "256", "--lr", "0.003", "--threads", "1"]) == 0
-    report = json.loads((out / "prior.json").read_text())
-    assert report["fitting_error_after_mm"] < report["fitting_error_before_mm"] - 0.4  # mm, seeded
-    ckpt = torch.load(out / "best.pt", weights_only=False)
-    assert ckpt["model_config"]["prior_width"] == 256 and ckpt["history"][-1]["prior"] is True
-    assert ckpt["model_config"]["prior_max_correction_m"] == 2.0  # the default bound
-    lifter = Lifter(export_checkpoint(out / "best.pt", tmp_path / "prior.ts"))
-    assert lifter.meta["model_config"]["prior_width"] == 256
-    # A missing checkpoint is a clear error, not a traceback.
-    assert main(["train-prior", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
-
-
 @pytest.mark.parametrize("options", [{"prior_width": 64}, {"prior_width": 64, "prior_max_correction_m": 0.02},
                                      {"split_head": True, "init_input_scale": 10.0, "prior_width": 32},
                                      {"prior_width": 64, "prior_geometry": True},
@@ -68,8 +47,8 @@ def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Pa
     import numpy as np
 
     from rumpl_ros.model.config import preset
-    from rumpl_ros.model.export import export_model
     from rumpl_ros.model.runtime import Lifter
+    from rumpl_ros.training.export import export_model
 
     cfg = dataclasses.replace(preset("small"), **options)
     torch.manual_seed(3)
@@ -158,3 +137,59 @@ def test_refiner_reads_the_triangulation_geometry() -> None:
     # The geometry option on or off is a fresh refiner (its inputs differ).
     upgraded = upgrade_state_dict(plain.state_dict(), dataclasses.replace(cfg, prior_geometry=False), cfg)
     assert upgraded["prior.fc1.weight"].shape == (32, 13 * j) and not upgraded["prior.out.weight"].any()
+
+
+def _unit_dirs(feats: torch.Tensor) -> torch.Tensor:
+    feats = feats.clone()
+    feats[..., 0:3] = feats[..., 0:3] / torch.linalg.vector_norm(feats[..., 0:3], dim=-1, keepdim=True)
+    return feats
+
+
+def test_triangulation_geometry_is_the_inverse_of_the_direction_matrix() -> None:
+    feats, conf, mask, _, _ = _inputs(3, 4, seed=5)
+    feats = _unit_dirs(feats)
+    geo = triangulation_geometry(feats, conf, mask)
+    assert geo.shape == (3, 17, 7)
+    d = feats[..., 0:3].double()
+    w = (conf * mask).double()
+    a = (w[..., None, None] * (torch.eye(3, dtype=torch.float64) - d[..., :, None] * d[..., None, :])).sum(1)
+    a = a / w.sum(1).clamp_min(1e-6)[..., None, None] + 0.01 * torch.eye(3, dtype=torch.float64)
+    inv = torch.linalg.inv(a)[..., [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    expected = torch.sign(inv) * torch.log1p(inv.abs())
+    torch.testing.assert_close(geo[..., :6].double(), expected, atol=1e-4, rtol=1e-4)
+    # A masked view's ray does not count, whatever it holds.
+    garbage = feats.clone()
+    garbage[~mask] = 7.0
+    torch.testing.assert_close(triangulation_geometry(garbage, conf, mask), geo, atol=0, rtol=0)
+
+
+def test_two_close_views_are_uncertain_along_their_bisector() -> None:
+    feats = torch.zeros(1, 2, 17, 14)
+    half = torch.deg2rad(torch.tensor(10.0))  # rays 20 degrees apart, both in the x-y plane, bisector along x
+    feats[0, 0, :, 0:3] = torch.tensor([torch.cos(half), torch.sin(half), 0.0])
+    feats[0, 1, :, 0:3] = torch.tensor([torch.cos(half), -torch.sin(half), 0.0])
+    geo = triangulation_geometry(feats, torch.ones(1, 2, 17), torch.ones(1, 2, 17, dtype=torch.bool))
+    cxx, cyy, czz = geo[0, 0, 0], geo[0, 0, 1], geo[0, 0, 2]
+    assert cxx > cyy + 2.0 and cxx > czz + 2.0  # log1p units: many times larger along the depth
+
+
+def test_switching_geometry_on_starts_a_fresh_neutral_refiner() -> None:
+    """A trained refiner mapped onto geometry inputs restarts at zero: the whole lifter equals the plain network.
+
+    (What the geometry inputs are and that they reach the output:
+    ``test_refiner_reads_the_triangulation_geometry``.)
+    """
+    torch.manual_seed(0)
+    src_cfg = dataclasses.replace(CFG, prior_width=32)
+    src = RumplLifter(src_cfg).eval()
+    with torch.no_grad():
+        src.prior.out.weight.normal_(0, 0.1)
+    geo_cfg = dataclasses.replace(src_cfg, prior_geometry=True)
+    geo = RumplLifter(geo_cfg).eval()
+    geo.load_state_dict(upgrade_state_dict(src.state_dict(), src_cfg, geo_cfg))
+    assert geo.prior.fc1.in_features == 13 * 17
+    plain = RumplLifter(CFG).eval()
+    plain.load_state_dict(upgrade_state_dict(src.state_dict(), src_cfg, CFG))
+    x = _inputs(2, 3, seed=1)
+    x = (_unit_dirs(x[0]), *x[1:])
+    torch.testing.assert_close(geo(*x), plain(*x), atol=0, rtol=0)

@@ -17,10 +17,10 @@ import torch
 from test_fast_network import CONFIGS, _geometry_inputs
 
 from rumpl_ros.model import runtime
-from rumpl_ros.model.export import export_model
 from rumpl_ros.model.network import RumplLifter, rotate_z, yaw_frame
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.native import network as native_network
+from rumpl_ros.training.export import export_model
 
 #: a refiner with geometry inputs and the yaw frame on a transformer that leaves triangulated joints
 #: (split head, zero triangulated part), so the triangulated outputs are the start plus the refiner's
@@ -120,41 +120,3 @@ def test_a_refiner_in_world_axes_is_not_equivariant(tmp_path: Path) -> None:
     with torch.inference_mode():
         diff = (net(*_turned(args, 0.7)) - rotate_z(net(*args), frame)).abs().amax(-1)
     assert diff[tri].max() > 100 * runtime.BACKEND_TOLERANCE
-
-
-def test_fitting_set_of_a_yaw_refiner_is_in_its_frame(tiny_config: Path, tmp_path: Path) -> None:
-    """``collect_samples`` turns the start and the truth into the refiner's frame, where its corrections are:
-    the fitting-set error of a (random) yaw refiner equals the whole lifter's error in world axes."""
-    from rumpl_ros.model.export import load_checkpoint_model
-    from rumpl_ros.model.features import POSITION_SCALE_M
-    from rumpl_ros.model.network import upgrade_state_dict
-    from rumpl_ros.model.prior import PriorTrainConfig, collect_samples, fitting_error_mm
-    from rumpl_ros.model.train import _make_data, batch_to_inputs, load_train_config, to_tensors, train
-
-    train_cfg = load_train_config(tiny_config, steps=2)
-    train(train_cfg, tmp_path / "run", progress=False)
-    plain, _ = load_checkpoint_model(tmp_path / "run" / "last.pt")
-    cfg = dataclasses.replace(plain.config, prior_width=32, prior_geometry=True, prior_yaw=True)
-    model = RumplLifter(cfg)
-    model.load_state_dict(upgrade_state_dict(plain.state_dict(), plain.config, cfg))
-    torch.manual_seed(0)
-    with torch.no_grad():
-        model.prior.out.weight.normal_(0, 3.0)
-    model.eval()
-    gen = _make_data(train_cfg)[0]
-    pcfg = PriorTrainConfig(width=32, samples=256, chunk=256, views=(2,), view_weights=(1.0,), geometry=True, yaw=True)
-    data = collect_samples(model, gen, pcfg, np.random.default_rng(0), progress=False)
-    rng = np.random.default_rng(0)  # the same draws again
-    rng.choice(pcfg.views, p=[1.0])
-    batch = gen.sample(rng, pcfg.chunk, num_views=2)
-    inp = batch_to_inputs(batch)
-    keep = inp.init_state[..., 0].any(axis=1)
-    with torch.inference_mode():
-        out = model(*to_tensors(inp)).numpy()[keep]
-    target = ((batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M)[keep]
-    tri = inp.init_state[keep][..., 0] > 0
-    world_mm = np.linalg.norm(out - target, axis=-1)[tri].mean() * POSITION_SCALE_M * 1000.0
-    assert data.features.shape[0] == int(keep.sum())
-    fit_mm = fitting_error_mm(model.prior, data, cfg.correction_scale_tri)
-    assert fit_mm == pytest.approx(world_mm, abs=1e-3)
-    assert fit_mm != pytest.approx(fitting_error_mm(None, data, cfg.correction_scale_tri), abs=1.0)  # it corrects

@@ -10,6 +10,9 @@ returns by a margin (the pose-prior refiner's work; 0.893x / 0.955x measured her
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -72,3 +75,37 @@ def test_real_recording_lifts_are_closer_to_the_reference_than_triangulation() -
     mean = evaluate_pose2sim(Lifter(resources.default_model_path()))["mean"]
     assert mean["lifter_mpjpe_mm"] < mean["triangulation_mpjpe_mm"] - 1.0, mean
     assert mean["lifter_kpstar_mm"] < mean["triangulation_kpstar_mm"] - 0.5, mean
+
+
+def test_real_second_check_trials(tmp_path: Path) -> None:
+    from rumpl_ros import datasets
+    from rumpl_ros.evaluation.real import EXTRA_TRIALS, evaluate_pose2sim_extra, load_pose2sim_trial
+
+    demo = datasets.pose2sim_demo_dir()
+    if demo is None:
+        pytest.skip("Pose2Sim demo data not found (set RUMPL_SHARED_DATA to the shared data folder)")
+    trial, trc_glob = next(iter(EXTRA_TRIALS.values()))
+    cams, px, cf = load_pose2sim_trial(demo, trial, trc_glob)
+    assert len(cams) == 4 and px.shape[1:] == (4, 17, 2) and (cf > 0.3).mean() > 0.5
+    # The two participants are different people: their picked detections differ.
+    names = list(EXTRA_TRIALS)
+    _, px2, _ = load_pose2sim_trial(demo, *EXTRA_TRIALS[names[1]])
+    assert np.abs(np.nan_to_num(px - px2)).mean() > 50.0  # pixels
+    from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
+    from rumpl_ros.model.runtime import Lifter
+
+    result = evaluate_pose2sim(Lifter(), demo, trial, trc_glob)
+    assert len(result["pairs"]) == 6
+    mean = result["mean"]
+    assert all(math.isfinite(x) for x in mean.values())
+    # The 4-camera reference shares the pair's detections; the other two cameras do not.
+    assert mean["triangulation_vs_others_kpstar_mm"] > mean["triangulation_kpstar_mm"] + 10.0
+    assert "vs the other cameras" in format_real_table(result)
+    with pytest.raises(datasets.DatasetError, match="no TRC file"):
+        load_pose2sim_trial(demo, trial, "*_P9_*.trc")
+    # A trial that is not there is skipped (with a warning), not an error.
+    empty = tmp_path / "demo"
+    (empty / "S00_Calibration").mkdir(parents=True)
+    calib = Path("S00_Calibration") / "Calib_qualisys.toml"
+    (empty / calib).write_bytes((demo / calib).read_bytes())
+    assert evaluate_pose2sim_extra(None, empty) == {}  # type: ignore[arg-type]

@@ -14,7 +14,6 @@ import pytest
 from synth_helpers import STANDING
 
 from rumpl_ros.mhp.shards import shard_path, write_shard
-from rumpl_ros.model.train import load_train_config
 from rumpl_ros.synth.dataset import SyntheticBatchGenerator
 from rumpl_ros.synth.error_bank import (
     AZIMUTH_BINS,
@@ -28,6 +27,7 @@ from rumpl_ros.synth.error_bank import (
 )
 from rumpl_ros.synth.noise import person_height_m, person_height_px, self_occlusion
 from rumpl_ros.synth.scene import SceneConfig, place_person, project_batch, sample_placement, sample_rig
+from rumpl_ros.training.train import load_train_config
 
 SIGMA = 0.01  # per-axis residual std, fraction of the person height
 SWAP = 0.10  # share of views with the wrists crossed

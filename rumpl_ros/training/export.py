@@ -9,19 +9,14 @@ from typing import Any
 
 import torch
 
-from .config import LifterConfig
-from .errors import ModelFileError
-from .features import POSITION_SCALE_M
-from .network import RumplLifter
+from rumpl_ros.model.config import FEATURE_VERSION, META_FILE, LifterConfig
+from rumpl_ros.model.errors import ModelFileError
+from rumpl_ros.model.features import POSITION_SCALE_M
+from rumpl_ros.model.network import RumplLifter
 
-__all__ = ["FEATURE_VERSION", "META_FILE", "export_checkpoint", "export_model", "load_checkpoint_model", "script_model"]
+__all__ = ["export_checkpoint", "export_model", "load_checkpoint_model", "script_model"]
 
 log = logging.getLogger("rumpl.export")
-
-#: Bumped whenever ``model.features`` changes meaning; checked at load time.
-FEATURE_VERSION = 2
-#: Name of the JSON metadata stored inside the TorchScript archive.
-META_FILE = "rumpl_meta.json"
 
 
 def load_checkpoint_model(path: str | Path) -> tuple[RumplLifter, dict[str, Any]]:

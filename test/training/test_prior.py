@@ -1,81 +1,59 @@
-"""Refiner options: rig-geometry inputs, a transformer that leaves triangulated joints, no face corrections."""
+"""Pose-prior refiner fit (``rumpl train-prior``): fit, export and load; the geometry, no-face, graft and
+warm-start options; the fitting set of a yaw-frame refiner."""
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from test_network import CFG, _inputs  # test/model is on sys.path (no __init__)
 
-from rumpl_ros.model.network import RumplLifter, triangulation_geometry, upgrade_state_dict
+from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.network import RumplLifter, upgrade_state_dict
 from rumpl_ros.skeleton import FACE_INDICES
 
 
-def _unit_dirs(feats: torch.Tensor) -> torch.Tensor:
-    feats = feats.clone()
-    feats[..., 0:3] = feats[..., 0:3] / torch.linalg.vector_norm(feats[..., 0:3], dim=-1, keepdim=True)
-    return feats
+def _inputs(b: int, v: int, seed: int) -> tuple[torch.Tensor, ...]:
+    """Random network inputs: ``b`` persons, ``v`` views, unit ray directions (the tests compare networks on them)."""
+    g = torch.Generator().manual_seed(seed)
+    feats = torch.randn(b, v, 17, LifterConfig().ray_features, generator=g)
+    conf = torch.rand(b, v, 17, generator=g)
+    mask = torch.rand(b, v, 17, generator=g) > 0.2
+    init = torch.randn(b, 17, 3, generator=g) * 0.2
+    state = (torch.rand(b, 17, 2, generator=g) > 0.5).float()
+    feats[..., 0:3] /= torch.linalg.vector_norm(feats[..., 0:3], dim=-1, keepdim=True)
+    return feats, conf, mask, init, state
 
 
-def test_triangulation_geometry_is_the_inverse_of_the_direction_matrix() -> None:
-    feats, conf, mask, _, _ = _inputs(3, 4, seed=5)
-    feats = _unit_dirs(feats)
-    geo = triangulation_geometry(feats, conf, mask)
-    assert geo.shape == (3, 17, 7)
-    d = feats[..., 0:3].double()
-    w = (conf * mask).double()
-    a = (w[..., None, None] * (torch.eye(3, dtype=torch.float64) - d[..., :, None] * d[..., None, :])).sum(1)
-    a = a / w.sum(1).clamp_min(1e-6)[..., None, None] + 0.01 * torch.eye(3, dtype=torch.float64)
-    inv = torch.linalg.inv(a)[..., [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
-    expected = torch.sign(inv) * torch.log1p(inv.abs())
-    torch.testing.assert_close(geo[..., :6].double(), expected, atol=1e-4, rtol=1e-4)
-    # A masked view's ray does not count, whatever it holds.
-    garbage = feats.clone()
-    garbage[~mask] = 7.0
-    torch.testing.assert_close(triangulation_geometry(garbage, conf, mask), geo, atol=0, rtol=0)
+def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -> None:
+    from rumpl_ros.cli.main import main
+    from rumpl_ros.model.runtime import Lifter
+    from rumpl_ros.training.export import export_checkpoint
+    from rumpl_ros.training.train import load_train_config, train
 
-
-def test_two_close_views_are_uncertain_along_their_bisector() -> None:
-    feats = torch.zeros(1, 2, 17, 14)
-    half = torch.deg2rad(torch.tensor(10.0))  # rays 20 degrees apart, both in the x-y plane, bisector along x
-    feats[0, 0, :, 0:3] = torch.tensor([torch.cos(half), torch.sin(half), 0.0])
-    feats[0, 1, :, 0:3] = torch.tensor([torch.cos(half), -torch.sin(half), 0.0])
-    geo = triangulation_geometry(feats, torch.ones(1, 2, 17), torch.ones(1, 2, 17, dtype=torch.bool))
-    cxx, cyy, czz = geo[0, 0, 0], geo[0, 0, 1], geo[0, 0, 2]
-    assert cxx > cyy + 2.0 and cxx > czz + 2.0  # log1p units: many times larger along the depth
-
-
-def test_switching_geometry_on_starts_a_fresh_neutral_refiner() -> None:
-    """A trained refiner mapped onto geometry inputs restarts at zero: the whole lifter equals the plain network.
-
-    (What the geometry inputs are and that they reach the output: test_prior.py
-    ``test_refiner_reads_the_triangulation_geometry``.)
-    """
-    torch.manual_seed(0)
-    src_cfg = dataclasses.replace(CFG, prior_width=32)
-    src = RumplLifter(src_cfg).eval()
-    with torch.no_grad():
-        src.prior.out.weight.normal_(0, 0.1)
-    geo_cfg = dataclasses.replace(src_cfg, prior_geometry=True)
-    geo = RumplLifter(geo_cfg).eval()
-    geo.load_state_dict(upgrade_state_dict(src.state_dict(), src_cfg, geo_cfg))
-    assert geo.prior.fc1.in_features == 13 * 17
-    plain = RumplLifter(CFG).eval()
-    plain.load_state_dict(upgrade_state_dict(src.state_dict(), src_cfg, CFG))
-    x = _inputs(2, 3, seed=1)
-    x = (_unit_dirs(x[0]), *x[1:])
-    torch.testing.assert_close(geo(*x), plain(*x), atol=0, rtol=0)
+    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
+    out = tmp_path / "prior"
+    assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "3000",
+                 "--steps", "600", "--width", "256", "--lr", "0.003", "--threads", "1"]) == 0
+    report = json.loads((out / "prior.json").read_text())
+    assert report["fitting_error_after_mm"] < report["fitting_error_before_mm"] - 0.4  # mm, seeded
+    ckpt = torch.load(out / "best.pt", weights_only=False)
+    assert ckpt["model_config"]["prior_width"] == 256 and ckpt["history"][-1]["prior"] is True
+    assert ckpt["model_config"]["prior_max_correction_m"] == 2.0  # the default bound
+    lifter = Lifter(export_checkpoint(out / "best.pt", tmp_path / "prior.ts"))
+    assert lifter.meta["model_config"]["prior_width"] == 256
+    # A missing checkpoint is a clear error, not a traceback.
+    assert main(["train-prior", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
 
 
 def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_config: Path, tmp_path: Path) -> None:
     from rumpl_ros.cli.main import main
-    from rumpl_ros.model.export import export_checkpoint, load_checkpoint_model
     from rumpl_ros.model.runtime import Lifter
-    from rumpl_ros.model.train import load_train_config, train
+    from rumpl_ros.training.export import export_checkpoint, load_checkpoint_model
+    from rumpl_ros.training.train import load_train_config, train
 
     train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     out = tmp_path / "prior"
@@ -90,7 +68,6 @@ def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_config: Path, 
     assert not model.prior.out.weight[face_rows].any() and not model.prior.out.bias[face_rows].any()
     assert model.prior.out.weight.abs().sum() > 0  # the body rows were fitted
     x = _inputs(4, 3, seed=3)
-    x = (_unit_dirs(x[0]), *x[1:])
     with torch.no_grad():
         y = model(*x)
     tri = x[4][..., 0] > 0.5
@@ -104,43 +81,9 @@ def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_config: Path, 
     assert lifter.meta["model_config"]["prior_geometry"] is True
 
 
-def test_real_second_check_trials(tmp_path: Path) -> None:
-    from rumpl_ros import datasets
-    from rumpl_ros.evaluation.real import EXTRA_TRIALS, evaluate_pose2sim_extra, load_pose2sim_trial
-
-    demo = datasets.pose2sim_demo_dir()
-    if demo is None:
-        pytest.skip("Pose2Sim demo data not found (set RUMPL_SHARED_DATA to the shared data folder)")
-    trial, trc_glob = next(iter(EXTRA_TRIALS.values()))
-    cams, px, cf = load_pose2sim_trial(demo, trial, trc_glob)
-    assert len(cams) == 4 and px.shape[1:] == (4, 17, 2) and (cf > 0.3).mean() > 0.5
-    # The two participants are different people: their picked detections differ.
-    names = list(EXTRA_TRIALS)
-    _, px2, _ = load_pose2sim_trial(demo, *EXTRA_TRIALS[names[1]])
-    assert np.abs(np.nan_to_num(px - px2)).mean() > 50.0  # pixels
-    from rumpl_ros.evaluation.real import evaluate_pose2sim, format_real_table
-    from rumpl_ros.model.runtime import Lifter
-
-    result = evaluate_pose2sim(Lifter(), demo, trial, trc_glob)
-    assert len(result["pairs"]) == 6
-    mean = result["mean"]
-    assert all(math.isfinite(x) for x in mean.values())
-    # The 4-camera reference shares the pair's detections; the other two cameras do not.
-    assert mean["triangulation_vs_others_kpstar_mm"] > mean["triangulation_kpstar_mm"] + 10.0
-    assert "vs the other cameras" in format_real_table(result)
-    with pytest.raises(datasets.DatasetError, match="no TRC file"):
-        load_pose2sim_trial(demo, trial, "*_P9_*.trc")
-    # A trial that is not there is skipped (with a warning), not an error.
-    empty = tmp_path / "demo"
-    (empty / "S00_Calibration").mkdir(parents=True)
-    calib = Path("S00_Calibration") / "Calib_qualisys.toml"
-    (empty / calib).write_bytes((demo / calib).read_bytes())
-    assert evaluate_pose2sim_extra(None, empty) == {}  # type: ignore[arg-type]
-
-
 def _save_with_refiner(run_ckpt: Path, out: Path, *, zero_tri_head: bool, seed: int) -> Path:
     """``run_ckpt``'s transformer with a random geometry refiner (bounded) and a split head, saved as a checkpoint."""
-    from rumpl_ros.model.export import load_checkpoint_model
+    from rumpl_ros.training.export import load_checkpoint_model
 
     plain, ckpt = load_checkpoint_model(run_ckpt)
     cfg = dataclasses.replace(plain.config, prior_width=32, prior_geometry=True, prior_max_correction_m=0.1,
@@ -165,9 +108,9 @@ def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, t
     are exactly the donor's, the other joints the new transformer's; a donor whose transformer moves
     triangulated joints, or one without a refiner, is refused."""
     from rumpl_ros.cli.main import main
-    from rumpl_ros.model.export import load_checkpoint_model
-    from rumpl_ros.model.prior import graft_prior
-    from rumpl_ros.model.train import load_train_config, train
+    from rumpl_ros.training.export import load_checkpoint_model
+    from rumpl_ros.training.prior import graft_prior
+    from rumpl_ros.training.train import load_train_config, train
 
     train(load_train_config(tiny_config, steps=2), tmp_path / "a", progress=False)
     train(load_train_config(tiny_config, steps=2, seed=1), tmp_path / "b", progress=False)
@@ -180,7 +123,6 @@ def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, t
     new, _ = load_checkpoint_model(tmp_path / "b" / "last.pt")
     assert ckpt["model_config"]["prior_geometry"] is True and ckpt["model_config"]["prior_max_correction_m"] == 0.1
     x = _inputs(4, 3, seed=5)
-    x = (_unit_dirs(x[0]), *x[1:])
     with torch.no_grad():
         y, want_tri, want_other = grafted(*x), donor(*x), new(*x)
     tri = x[4][..., 0] > 0.5
@@ -214,8 +156,8 @@ def test_warm_started_fit_begins_from_the_given_refiner(tiny_config: Path, tmp_p
     """``train-prior --init-refiner``: the fit starts from that refiner, not a fresh one (a vanishing learning
     rate keeps it); a refiner of another shape, or one fitted without --zero-tri-head, is refused."""
     from rumpl_ros.cli.main import main
-    from rumpl_ros.model.export import load_checkpoint_model
-    from rumpl_ros.model.train import load_train_config, train
+    from rumpl_ros.training.export import load_checkpoint_model
+    from rumpl_ros.training.train import load_train_config, train
 
     train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     run = str(tmp_path / "run" / "last.pt")
@@ -240,3 +182,41 @@ def test_warm_started_fit_begins_from_the_given_refiner(tiny_config: Path, tmp_p
         assert main(["train-prior", run, "--out", str(tmp_path / "refused"), "--steps", "2", *args,
                      "--init-refiner", str(first)]) == 2
     assert not (tmp_path / "refused" / "best.pt").exists()
+
+
+def test_fitting_set_of_a_yaw_refiner_is_in_its_frame(tiny_config: Path, tmp_path: Path) -> None:
+    """``collect_samples`` turns the start and the truth into the refiner's frame, where its corrections are:
+    the fitting-set error of a (random) yaw refiner equals the whole lifter's error in world axes."""
+    from rumpl_ros.model.features import POSITION_SCALE_M
+    from rumpl_ros.model.network import upgrade_state_dict
+    from rumpl_ros.training.export import load_checkpoint_model
+    from rumpl_ros.training.prior import PriorTrainConfig, collect_samples, fitting_error_mm
+    from rumpl_ros.training.train import _make_data, batch_to_inputs, load_train_config, to_tensors, train
+
+    train_cfg = load_train_config(tiny_config, steps=2)
+    train(train_cfg, tmp_path / "run", progress=False)
+    plain, _ = load_checkpoint_model(tmp_path / "run" / "last.pt")
+    cfg = dataclasses.replace(plain.config, prior_width=32, prior_geometry=True, prior_yaw=True)
+    model = RumplLifter(cfg)
+    model.load_state_dict(upgrade_state_dict(plain.state_dict(), plain.config, cfg))
+    torch.manual_seed(0)
+    with torch.no_grad():
+        model.prior.out.weight.normal_(0, 3.0)
+    model.eval()
+    gen = _make_data(train_cfg)[0]
+    pcfg = PriorTrainConfig(width=32, samples=256, chunk=256, views=(2,), view_weights=(1.0,), geometry=True, yaw=True)
+    data = collect_samples(model, gen, pcfg, np.random.default_rng(0), progress=False)
+    rng = np.random.default_rng(0)  # the same draws again
+    rng.choice(pcfg.views, p=[1.0])
+    batch = gen.sample(rng, pcfg.chunk, num_views=2)
+    inp = batch_to_inputs(batch)
+    keep = inp.init_state[..., 0].any(axis=1)
+    with torch.inference_mode():
+        out = model(*to_tensors(inp)).numpy()[keep]
+    target = ((batch.joints_world - inp.centre_world[:, None, :]) / POSITION_SCALE_M)[keep]
+    tri = inp.init_state[keep][..., 0] > 0
+    world_mm = np.linalg.norm(out - target, axis=-1)[tri].mean() * POSITION_SCALE_M * 1000.0
+    assert data.features.shape[0] == int(keep.sum())
+    fit_mm = fitting_error_mm(model.prior, data, cfg.correction_scale_tri)
+    assert fit_mm == pytest.approx(world_mm, abs=1e-3)
+    assert fit_mm != pytest.approx(fitting_error_mm(None, data, cfg.correction_scale_tri), abs=1.0)  # it corrects

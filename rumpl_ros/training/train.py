@@ -22,11 +22,10 @@ import torch
 import yaml
 
 from rumpl_ros.evaluation import mpjpe_mm
+from rumpl_ros.model.config import LifterConfig, preset
+from rumpl_ros.model.features import POSITION_SCALE_M, LifterInputs, build_inputs
+from rumpl_ros.model.network import RumplLifter, upgrade_state_dict
 from rumpl_ros.skeleton import KPSTAR_INDICES
-
-from .config import LifterConfig, preset
-from .features import POSITION_SCALE_M, LifterInputs, build_inputs
-from .network import RumplLifter, upgrade_state_dict
 
 __all__ = [
     "TrainConfig",
@@ -89,7 +88,7 @@ class TrainConfig:
             their gradient is drowned by the single-view joints'.
         init_from: a training checkpoint whose weights start a new run (step 0, fresh
             optimiser), mapped onto this run's model config with
-            ``network.upgrade_state_dict`` (e.g. adding ``split_head``); ignored on resume.
+            ``model.network.upgrade_state_dict`` (e.g. adding ``split_head``); ignored on resume.
     """
 
     model: Any = "default"

@@ -1,4 +1,4 @@
-"""Fixtures of the model tests."""
+"""Fixtures of the training tests."""
 
 from __future__ import annotations
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from rumpl_ros.model.export import export_checkpoint
 from rumpl_ros.model.runtime import Lifter
-from rumpl_ros.model.train import load_train_config, train
+from rumpl_ros.training.export import export_checkpoint
+from rumpl_ros.training.train import load_train_config, train
 
 
 def test_train_writes_checkpoints_and_resumes(tiny_config: Path, tmp_path: Path) -> None:
@@ -42,7 +42,7 @@ def test_pose_pool_file_trains_without_the_motion_data(tiny_config: Path, tmp_pa
     import numpy as np
 
     from rumpl_ros.cli.main import main
-    from rumpl_ros.model.train import pose_pools
+    from rumpl_ros.training.train import pose_pools
 
     pools = tmp_path / "pools.npz"
     assert main(["train", "--config", str(tiny_config), "--export-poses", str(pools)]) == 0
@@ -64,7 +64,7 @@ def test_pose_pool_file_trains_without_the_motion_data(tiny_config: Path, tmp_pa
 def test_bad_pose_pool_file_and_device_are_named(tmp_path: Path) -> None:
     import numpy as np
 
-    from rumpl_ros.model.train import TrainConfig, pose_pools, resolve_device
+    from rumpl_ros.training.train import TrainConfig, pose_pools, resolve_device
 
     bad = tmp_path / "bad.npz"
     np.savez(bad, train=np.zeros((4, 17, 3)))
@@ -94,7 +94,7 @@ def test_init_from_maps_weights_and_tri_loss_weight_weights_triangulated_joints(
 ) -> None:
     import numpy as np
 
-    from rumpl_ros.model.train import Trainer, _loss, _make_data, batch_to_inputs
+    from rumpl_ros.training.train import Trainer, _loss, _make_data, batch_to_inputs
 
     src = tmp_path / "src"
     train(load_train_config(tiny_config, steps=2), src, progress=False)
@@ -110,7 +110,7 @@ def test_init_from_maps_weights_and_tri_loss_weight_weights_triangulated_joints(
     gen = _make_data(cfg)[1]
     batch = gen.sample(np.random.default_rng(0), 8, num_views=2)
     inp = batch_to_inputs(batch)
-    from rumpl_ros.model.train import to_tensors
+    from rumpl_ros.training.train import to_tensors
 
     with torch.no_grad():
         a = trainer.model.eval()(*to_tensors(inp))
@@ -135,7 +135,7 @@ def test_init_from_maps_weights_and_tri_loss_weight_weights_triangulated_joints(
 def test_augment_options_reach_the_training_generator(tiny_config: Path) -> None:
     import numpy as np
 
-    from rumpl_ros.model.train import _make_data
+    from rumpl_ros.training.train import _make_data
 
     wide = tiny_config.parent / "wide.yaml"
     wide.write_text(tiny_config.read_text() + "augment_options:\n  bone_overrides:\n    - [pelvis, 0.3, 1.8]\n")

@@ -1,4 +1,4 @@
-"""Train the pose-prior refiner (``network.PosePrior``) of a trained lifter.
+"""Train the pose-prior refiner (``model.network.PosePrior``) of a trained lifter.
 
 The transformer is frozen: its outputs on a fixed set of synthetic persons (CMU training
 subjects, fresh random rigs, the same scene sampler, augmentation and 2D error model as
@@ -23,12 +23,12 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.features import POSITION_SCALE_M
+from rumpl_ros.model.network import RumplLifter, rotate_z, upgrade_state_dict
 from rumpl_ros.skeleton import FACE_INDICES
 
-from .config import LifterConfig
 from .export import load_checkpoint_model
-from .features import POSITION_SCALE_M
-from .network import RumplLifter, rotate_z, upgrade_state_dict
 from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors, validation_sets
 
 __all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "graft_prior", "train_prior",
