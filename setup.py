@@ -44,18 +44,6 @@ UNDISTORT_EXTENSION = Extension(
     libraries=["m"] if sys.platform != "win32" else [],
 )
 
-# Optional C kernel of the lifter network (rumpl_ros/native/lift_net.c, loaded with ctypes). Its
-# float32 products may be contracted and reassociated (vectorised reductions, FMA); the Lifter uses
-# it only where it reproduces the TorchScript export (checked at load). These flags come after
-# _NATIVE_FLAGS and override them.
-NETWORK_EXTENSION = Extension(
-    "rumpl_ros.native._lift_net",
-    sources=["rumpl_ros/native/lift_net.c"],
-    libraries=["m"] if sys.platform != "win32" else [],
-    extra_compile_args=["-ffp-contract=fast", "-fno-trapping-math", "-fassociative-math", "-fno-signed-zeros"],
-)
-
-
 class OptionalBuildExt(build_ext):
     """``build_ext`` whose extensions are optional: a failed compile warns and the install goes on
     (``rumpl_ros.native`` then reports the kernel unavailable and the numpy code runs)."""
@@ -82,7 +70,7 @@ class OptionalBuildExt(build_ext):
     def _warn(exc: Exception, name: str = "the C extensions") -> None:
         print(
             f"WARNING: could not build {name} ({type(exc).__name__}: {exc}); "
-            "rumpl_ros works without it (numpy / torch code instead, slower)",
+            "rumpl_ros works without it (numpy preprocessing instead, slower)",
             file=sys.stderr,
         )
 
@@ -92,7 +80,7 @@ setup(
     version=_version(),
     packages=find_packages(include=["rumpl_ros", "rumpl_ros.*", "msg_adapters", "msg_adapters.*"]),
     package_data={"msg_adapters": ["msg/*/*.msg"]},
-    ext_modules=[NATIVE_EXTENSION, NETWORK_EXTENSION, UNDISTORT_EXTENSION],
+    ext_modules=[NATIVE_EXTENSION, UNDISTORT_EXTENSION],
     cmdclass={"build_ext": OptionalBuildExt},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),

@@ -24,10 +24,15 @@ that lacks a true joint counted as no hit, ``missing="fail"``; everyone is seen 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch
+from docs_block import Report, stamp, write_block
 
 from rumpl_ros.evaluation.multi_person import (
     AssociationCounts,
@@ -147,6 +152,8 @@ def main() -> int:
                     help="wall: elapsed time (the latency, if the machine is otherwise idle); cpu: this process's "
                          "CPU time (all its threads), steadier on a machine other jobs load; with --threads 1 "
                          "an estimate of the latency on an idle core")
+    ap.add_argument("--write-docs", nargs="+", default=[], metavar="FILE",
+                    help="fill the <!-- multi_person:begin --> ... <!-- multi_person:end --> block of these files")
     args = ap.parse_args()
     now = time.perf_counter if args.clock == "wall" else time.process_time
     torch.set_num_threads(args.threads)
@@ -218,13 +225,16 @@ def main() -> int:
 
     w = args.warmup
     base50, base99 = _pct(tri_times[w:])
-    print(f"{args.people} people x {args.cameras} cameras, {args.frames} frames ({w} warm-up frames not timed), "
+    report = Report()
+    report(stamp("python bench/multi_person.py " + " ".join(sys.argv[1:])))
+    report()
+    report(f"{args.people} people x {args.cameras} cameras, {args.frames} frames ({w} warm-up frames not timed), "
           f"torch threads={args.threads}, {args.clock} clock")
-    print("| stage | p50 ms | p99 ms | p50 / triangulation | p99 / triangulation |\n|---|---|---|---|---|")
-    print(f"| triangulation (baseline) | {base50:.2f} | {base99:.2f} | 1.00x | 1.00x |")
+    report("| stage | p50 ms | p99 ms | p50 / triangulation | p99 / triangulation |\n|---|---|---|---|---|")
+    report(f"| triangulation (baseline) | {base50:.2f} | {base99:.2f} | 1.00x | 1.00x |")
     for name, t in times.items():
         p50, p99 = _pct(t[w:])
-        print(f"| {name} | {p50:.2f} | {p99:.2f} | {p50 / base50:.1f}x | {p99 / base99:.1f}x |")
+        report(f"| {name} | {p50:.2f} | {p99:.2f} | {p50 / base50:.1f}x | {p99 / base99:.1f}x |")
 
     counts = AssociationCounts()
     for (_, gt_groups), assocs in zip(data, seen["assocs"], strict=True):
@@ -236,14 +246,16 @@ def main() -> int:
     ids = [[s.person_id for s in f.skeletons] for f in results]
     gt = list(truth)
     sw = id_switches(preds, ids, gt, [range(args.people)] * len(gt))
-    print(f"\nassociation: precision {counts.precision:.3f}, recall {counts.recall:.3f}, F1 {counts.f1:.3f}")
-    print(f"id switches: {sw.switches} over {sw.matched_person_frames} matched person-frames "
+    report(f"\nassociation: precision {counts.precision:.3f}, recall {counts.recall:.3f}, F1 {counts.f1:.3f}")
+    report(f"id switches: {sw.switches} over {sw.matched_person_frames} matched person-frames "
           f"({sw.per_1000:.2f} per 1,000)")
     for name, poses in (("lifter", preds), ("triangulation", tris)):
         apv = average_precision(poses, scores, gt, missing="fail")
         mp = np.concatenate([match_people(p, g).mpjpe_mm for p, g in zip(poses, gt, strict=True)])
-        print(f"{name}: " + ", ".join(f"{k.upper()} {v:.1f}" for k, v in apv.items())
+        report(f"{name}: " + ", ".join(f"{k.upper()} {v:.1f}" for k, v in apv.items())
               + f", PCP {pcp(poses, gt):.1f}, per-person MPJPE {np.mean(mp):.1f} mm")
+    if args.write_docs:
+        write_block(args.write_docs, "multi_person", report.lines)
     return 0
 
 

@@ -23,6 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_block import Report, write_block
+from docs_block import stamp as docs_stamp
+
 
 def _scene(num_cams: int, frames: int, seed: int):
     from rumpl_ros.synth import motion, scene
@@ -50,6 +54,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="duration of the stream")
     ap.add_argument("--model", default="", help="TorchScript model ('' = shipped default)")
     ap.add_argument("--seed", type=int, default=0, help="scene seed")
+    ap.add_argument("--write-docs", nargs="+", default=[], metavar="FILE",
+                    help="fill the <!-- latency:begin --> ... <!-- latency:end --> block of these files")
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -129,13 +135,18 @@ def main() -> int:
         t.append((time.perf_counter() - t0) * 1000)
     lat = np.asarray(latencies)
     lift_p50 = float(np.percentile(t, 50))
-    print(f"{args.cameras} cameras x {args.fps:.0f} Hz for {args.seconds:.0f} s: {frames} sets sent, "
+    report = Report()
+    report(docs_stamp("python bench/node_latency.py " + " ".join(sys.argv[1:])))
+    report()
+    report(f"{args.cameras} cameras x {args.fps:.0f} Hz for {args.seconds:.0f} s: {frames} sets sent, "
           f"{len(lat)} skeletons received, {frames - len(lat)} dropped")
     if len(lat):
         p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
-        print(f"latency (last camera message published -> skeleton received): p50 {p50:.2f} ms, p99 {p99:.2f} ms")
-        print(f"lifter only (Lifter.lift, same inputs, this run): p50 {lift_p50:.2f} ms, "
+        report(f"latency (last camera message published -> skeleton received): p50 {p50:.2f} ms, p99 {p99:.2f} ms")
+        report(f"lifter only (Lifter.lift, same inputs, this run): p50 {lift_p50:.2f} ms, "
               f"p99 {np.percentile(t, 99):.2f} ms; node p50 / lifter p50 = {p50 / lift_p50:.2f}x")
+    if args.write_docs:
+        write_block(args.write_docs, "latency", report.lines)
     return 0
 
 

@@ -18,7 +18,8 @@ lifter_node:
       poll_period_s: 0.01
     model_path: ""                      # '' = shipped model (resource/models/rumpl_default.ts)
     torch_threads: 1
-    lifter_backend: auto                # 'auto' (C kernel, else ONNX Runtime, else TorchScript), 'native', 'onnxruntime', 'torchscript'
+    lifter_backend: auto                # 'auto' (ONNX Runtime, else TorchScript), 'onnxruntime', 'torchscript'
+    lifter_preprocessing: auto          # 'auto' (C kernels where built, else numpy), 'native', 'numpy'
     min_joint_confidence: 0.05
     image_margin_px: 50.0
     keypoints_qos: sensor_data          # 'sensor_data' (best effort) or 'reliable'

@@ -77,9 +77,11 @@ class LifterNode(Node):
                 raise ValueError(f"camera {c.name!r}: no entry {c.calibration_name!r} in {s.calibration_file} "
                                  f"(it has: {sorted(rig)})")
             sources.append(CameraSource(c.name, c.format, calib, bool(c.camera_info_topic), c.optical_frame))
-        lifter = Lifter(s.model_path or None, threads=s.torch_threads, backend=s.lifter_backend)
-        lifter.warmup()  # the first TorchScript calls are slow; do them before messages arrive
-        self.get_logger().info(f"lifter model: {lifter.path} (network on {lifter.backend})")
+        lifter = Lifter(s.model_path or None, threads=s.torch_threads, backend=s.lifter_backend,
+                        preprocessing=s.lifter_preprocessing)
+        lifter.warmup()  # the first calls are slow (allocations, TorchScript profiling); do them before messages arrive
+        self.get_logger().info(f"lifter model: {lifter.path} (network on {lifter.backend}, "
+                               f"preprocessing {lifter.prep.name})")
         pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
                               min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
                               multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,

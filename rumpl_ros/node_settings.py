@@ -56,10 +56,11 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("sync.max_queue", 32, "most pending messages kept per camera (bounded memory)"),
     ParameterSpec("sync.poll_period_s", 0.01, "period of the timer that decides sets whose deadline passed, s"),
     ParameterSpec("model_path", "", "TorchScript lifter; '' = the shipped default model"),
-    ParameterSpec("torch_threads", 1, "intra-op threads of the lifter network on torch / ONNX Runtime (the C "
-                  "kernel uses one)"),
-    ParameterSpec("lifter_backend", "auto", "what runs the lifter network: 'auto' (the first that works of: the C "
-                  "kernel, ONNX Runtime, TorchScript), 'native', 'onnxruntime' or 'torchscript'"),
+    ParameterSpec("torch_threads", 1, "intra-op threads of the lifter network on ONNX Runtime / torch"),
+    ParameterSpec("lifter_backend", "auto", "what runs the lifter network: 'auto' (ONNX Runtime where it can, "
+                  "else TorchScript), 'onnxruntime' or 'torchscript'"),
+    ParameterSpec("lifter_preprocessing", "auto", "how undistortion, triangulation and ray features run: 'auto' "
+                  "(the C kernels where built, else numpy), 'native' or 'numpy'"),
     ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored"),
     ParameterSpec("image_margin_px", 50.0, "keypoints further than this outside the image are dropped, pixels"),
     ParameterSpec("keypoints_qos", "sensor_data", "QoS of keypoint subscriptions: 'sensor_data' (best effort) "
@@ -130,6 +131,7 @@ class NodeSettings:
     model_path: str
     torch_threads: int
     lifter_backend: str
+    lifter_preprocessing: str
     min_joint_confidence: float
     image_margin_px: float
     keypoints_qos: str
@@ -204,9 +206,10 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         problems.append(f"calibration_file: {g['calibration_file']!r} does not exist")
     if g["model_path"] and not Path(g["model_path"]).expanduser().is_file():
         problems.append(f"model_path: {g['model_path']!r} does not exist")
-    if g["lifter_backend"] not in ("auto", "native", "onnxruntime", "torchscript"):
-        problems.append(f"lifter_backend: {g['lifter_backend']!r} is not 'auto', 'native', 'onnxruntime' or "
-                        "'torchscript'")
+    if g["lifter_backend"] not in ("auto", "onnxruntime", "torchscript"):
+        problems.append(f"lifter_backend: {g['lifter_backend']!r} is not 'auto', 'onnxruntime' or 'torchscript'")
+    if g["lifter_preprocessing"] not in ("auto", "native", "numpy"):
+        problems.append(f"lifter_preprocessing: {g['lifter_preprocessing']!r} is not 'auto', 'native' or 'numpy'")
     if g["keypoints_qos"] not in ("sensor_data", "reliable"):
         problems.append(f"keypoints_qos: {g['keypoints_qos']!r} is not 'sensor_data' or 'reliable'")
     for key in ("sync.slop_s", "sync.deadline_s", "sync.poll_period_s", "output.marker_lifetime_s"):
@@ -272,6 +275,7 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         model_path=g["model_path"],
         torch_threads=g["torch_threads"],
         lifter_backend=g["lifter_backend"],
+        lifter_preprocessing=g["lifter_preprocessing"],
         min_joint_confidence=g["min_joint_confidence"],
         image_margin_px=g["image_margin_px"],
         keypoints_qos=g["keypoints_qos"],

@@ -23,19 +23,19 @@ def test_valid_settings_convert_units(tmp_path: Path) -> None:
     assert [c.name for c in s.cameras] == ["a", "b"]
     assert s.slop_ns == 20_000_000 and s.deadline_ns == 50_000_000
     assert s.cameras[0].calibration_name == "a"
-    assert s.lifter_backend == "auto"
+    assert s.lifter_backend == "auto" and s.lifter_preprocessing == "auto"
 
 
 def test_every_problem_is_listed(tmp_path: Path) -> None:
     bad = _values(tmp_path, **{"b.keypoints_topic": "", "a.format": "openpose", "sync.min_views": 3,
                                "sync.deadline_s": 0.001, "keypoints_qos": "fast", "model_path": "/no/such.ts",
-                               "lifter_backend": "tensorrt"})
+                               "lifter_backend": "native", "lifter_preprocessing": "cuda"})
     with pytest.raises(ValueError) as err:
         settings_from_values(bad)
     text = str(err.value)
     for needle in ("b.keypoints_topic: missing", "a.format: 'openpose'", "sync.min_views: must be in 1..2",
                    "sync.deadline_s", "keypoints_qos", "model_path: '/no/such.ts' does not exist",
-                   "lifter_backend: 'tensorrt'"):
+                   "lifter_backend: 'native'", "lifter_preprocessing: 'cuda'"):
         assert needle in text
 
 

@@ -35,8 +35,8 @@ def zero_correction_model(path: str | Path) -> Path:
     import torch
 
     from rumpl_ros.model.config import preset
+    from rumpl_ros.model.model_file import export_model
     from rumpl_ros.model.network import RumplLifter
-    from rumpl_ros.training.export import export_model
 
     model = RumplLifter(preset("default"))
     with torch.no_grad():

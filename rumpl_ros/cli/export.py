@@ -1,4 +1,11 @@
-"""``rumpl export``: checkpoint -> TorchScript (+ model card)."""
+"""``rumpl export``: a training checkpoint (or a model file) -> model file: TorchScript ``.ts``, ONNX ``.onnx``, card.
+
+From a checkpoint (``.pt``) it writes ``OUTPUT`` (TorchScript with the metadata inside),
+``OUTPUT`` with ``.onnx`` (the same network for ONNX Runtime, checked against the
+TorchScript file) and ``OUTPUT.md`` (the model card). From a model file (``.ts``) it writes
+the same files again with the current network code and the same weights and metadata
+(``--evaluation`` / ``--notes`` replace those sections).
+"""
 
 from __future__ import annotations
 
@@ -10,8 +17,9 @@ __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="export a checkpoint to TorchScript", description=__doc__)
-    p.add_argument("checkpoint", help="training checkpoint (best.pt or last.pt)")
+    p = sub.add_parser("export", help="export a checkpoint to a model file (.ts + .onnx + card)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", help="training checkpoint (best.pt or last.pt), or a model file (.ts) to re-export")
     p.add_argument("-o", "--output", default="resource/models/rumpl_default.ts", help="TorchScript file to write")
     p.add_argument("--evaluation", default=None,
                    help="results.json of `rumpl eval-model` to embed in the metadata and the model card")
@@ -20,9 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rumpl_ros.training.export import export_checkpoint
+    from rumpl_ros.training.export import export_checkpoint, reexport_model_file
 
-    card = _provenance()
+    card = {} if args.checkpoint.endswith(".ts") else _provenance()
     if args.evaluation:
         from rumpl_ros.evaluation.synthetic import format_table
 
@@ -40,8 +48,12 @@ def run(args: argparse.Namespace) -> int:
         card["evaluation"] = text
     if args.notes:
         card["notes"] = Path(args.notes).read_text(encoding="utf-8")
-    out = export_checkpoint(args.checkpoint, args.output, card=card)
-    print(f"wrote {out} and {out}.md")
+    if args.checkpoint.endswith(".ts"):
+        out = reexport_model_file(args.checkpoint, args.output, card)
+    else:
+        out = export_checkpoint(args.checkpoint, args.output, card=card)
+    graph = out.with_suffix(".onnx")
+    print(f"wrote {out}, {out}.md" + (f" and {graph}" if graph.is_file() else " (no ONNX graph: onnx is missing)"))
     return 0
 
 

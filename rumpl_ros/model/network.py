@@ -1,4 +1,4 @@
-"""The RUMPL lifter network (PyTorch, TorchScript-compatible).
+"""The RUMPL lifter network (PyTorch; scripted to TorchScript and traced to ONNX by ``rumpl export``).
 
 Reads top to bottom as: ray/confidence embedding -> View Fusion Transformer (per
 joint, a learned fusion token attends over that joint's view tokens) -> Pose
@@ -12,11 +12,22 @@ Differences from the reference implementation (see docs/model.md):
   * inputs are recentred (the model never sees absolute world positions);
   * the head predicts a correction to a starting estimate (the robust
     triangulation where it exists), not absolute coordinates.
+
+This module is the only definition of the network: training, the TorchScript file
+and the ONNX graph the runtime runs all come from it. Its forward is written for a
+lean inference graph without changing the function: the last VFT block computes
+only the fusion token's row (the only one the network reads), with the query folded
+into the keys and values (``Attention.fusion_row``); reshapes use the fixed joint
+count and head sizes, never the dynamic person or view counts; the refiner's
+geometry is a handful of batched products. Where a batch has no masked view,
+results equal the textbook formulation to float32 rounding (checked in
+``test/model/test_network.py``).
 """
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+import math
+from typing import Any, ClassVar, Optional
 
 import torch
 import torch.nn.functional as F
@@ -25,24 +36,75 @@ from torch import Tensor, nn
 from .config import LifterConfig
 from .features import POSITION_SCALE_M
 
-__all__ = ["Block", "PosePrior", "RumplLifter", "rotate_z", "to_yaw_frame", "upgrade_state_dict", "yaw_frame"]
+__all__ = [
+    "Block",
+    "PosePrior",
+    "RumplLifter",
+    "rotate_z",
+    "triangulation_geometry",
+    "upgrade_state_dict",
+    "yaw_frame",
+]
 
 
 class Attention(nn.Module):
-    """Multi-head self-attention with a boolean key mask (True = attend)."""
+    """Multi-head self-attention over the second-to-last axis, with an optional boolean key mask (True = attend)."""
 
     def __init__(self, dim: int, heads: int) -> None:
         super().__init__()
         self.heads = heads
+        self.head_dim = dim // heads
+        self.scale = 1.0 / math.sqrt(self.head_dim)
         self.qkv = nn.Linear(dim, dim * 3, bias=True)
         self.proj = nn.Linear(dim, dim)
 
-    def forward(self, x: Tensor, key_mask: Tensor) -> Tensor:
-        n, s, d = x.shape
-        qkv = self.qkv(x).reshape(n, s, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        attn_mask = key_mask[:, None, None, :]
-        out = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2], attn_mask=attn_mask)
-        return self.proj(out.transpose(1, 2).reshape(n, s, d))
+    def forward(self, x: Tensor, key_mask: Optional[Tensor], seq_len: int) -> Tensor:  # noqa: UP045 (TorchScript)
+        """x (N, S, D) with S = ``seq_len``; key_mask (N, S) or None (all attend) -> (N, S, D)."""
+        h, dh = self.heads, self.head_dim
+        qkv = self.qkv(x).reshape(-1, seq_len, 3, h, dh).permute(2, 0, 3, 1, 4)  # (3, N, H, S, dh)
+        att = torch.matmul(qkv[0] * self.scale, qkv[1].transpose(-1, -2))  # (N, H, S, S)
+        if key_mask is not None:
+            att = att.masked_fill(~key_mask[:, None, None, :], float("-inf"))
+        out = torch.matmul(torch.softmax(att, dim=-1), qkv[2])  # (N, H, S, dh)
+        return self.proj(out.transpose(1, 2).reshape(-1, seq_len, h * dh))
+
+    def fusion_row(self, query: Tensor, views: Tensor, view_mask: Tensor, joints: int) -> Tensor:
+        """Attention output (before ``proj``) of the fusion token only.
+
+        The fusion token attends to itself and to the views; per head ``h`` a view's
+        score is ``LN(view) . (W_k,h^T q_h) + b_k,h . q_h`` and the output is
+        ``W_v,h (sum_v a_v LN(view_v)) + (1 - a_0) b_v,h + a_0 v_0,h``, so neither the
+        views' keys nor their values are formed.
+
+        Args:
+            query: (B, J, D) or (1, 1, D) the fusion token, layer-normed.
+            views: (B, J, V, D) the view tokens, layer-normed.
+            view_mask: (B, J, V) True where the view token exists.
+            joints: J.
+        Returns:
+            (B, J, D).
+        """
+        h, dh = self.heads, self.head_dim
+        d = h * dh
+        w, b = self.qkv.weight, self.qkv.bias  # (3D, D), (3D,)
+        q0 = F.linear(query, w[:d], b[:d]).unflatten(-1, (h, dh)) * self.scale  # (X, h, dh)
+        k0 = F.linear(query, w[d : 2 * d], b[d : 2 * d]).unflatten(-1, (h, dh))
+        v0 = F.linear(query, w[2 * d :], b[2 * d :]).unflatten(-1, (h, dh))
+        wk = w[d : 2 * d].reshape(h, dh, d)
+        score_w = (wk * q0.unsqueeze(-1)).sum(-2).transpose(-1, -2)  # (X, D, h)
+        score_b = (b[d : 2 * d].reshape(h, dh) * q0).sum(-1)  # (X, h)
+        self_score = (q0 * k0).sum(-1)  # (X, h)
+        scores = torch.matmul(views, score_w) + score_b.unsqueeze(-2)  # (B, J, V, h)
+        scores = scores.masked_fill(~view_mask.unsqueeze(-1), float("-inf"))
+        first = self_score.unsqueeze(-2).expand_as(scores[..., :1, :])
+        att = torch.softmax(torch.cat([first, scores], dim=-2), dim=-2)  # (B, J, 1 + V, h)
+        a0 = att[..., :1, :].transpose(-1, -2)  # (B, J, h, 1)
+        weighted = torch.matmul(att[..., 1:, :].transpose(-1, -2), views)  # (B, J, h, D)
+        wv = w[2 * d :].reshape(h, dh, d).transpose(-1, -2)  # (h, D, dh)
+        bv = b[2 * d :].reshape(h, dh)
+        values = torch.matmul(weighted.permute(2, 0, 1, 3), wv.unsqueeze(1)).permute(1, 2, 0, 3)  # (B, J, h, dh)
+        out = values + bv + a0 * (v0 - bv)
+        return out.reshape(-1, joints, d)
 
 
 class Mlp(nn.Module):
@@ -65,10 +127,18 @@ class Block(nn.Module):
         self.norm2 = nn.LayerNorm(dim, eps=eps)
         self.mlp = Mlp(dim, int(dim * mlp_ratio))
 
-    def forward(self, x: Tensor, key_mask: Tensor) -> Tensor:
-        x = x + self.attn(self.norm1(x), key_mask)
-        x = x + self.mlp(self.norm2(x))
-        return x
+    def forward(self, x: Tensor, key_mask: Optional[Tensor], seq_len: int) -> Tensor:  # noqa: UP045 (TorchScript)
+        """x (N, S, D), S = ``seq_len``; key_mask (N, S) or None -> (N, S, D)."""
+        x = x + self.attn(self.norm1(x), key_mask, seq_len)
+        return x + self.mlp(self.norm2(x))
+
+    def fusion_row(self, fusion: Tensor, views: Tensor, view_mask: Tensor, joints: int) -> Tensor:
+        """The block's output for the fusion token only.
+
+        fusion (B, J, D) or (1, 1, D), views (B, J, V, D), view_mask (B, J, V) -> (B, J, D).
+        """
+        x = fusion + self.attn.proj(self.attn.fusion_row(self.norm1(fusion), self.norm1(views), view_mask, joints))
+        return x + self.mlp(self.norm2(x))
 
 
 #: Scale of the refiner's geometry inputs (``PosePrior`` with ``geometry``), so they
@@ -78,40 +148,47 @@ GEOMETRY_FEATURE_SCALE = 0.03
 GEOMETRY_RIDGE = 0.01
 
 
-def triangulation_geometry(ray_features: Tensor, confidence: Tensor, token_mask: Tensor, ridge: float = 0.01) -> Tensor:
+def _pick(x: Tensor, dim: int, indices: list[int]) -> Tensor:
+    """``x`` at the fixed ``indices`` along ``dim`` (one gather)."""
+    return x.index_select(dim, torch.tensor(indices, dtype=torch.long, device=x.device))
+
+
+def triangulation_geometry(
+    ray_features: Tensor,
+    confidence: Tensor,
+    token_mask: Tensor,
+    ridge: float = GEOMETRY_RIDGE,
+    frame: Optional[Tensor] = None,  # noqa: UP045 (TorchScript)
+) -> Tensor:
     """(B, J, 7) per joint: the triangulation's uncertainty shape (6) and mean ray offset (1).
 
     With ``w`` the confidence of each present view and ``d`` its unit ray direction
     (``ray_features[..., 0:3]``), ``A = sum w (I - d d^T) / sum w``; the first six values
-    are ``C = (A + ridge I)^-1`` (``ridge`` = ``GEOMETRY_RIDGE``) as ``C00, C11, C22, C01, C02, C12`` (the adjugate
-    formula, so every backend computes the same thing), each ``sign(c) log1p(|c|)``: large
-    along the direction the views leave uncertain (depth, for two close views). The last
-    is the confidence-weighted mean of ``|ray_features[..., 9:12]|``, the compressed
-    offset of the rays from the starting estimate (how far the views disagree).
-    Recentred world axes; unitless.
+    are ``C = (A + ridge I)^-1`` (``ridge`` = ``GEOMETRY_RIDGE``) as ``C00, C11, C22, C01, C02, C12``
+    (adjugate over determinant), each ``sign(c) log1p(|c|)``: large along the direction the
+    views leave uncertain (depth, for two close views). The last is the confidence-weighted
+    mean of ``|ray_features[..., 9:12]|``, the compressed offset of the rays from the
+    starting estimate (how far the views disagree). Recentred world axes, or the frame
+    ``frame`` (B, 2) of ``yaw_frame`` turns them into (``rotate_z``); unitless.
     """
-    w = confidence * token_mask.to(confidence.dtype)  # (B, V, J)
-    wsum = w.sum(1)  # (B, J)
-    norm = wsum.clamp_min(1e-6)
-    dx, dy, dz = ray_features[..., 0], ray_features[..., 1], ray_features[..., 2]
-
-    a = (wsum - (w * dx * dx).sum(1)) / norm + ridge
-    d = (wsum - (w * dy * dy).sum(1)) / norm + ridge
-    f = (wsum - (w * dz * dz).sum(1)) / norm + ridge
-    b = -(w * dx * dy).sum(1) / norm
-    c = -(w * dx * dz).sum(1) / norm
-    e = -(w * dy * dz).sum(1) / norm
-    c00 = d * f - e * e
-    c11 = a * f - c * c
-    c22 = a * d - b * b
-    c01 = c * e - b * f
-    c02 = b * e - c * d
-    c12 = b * c - a * e
-    det = a * c00 + b * c01 + c * c02
-    inv = torch.stack([c00, c11, c22, c01, c02, c12], dim=-1) / det.unsqueeze(-1)
+    w = (confidence * token_mask.to(confidence.dtype)).transpose(1, 2)  # (B, J, V)
+    wsum = w.sum(-1)  # (B, J)
+    norm = wsum.clamp_min(1e-6).unsqueeze(-1).unsqueeze(-1)
+    dirs = ray_features[..., 0:3].transpose(1, 2)  # (B, J, V, 3)
+    if frame is not None:
+        dirs = rotate_z(dirs, frame)
+    wd = dirs * w.unsqueeze(-1)
+    scatter = (wd.unsqueeze(-1) * dirs.unsqueeze(-2)).sum(2)  # (B, J, 3, 3): sum w d d^T
+    eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
+    a = (wsum.unsqueeze(-1).unsqueeze(-1) * eye - scatter) / norm + ridge * eye
+    # Row i of the adjugate of a symmetric matrix is row i+1 x row i+2 (indices mod 3).
+    r1, r2 = _pick(a, 2, [1, 2, 0]), _pick(a, 2, [2, 0, 1])
+    adj = _pick(r1, 3, [1, 2, 0]) * _pick(r2, 3, [2, 0, 1]) - _pick(r1, 3, [2, 0, 1]) * _pick(r2, 3, [1, 2, 0])
+    det = (a[:, :, 0] * adj[:, :, 0]).sum(-1, keepdim=True)
+    inv = _pick(adj.flatten(2), 2, [0, 4, 8, 1, 2, 5]) / det  # C00, C11, C22, C01, C02, C12
     inv = torch.sign(inv) * torch.log1p(torch.abs(inv))
-    offset = (w * torch.linalg.vector_norm(ray_features[..., 9:12], dim=-1)).sum(1) / norm
-    return torch.cat([inv, offset.unsqueeze(-1)], dim=-1)
+    offset = torch.linalg.vector_norm(ray_features[..., 9:12], dim=-1).transpose(1, 2)  # (B, J, V)
+    return torch.cat([inv, ((w * offset).sum(-1, keepdim=True)) / norm.squeeze(-1)], dim=-1)
 
 
 #: Shortest horizontal across-body vector (network units, 2.5 mm) that sets the refiner's
@@ -120,28 +197,26 @@ YAW_MIN_ACROSS = 0.000625
 
 
 def yaw_frame(init_joints: Tensor, triangulated: Tensor, min_across: float = YAW_MIN_ACROSS) -> Tensor:
-    """(B, 2) ``(cos, sin)`` of the rotation about world z that turns a person's left to +y.
+    """(B, 2) ``(cos, sin)`` of the rotation about z that turns a person's left to +y.
 
     The across-body vector is left minus right hip plus left minus right shoulder of
     the triangulated start (pairs where both are triangulated), horizontal part; the
     rotation takes its direction to +y, so the person faces +x (REP-103: x forward,
     y left). Persons without such a pair, or whose vector is shorter than
-    ``min_across`` (network units), get ``(1, 0)`` (the world axes). No trigonometry: ``cos`` and
+    ``min_across`` (network units), get ``(1, 0)`` (the input axes). No trigonometry: ``cos`` and
     ``sin`` are the vector's normalised components (every backend computes the same).
 
     Args:
         init_joints: (B, J, 3) recentred starting estimate, network units (COCO order).
         triangulated: (B, J) 1 where the joint has a triangulated start.
     """
-    hips = (triangulated[:, 11] * triangulated[:, 12]).unsqueeze(-1) * (init_joints[:, 11, :2] - init_joints[:, 12, :2])
-    arms = (triangulated[:, 5] * triangulated[:, 6]).unsqueeze(-1) * (init_joints[:, 5, :2] - init_joints[:, 6, :2])
-    across = hips + arms
-    length = torch.linalg.vector_norm(across, dim=-1)
+    left, right = [11, 5], [12, 6]  # COCO hips and shoulders
+    pairs = (_pick(triangulated, 1, left) * _pick(triangulated, 1, right)).unsqueeze(-1)  # (B, 2, 1)
+    across = (pairs * (_pick(init_joints, 1, left) - _pick(init_joints, 1, right))[..., :2]).sum(1)  # (B, 2)
+    length = torch.linalg.vector_norm(across, dim=-1, keepdim=True)
     good = length > min_across
-    safe = torch.where(good, length, torch.ones_like(length))
-    cos = torch.where(good, across[:, 1] / safe, torch.ones_like(length))
-    sin = torch.where(good, across[:, 0] / safe, torch.zeros_like(length))
-    return torch.stack([cos, sin], dim=-1)
+    unit = across / torch.where(good, length, torch.ones_like(length))
+    return torch.where(good, _pick(unit, 1, [1, 0]), torch.tensor([1.0, 0.0], dtype=unit.dtype, device=unit.device))
 
 
 def rotate_z(points: Tensor, frame: Tensor, inverse: bool = False) -> Tensor:
@@ -150,25 +225,13 @@ def rotate_z(points: Tensor, frame: Tensor, inverse: bool = False) -> Tensor:
     ``x' = c x - s y``, ``y' = s x + c y`` (world to the person's frame); ``inverse``
     goes back. Works on positions and on directions.
     """
-    shape = [frame.shape[0]] + [1] * (points.dim() - 2)
+    shape = [-1] + [1] * (points.dim() - 1)
     c = frame[:, 0].reshape(shape)
     s = frame[:, 1].reshape(shape)
     if inverse:
         s = -s
-    x, y = points[..., 0], points[..., 1]
-    return torch.stack([c * x - s * y, s * x + c * y, points[..., 2]], dim=-1)
-
-
-def to_yaw_frame(init_joints: Tensor, ray_features: Tensor, frame: Tensor, geometry: bool) -> tuple[Tensor, Tensor]:
-    """What the refiner reads, turned into the person's frame (``rotate_z`` by ``frame``).
-
-    The start (B, J, 3) and, where the refiner reads the geometry, the ray directions
-    (``ray_features[..., 0:3]``; it reads the offsets 9-11 only by their length). Shared by
-    ``PosePrior`` and the runtime's rebuilt network.
-    """
-    if geometry:
-        ray_features = torch.cat([rotate_z(ray_features[..., 0:3], frame), ray_features[..., 3:]], dim=-1)
-    return rotate_z(init_joints, frame), ray_features
+    x, y = points[..., 0:1], points[..., 1:2]
+    return torch.cat([c * x - s * y, s * x + c * y, points[..., 2:3]], dim=-1)
 
 
 class PosePrior(nn.Module):
@@ -183,12 +246,11 @@ class PosePrior(nn.Module):
     unchanged until the refiner is trained.
 
     With ``yaw`` it works in the person's own horizontal frame (``yaw_frame``): the start
-    and the rays are turned about world z so that the person faces +x, the correction is
-    turned back. The prior then need not learn every facing direction separately (world
-    z, gravity, stays what it is).
+    and the ray geometry are turned about z so that the person faces +x, the correction is
+    turned back. The prior then need not learn every facing direction separately.
     """
 
-    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale", "geometry_ridge", "yaw"]
+    __constants__: ClassVar[list[str]] = ["geometry", "geometry_scale", "geometry_ridge", "num_joints", "yaw"]
 
     def __init__(self, num_joints: int, width: int, geometry: bool = False, yaw: bool = False) -> None:
         super().__init__()
@@ -196,6 +258,7 @@ class PosePrior(nn.Module):
         self.yaw = bool(yaw)
         self.geometry_scale = GEOMETRY_FEATURE_SCALE
         self.geometry_ridge = GEOMETRY_RIDGE
+        self.num_joints = num_joints
         self.fc1 = nn.Linear((13 if self.geometry else 6) * num_joints, width)
         self.fc2 = nn.Linear(width, width)
         self.out = nn.Linear(width, 3 * num_joints)
@@ -207,7 +270,7 @@ class PosePrior(nn.Module):
     ) -> Tensor:
         """(B, 6 J) or (B, 13 J) refiner input from the network inputs (see ``RumplLifter.forward``).
 
-        With ``yaw``, in the person's frame (``frame``): positions and ray directions turned.
+        With ``yaw``, in the person's frame (``frame``): positions and ray geometry turned.
         """
         return self._features(ray_features, confidence, token_mask, init_joints, init_state,
                               self.frame(init_joints, init_state))
@@ -221,24 +284,25 @@ class PosePrior(nn.Module):
         init_state: Tensor,
         frame: Tensor,
     ) -> Tensor:
-        b, j = init_joints.shape[0], init_joints.shape[1]
         tri = init_state[..., 0]
+        turn: Optional[Tensor] = None  # noqa: UP045 (TorchScript)
         if self.yaw:
-            init_joints, ray_features = to_yaw_frame(init_joints, ray_features, frame, self.geometry)
+            turn = frame
+            init_joints = rotate_z(init_joints, frame)
         present = token_mask.to(confidence.dtype)
         parts = [
-            (init_joints * tri.unsqueeze(-1)).reshape(b, 3 * j),
+            (init_joints * tri.unsqueeze(-1)).flatten(1),
             tri,
             (confidence * present).sum(1),
             present.sum(1),
         ]
         if self.geometry:
-            geo = triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge)
-            parts.append((geo * (tri * self.geometry_scale).unsqueeze(-1)).reshape(b, 7 * j))
+            geo = triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge, turn)
+            parts.append((geo * (tri * self.geometry_scale).unsqueeze(-1)).flatten(1))
         return torch.cat(parts, dim=-1)
 
     def frame(self, init_joints: Tensor, init_state: Tensor) -> Tensor:
-        """(B, 2) the refiner's frame (``yaw_frame``; ``(1, 0)``, the world axes, without ``yaw``)."""
+        """(B, 2) the refiner's frame (``yaw_frame``; ``(1, 0)``, the input axes, without ``yaw``)."""
         if self.yaw:
             return yaw_frame(init_joints, init_state[..., 0])
         ones = torch.ones_like(init_joints[:, 0, 0])
@@ -246,14 +310,13 @@ class PosePrior(nn.Module):
 
     def correct(self, feats: Tensor, triangulated: Tensor) -> Tensor:
         """(B, J, 3) correction in the refiner's frame, zero where ``triangulated`` (B, J) is 0."""
-        b, j = triangulated.shape[0], triangulated.shape[1]
-        out = self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(b, j, 3)
+        out = self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(-1, self.num_joints, 3)
         return out * triangulated.unsqueeze(-1)
 
     def forward(
         self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
     ) -> Tensor:
-        """(B, J, 3) correction in the recentred world axes."""
+        """(B, J, 3) correction in the recentred input axes."""
         frame = self.frame(init_joints, init_state)
         corr = self.correct(self._features(ray_features, confidence, token_mask, init_joints, init_state, frame),
                             init_state[..., 0])
@@ -281,12 +344,13 @@ class RumplLifter(nn.Module):
         > 0 the pose-prior refiner's correction is added to the triangulated joints.
     """
 
-    __constants__: ClassVar[list[str]] = ["split_head", "use_prior"]
+    __constants__: ClassVar[list[str]] = ["split_head", "use_prior", "num_joints", "dim"]
 
     def __init__(self, cfg: LifterConfig) -> None:
         super().__init__()
         d = cfg.dim
         self.config = cfg
+        self.dim = d
         self.num_joints = cfg.num_joints
         self.ray_embed = nn.Linear(cfg.ray_features, d // 2)
         self.conf_embed = nn.Linear(1, d // 2)
@@ -317,6 +381,47 @@ class RumplLifter(nn.Module):
         if self.split_head:
             nn.init.trunc_normal_(self.head_tri_weight, std=1e-4)
 
+    def _view_tokens(self, ray_features: Tensor, confidence: Tensor) -> Tensor:
+        """(B, J, V, D) view tokens: ray and confidence embeddings side by side, in one product."""
+        x = torch.cat([ray_features, confidence.unsqueeze(-1)], dim=-1).transpose(1, 2)  # (B, J, V, F + 1)
+        rw, cw = self.ray_embed.weight, self.conf_embed.weight  # (D/2, F), (D/2, 1)
+        weight = torch.cat([F.pad(rw, (0, 1)), F.pad(cw, (rw.shape[1], 0))], dim=0)  # (D, F + 1)
+        return F.linear(x, weight, torch.cat([self.ray_embed.bias, self.conf_embed.bias]))
+
+    def _fuse_views(self, tokens: Tensor, view_mask: Tensor) -> Tensor:
+        """View Fusion Transformer: (B, J, V, D) tokens, (B, J, V) mask -> (B, J, D) fused joints.
+
+        The learned fusion token attends over each joint's views in every block; only its
+        row of the last block is read, so that block computes only that row.
+        """
+        j, d = self.num_joints, self.dim
+        fusion = self.fusion_token  # (1, 1, D): the same for every joint until a block has mixed views in
+        views = tokens
+        last = len(self.vft) - 1
+        for i, blk in enumerate(self.vft):
+            if i == last:
+                fusion = blk.fusion_row(fusion, views, view_mask, j)
+            else:  # full block on (B J, 1 + V, D) sequences
+                v = views.shape[2]
+                first = fusion.expand(views.shape[0], j, 1, d) if i == 0 else fusion.unsqueeze(2)
+                seq = torch.cat([first, views], dim=2).reshape(-1, v + 1, d)
+                mask = torch.cat([torch.ones_like(view_mask[..., :1]), view_mask], dim=-1).reshape(-1, v + 1)
+                seq = blk(seq, mask, v + 1).reshape(-1, j, v + 1, d)
+                fusion, views = seq[:, :, 0], seq[:, :, 1:]
+        return self.vft_norm(fusion)
+
+    def _heads(self, x: Tensor, triangulated: Tensor) -> Tensor:
+        """(B, J, 3) each joint's own linear head on (B, J, D) tokens.
+
+        With ``split_head``, triangulated joints have a head of their own.
+        """
+        x = x.transpose(0, 1)  # (J, B, D): one product per joint's own weights
+        delta = torch.matmul(x, self.head_weight).transpose(0, 1) + self.head_bias
+        if self.split_head:
+            delta_tri = torch.matmul(x, self.head_tri_weight).transpose(0, 1) + self.head_tri_bias
+            delta = triangulated * delta_tri + (1.0 - triangulated) * delta
+        return delta
+
     def forward(
         self,
         ray_features: Tensor,
@@ -325,29 +430,15 @@ class RumplLifter(nn.Module):
         init_joints: Tensor,
         init_state: Tensor,
     ) -> Tensor:
-        b, v, j = ray_features.shape[0], ray_features.shape[1], ray_features.shape[2]
-        tokens = torch.cat([self.ray_embed(ray_features), self.conf_embed(confidence.unsqueeze(-1))], dim=-1)
-        tokens = tokens * token_mask.unsqueeze(-1).to(tokens.dtype)
-        # View Fusion Transformer: one sequence per (person, joint) = [fusion, view_1..view_V].
-        seq = tokens.permute(0, 2, 1, 3).reshape(b * j, v, -1)
-        seq = torch.cat([self.fusion_token.expand(b * j, 1, -1), seq], dim=1)
-        mask = token_mask.permute(0, 2, 1).reshape(b * j, v)
-        mask = torch.cat([torch.ones(b * j, 1, dtype=torch.bool, device=mask.device), mask], dim=1)
-        for blk in self.vft:
-            seq = blk(seq, mask)
-        fused = self.vft_norm(seq[:, 0]).reshape(b, j, -1)
+        j = self.num_joints
+        fused = self._fuse_views(self._view_tokens(ray_features, confidence), token_mask.transpose(1, 2))
         # Pose Fusion Transformer over the joints.
         start = torch.cat([init_joints * self.init_scale, init_state], dim=-1)
         x = fused + self.joint_embed + self.init_embed(start)
-        joint_mask = torch.ones(b, j, dtype=torch.bool, device=x.device)
         for blk in self.pft:
-            x = blk(x, joint_mask)
-        x = self.head_norm(self.pft_norm(x))
-        delta = torch.einsum("bjd,jdk->bjk", x, self.head_weight) + self.head_bias
+            x = blk(x, None, j)
         triangulated = init_state[..., 0:1]
-        if self.split_head:
-            delta_tri = torch.einsum("bjd,jdk->bjk", x, self.head_tri_weight) + self.head_tri_bias
-            delta = triangulated * delta_tri + (1.0 - triangulated) * delta
+        delta = self._heads(self.head_norm(self.pft_norm(x)), triangulated)
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
         out = init_joints + delta * scale
         if self.use_prior:

@@ -1,20 +1,36 @@
-"""Export a trained checkpoint to TorchScript with its metadata and a model card."""
+"""``rumpl export``: a training checkpoint, or an existing model file, to a model file.
+
+The model file itself (``<name>.ts`` with its metadata, ``<name>.onnx`` and the model card) is
+written by ``model.model_file.export_model``; ``export_checkpoint`` starts from a training
+checkpoint, ``reexport_model_file`` from an existing model file (same weights and metadata,
+the current network code).
+"""
 
 from __future__ import annotations
 
-import json
 import logging
+import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from rumpl_ros.model.config import FEATURE_VERSION, META_FILE, LifterConfig
-from rumpl_ros.model.errors import ModelFileError
-from rumpl_ros.model.features import POSITION_SCALE_M
+from rumpl_ros.model import onnx_network
+from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.errors import ModelError, ModelFileError
+from rumpl_ros.model.model_file import EXPORT_TOLERANCE, export_model, load_model_file, script_model
 from rumpl_ros.model.network import RumplLifter
 
-__all__ = ["export_checkpoint", "export_model", "load_checkpoint_model", "script_model"]
+__all__ = [
+    "EXPORT_TOLERANCE",
+    "export_checkpoint",
+    "export_model",
+    "load_checkpoint_model",
+    "reexport_model_file",
+    "script_model",
+]
+
 
 log = logging.getLogger("rumpl.export")
 
@@ -31,11 +47,6 @@ def load_checkpoint_model(path: str | Path) -> tuple[RumplLifter, dict[str, Any]
     except (RuntimeError, KeyError, ValueError, EOFError, OSError) as exc:
         raise ModelFileError(f"{path}: not a RUMPL training checkpoint ({exc})") from None
     return model.eval(), ckpt
-
-
-def script_model(model: RumplLifter) -> torch.jit.ScriptModule:
-    """TorchScript of the network: any number of persons and views per call."""
-    return torch.jit.script(model.eval())
 
 
 def export_checkpoint(checkpoint: str | Path, output: str | Path, *, card: dict[str, Any] | None = None) -> Path:
@@ -57,44 +68,31 @@ def export_checkpoint(checkpoint: str | Path, output: str | Path, *, card: dict[
     return export_model(model, output, meta)
 
 
-def export_model(model: RumplLifter, output: str | Path, meta: dict[str, Any] | None = None) -> Path:
-    """Script ``model`` and save it with the runtime's metadata (and a model card beside it)."""
-    full: dict[str, Any] = {
-        "format": "rumpl_ros.lifter",
-        "feature_version": FEATURE_VERSION,
-        "position_scale_m": POSITION_SCALE_M,
-        "model_config": model.config.to_dict(),
-        "parameters": sum(p.numel() for p in model.parameters()),
-    }
-    full.update(meta or {})
-    scripted = script_model(model)
+def reexport_model_file(source: str | Path, output: str | Path, meta_updates: dict[str, Any] | None = None) -> Path:
+    """Export an existing model file again with the current network code (same weights and metadata).
+
+    ``meta_updates`` replace metadata fields (e.g. rewritten notes); the runtime's own fields are
+    recomputed. The outputs stay those of ``source`` (checked to ``EXPORT_TOLERANCE``).
+
+    Raises:
+        ModelFileError: ``source`` is not a RUMPL model file.
+        ModelError: the new files do not reproduce ``source``.
+    """
+    module, meta = load_model_file(Path(source))
+    model = onnx_network.network_from_torchscript(module, meta)
+    probe = onnx_network.example_inputs(3, 4, seed=9)
+    with torch.inference_mode():
+        want, got = module(*probe), model(*probe)
+    if not float((got - want).abs().max()) <= EXPORT_TOLERANCE:
+        raise ModelError(f"{source}: the current network code does not reproduce this model file")
+    keep = {k: v for k, v in meta.items() if k not in ("format", "feature_version", "position_scale_m", "parameters")}
+    keep.update(meta_updates or {})
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    torch.jit.save(scripted, str(out), _extra_files={META_FILE: json.dumps(full, indent=1)})
-    _write_card(out.with_suffix(out.suffix + ".md"), full)
-    log.info("exported %s (%d parameters)", out, full["parameters"])
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:  # the source may be the output
+        staged = export_model(model, Path(tmp) / out.name, keep)
+        for suffix in (".onnx", out.suffix + ".md", out.suffix):
+            part = staged.with_suffix(suffix)
+            if part.is_file():
+                os.replace(part, out.with_suffix(suffix))
     return out
-
-
-def _write_card(path: Path, meta: dict[str, Any]) -> None:
-    lines = [
-        f"# Model card: {path.name[:-3]}",
-        "",
-        "RUMPL multi-view 2D-to-3D pose lifter (rumpl_ros), TorchScript export.",
-        "",
-        "## Configuration",
-        "```json",
-        json.dumps(meta.get("model_config", {}), indent=1),
-        "```",
-        f"Parameters: {meta.get('parameters')}; training steps: {meta.get('step')}; "
-        f"feature version {meta.get('feature_version')}.",
-        "",
-    ]
-    for key in ("data", "licences", "evaluation", "notes"):
-        if key in meta:
-            lines += [f"## {key.capitalize()}", "", str(meta[key]) if not isinstance(meta[key], (dict, list))
-                      else "```json\n" + json.dumps(meta[key], indent=1) + "\n```", ""]
-    lines += ["## Last validation (validation subjects, synthetic rigs)", "```json",
-              json.dumps(meta.get("validation", {}), indent=1), "```", ""]
-    lines += ["## Training configuration", "```json", json.dumps(meta.get("train_config", {}), indent=1), "```", ""]
-    path.write_text("\n".join(lines), encoding="utf-8")

@@ -22,8 +22,9 @@ import torch
 import yaml
 
 from rumpl_ros.evaluation import mpjpe_mm
+from rumpl_ros.model import preprocessing
 from rumpl_ros.model.config import LifterConfig, preset
-from rumpl_ros.model.features import POSITION_SCALE_M, LifterInputs, build_inputs
+from rumpl_ros.model.features import POSITION_SCALE_M, LifterInputs
 from rumpl_ros.model.network import RumplLifter, upgrade_state_dict
 from rumpl_ros.skeleton import KPSTAR_INDICES
 
@@ -155,7 +156,7 @@ def batch_to_inputs(batch: Any) -> LifterInputs:
     """Synthetic ``Batch`` -> network inputs, through the runtime's own ray arrays and ``build_inputs``."""
     from rumpl_ros.evaluation.synthetic import batch_to_arrays  # deferred: evaluation imports the runtime
 
-    return build_inputs(*batch_to_arrays(batch))
+    return preprocessing.select().build_inputs(*batch_to_arrays(batch))
 
 
 def to_tensors(inp: LifterInputs, device: torch.device | str = "cpu") -> tuple[torch.Tensor, ...]:

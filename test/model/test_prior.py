@@ -1,5 +1,5 @@
 """Pose-prior refiner network: neutral when added, only moves triangulated joints, bounded, reads the rig's
-triangulation geometry; the fast runtime reproduces it. (Its fit: test/training/test_prior.py.)"""
+triangulation geometry; both backends run it. (Its fit: test/training/test_prior.py.)"""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_fast_network import _geometry_inputs  # test/model is on sys.path (no __init__)
+from network_cases import _geometry_inputs  # test/model is on sys.path (no __init__)
 from test_network import CFG, _inputs
 
 from rumpl_ros.model.config import LifterConfig
@@ -43,12 +43,12 @@ def test_added_refiner_is_neutral_then_moves_only_triangulated_joints() -> None:
                                      {"prior_width": 64, "prior_geometry": True},
                                      {"split_head": True, "prior_width": 32, "prior_max_correction_m": 0.02,
                                       "prior_geometry": True}])
-def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Path, options: dict) -> None:
+def test_onnx_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Path, options: dict) -> None:
     import numpy as np
 
     from rumpl_ros.model.config import preset
+    from rumpl_ros.model.model_file import export_model
     from rumpl_ros.model.runtime import Lifter
-    from rumpl_ros.training.export import export_model
 
     cfg = dataclasses.replace(preset("small"), **options)
     torch.manual_seed(3)
@@ -59,13 +59,12 @@ def test_fast_runtime_reproduces_models_with_refiner_and_split_head(tmp_path: Pa
         if cfg.split_head:
             model.head_tri_weight.normal_(0, 0.1)
     path = export_model(model, tmp_path / "m.ts")
-    fast, plain = Lifter(path, fast=True, backend="torchscript"), Lifter(path, fast=False)
-    assert fast.fast_path and not plain.fast_path
+    onnx = Lifter(path, backend="onnxruntime")
     for x in (_inputs(5, 4, seed=9), _geometry_inputs(5, 4, seed=9)):
         with torch.inference_mode():
-            a = fast._module(*x)
+            a = onnx._net(*(t.numpy() for t in x))
             b = torch.jit.load(str(path))(*x)
-        np.testing.assert_allclose(a.numpy(), b.numpy(), atol=1e-6, rtol=0)
+        np.testing.assert_allclose(a, b.numpy(), atol=2e-6, rtol=0)
 
 
 def test_refiner_correction_is_bounded() -> None:

@@ -14,13 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_fast_network import CONFIGS, _geometry_inputs
+from network_cases import CONFIGS, _geometry_inputs
 
 from rumpl_ros.model import runtime
+from rumpl_ros.model.model_file import export_model
 from rumpl_ros.model.network import RumplLifter, rotate_z, yaw_frame
 from rumpl_ros.model.runtime import Lifter
-from rumpl_ros.native import network as native_network
-from rumpl_ros.training.export import export_model
 
 #: a refiner with geometry inputs and the yaw frame on a transformer that leaves triangulated joints
 #: (split head, zero triangulated part), so the triangulated outputs are the start plus the refiner's
@@ -69,10 +68,8 @@ def _networks(path: Path) -> dict[str, object]:
 
         return run
 
-    nets = {"export": torch_fn(export), "torchscript-fast": torch_fn(Lifter(path, backend="torchscript")._module),
+    nets = {"export": torch_fn(export), "torchscript": torch_fn(Lifter(path, backend="torchscript")._module),
             "onnxruntime": Lifter(path, backend="onnxruntime")._net}
-    if native_network.network_missing() is None:
-        nets["native"] = Lifter(path, backend="native")._net
     return nets
 
 

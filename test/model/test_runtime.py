@@ -11,7 +11,7 @@ import torch
 from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
 from rumpl_ros.model.config import LifterConfig
 from rumpl_ros.model.errors import ModelFileError
-from rumpl_ros.model.export import export_model
+from rumpl_ros.model.model_file import export_model
 from rumpl_ros.model.network import RumplLifter
 from rumpl_ros.model.runtime import Lifter, PersonViews
 

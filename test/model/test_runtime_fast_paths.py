@@ -85,10 +85,7 @@ def test_one_person_lifts_as_in_a_batch(v: int, lifter: Lifter) -> None:
 
 @pytest.mark.parametrize("v", [2, 4, 8])
 @pytest.mark.parametrize("batch", [1, 3])
-def test_default_triangulation_inputs_equal_the_explicit_triangulator(
-    v: int, batch: int, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setenv("RUMPL_NATIVE", "0")  # the numpy shortcuts (the C kernel: test/native)
+def test_default_triangulation_inputs_equal_the_explicit_triangulator(v: int, batch: int) -> None:
     persons = _persons(v, seed=20 + v)[:batch]
     arrays = views_to_arrays(persons)
     got = build_inputs(*arrays)

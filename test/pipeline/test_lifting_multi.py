@@ -9,12 +9,12 @@ from test_multi_association import _scene  # test/pipeline is on sys.path (plain
 
 from rumpl_ros.geometry import project_points_world
 from rumpl_ros.model.config import LifterConfig
+from rumpl_ros.model.model_file import export_model
 from rumpl_ros.model.network import RumplLifter
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig
 from rumpl_ros.pipeline.smoothing import OneEuroConfig
 from rumpl_ros.pipeline.tracking import TrackerConfig
-from rumpl_ros.training.export import export_model
 from rumpl_ros.types import Detections2D
 
 

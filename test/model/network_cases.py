@@ -1,4 +1,11 @@
-"""The runtime's fast network (``_FastLifter``) computes what the exported TorchScript module computes."""
+"""Network configurations, random-weight exports and inputs shared by the model tests (no tests here).
+
+``_export`` writes a model file with random weights everywhere (``rumpl export``'s
+``export_model``: the TorchScript file and its ONNX graph beside it); ``_inputs`` and
+``_geometry_inputs`` are network inputs with padded views, unseen joints and the shapes the
+refiner's geometry reads; ``assert_network_matches_torchscript`` checks a backend against the
+TorchScript file.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +15,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 
 from rumpl_ros.model import runtime
-from rumpl_ros.model.config import LifterConfig, preset
-from rumpl_ros.model.export import META_FILE, export_model
+from rumpl_ros.model.config import META_FILE, LifterConfig, preset
+from rumpl_ros.model.model_file import export_model
 from rumpl_ros.model.network import RumplLifter
-from rumpl_ros.model.runtime import Lifter
 
 CONFIGS = {
     "default": preset("default"),
@@ -131,16 +136,14 @@ def _geometry_inputs(b: int, v: int, seed: int) -> tuple[torch.Tensor, ...]:
     return feats, conf, mask, init, state
 
 
-def assert_numpy_network_matches_export(network: object, path: Path, seed: int) -> float:
-    """A numpy network (``Lifter._net``: C kernel or ONNX Runtime) gives the export's outputs to the backend tolerance
-    (``HALF_REFINER_TOLERANCE`` for the kernel with binary16 refiner weights).
+def assert_network_matches_torchscript(network: Callable[..., np.ndarray], path: Path, seed: int) -> float:
+    """A numpy network (``Lifter._net``, ONNX Runtime) gives the TorchScript file's outputs to ``BACKEND_TOLERANCE``.
 
     On 1-8 persons and 1-8 views (padded views, unseen joints), float32 and finite; random
     inputs and ``_geometry_inputs``. Returns the largest difference.
     """
     export = torch.jit.load(str(path)).eval()
-    half = bool(getattr(network, "half_refiner", False))  # the C kernel with binary16 refiner weights
-    atol = runtime.HALF_REFINER_TOLERANCE if half else runtime.BACKEND_TOLERANCE
+    atol = runtime.BACKEND_TOLERANCE
     worst = 0.0
     for b, v in ((1, 1), (1, 4), (3, 2), (8, 8), (2, 7)):
         for make in (_inputs, _geometry_inputs):
@@ -153,71 +156,3 @@ def assert_numpy_network_matches_export(network: object, path: Path, seed: int) 
             assert np.isfinite(got).all()
             worst = max(worst, float(np.abs(got - want).max()))
     return worst
-
-
-@pytest.mark.parametrize("name", sorted(CONFIGS))
-def test_fast_network_matches_export(name: str, tmp_path: Path) -> None:
-    path = _export(CONFIGS[name], tmp_path / f"{name}.ts", seed=len(name))
-    lifter = Lifter(path, backend="torchscript")
-    assert lifter.fast_path and lifter.backend == "torchscript-fast"
-    export = torch.jit.load(str(path)).eval()
-    with torch.inference_mode():
-        for b, v in ((1, 1), (1, 4), (3, 2), (8, 8)):
-            for make in (_inputs, _geometry_inputs):
-                args = make(b, v, seed=10 * b + v)
-                got, want = lifter._module(*args), export(*args)
-                assert got.shape == want.shape == (b, 17, 3)
-                torch.testing.assert_close(got, want, rtol=0, atol=2e-6)
-                assert torch.isfinite(got).all()
-
-
-def test_fast_path_can_be_disabled_and_gives_the_same_lifts(tmp_path: Path) -> None:
-    path = _export(CONFIGS["small"], tmp_path / "small.ts", seed=3)
-    fast, plain = Lifter(path, backend="torchscript"), Lifter(path, fast=False)
-    assert fast.fast_path and not plain.fast_path and plain.backend == "torchscript"
-    args = _inputs(2, 3, seed=5)
-    with torch.inference_mode():
-        torch.testing.assert_close(fast._module(*args), plain._module(*args), rtol=0, atol=2e-6)
-
-
-def test_fast_module_refuses_a_config_that_does_not_match_the_weights(tmp_path: Path) -> None:
-    """A rebuilt module that does not reproduce the export is not used (the export is)."""
-    path = _export(CONFIGS["small"], tmp_path / "small.ts", seed=4)
-    module = torch.jit.load(str(path)).eval()
-    good = {"model_config": CONFIGS["small"].to_dict()}
-    assert runtime._fast_module(module, good) is not None
-    wrong_heads = {"model_config": {**CONFIGS["small"].to_dict(), "heads": 2}}
-    assert runtime._fast_module(module, wrong_heads) is None
-    wrong_depth = {"model_config": {**CONFIGS["small"].to_dict(), "pft_depth": 5}}
-    assert runtime._fast_module(module, wrong_depth) is None
-    assert runtime._fast_module(module, {}) is None
-
-
-def test_geometry_reaches_the_fast_network_output(tmp_path: Path) -> None:
-    def fast(path: Path) -> Callable[..., np.ndarray]:
-        lifter = Lifter(path, backend="torchscript")
-        assert lifter.backend == "torchscript-fast"
-        return lambda *args: lifter._module(*(torch.from_numpy(a) for a in args)).numpy()
-
-    with torch.inference_mode():
-        assert_geometry_reaches_the_output(fast, tmp_path, seed=11)
-
-
-def test_models_without_the_geometry_key_are_rebuilt_as_before(tmp_path: Path) -> None:
-    """Exports from before ``prior_geometry`` (no such key) have a refiner without geometry inputs.
-
-    A geometry export whose metadata lacks the key is refused by the fast path (the export runs).
-    """
-    cfg = dataclasses.replace(CONFIGS["prior_geometry"], prior_geometry=False, prior_max_correction_m=0.01)
-    path = _export(cfg, tmp_path / "old.ts", seed=5)
-    module = torch.jit.load(str(path)).eval()
-    old = {k: v for k, v in cfg.to_dict().items() if k != "prior_geometry"}
-    fast = runtime._fast_module(module, {"model_config": old})
-    assert fast is not None and not fast.prior_geometry
-    args = _geometry_inputs(3, 4, seed=2)
-    with torch.inference_mode():
-        torch.testing.assert_close(fast(*args), module(*args), rtol=0, atol=1e-6)
-    geo = torch.jit.load(str(_export(CONFIGS["prior_geometry"], tmp_path / "geo.ts", seed=5))).eval()
-    assert runtime._fast_module(geo, {"model_config": CONFIGS["prior_geometry"].to_dict()}) is not None
-    no_key = {k: v for k, v in CONFIGS["prior_geometry"].to_dict().items() if k != "prior_geometry"}
-    assert runtime._fast_module(geo, {"model_config": no_key}) is None
