@@ -86,7 +86,7 @@ class LifterNode(Node):
                               min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
                               multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
                               track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
-                              tracking=s.tracking, smoothing=s.smoothing)
+                              tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
         self.session = LiftingSession(sources, lifter, SessionConfig(
             slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views, max_queue=s.max_queue,
             pipeline=pipe))

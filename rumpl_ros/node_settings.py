@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from rumpl_ros.geometry.world_up import parse_world_up
 from rumpl_ros.pipeline.errors import PipelineError
 from rumpl_ros.pipeline.multi_association import GhostCheck
 from rumpl_ros.pipeline.smoothing import OneEuroConfig
@@ -44,7 +45,11 @@ class ParameterSpec(NamedTuple):
 
 GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("cameras", [""], "camera names; each needs <name>.keypoints_topic (and .format, ...)"),
-    ParameterSpec("world_frame", "world", "frame id of the output skeletons (REP-103, z up, metres)"),
+    ParameterSpec("world_frame", "world", "frame id of the calibration's world and of the output skeletons (metres; "
+                  "its axes may point any way, see world_up)"),
+    ParameterSpec("world_up", "auto", "up direction of world_frame: 'auto' (estimated from the rig, then from "
+                  "the people seen) or 'x,y,z' in world_frame (e.g. '0,0,1' for z up, '0,-1,0' for an OpenCV "
+                  "camera frame)"),
     ParameterSpec("calibration_file", "", "rig calibration (native YAML, Pose2Sim/anipose TOML or OpenCV YAML): "
                   "intrinsics and extrinsics per camera name; '' when camera_info + TF provide them"),
     ParameterSpec("extrinsics_source", "calibration", "'calibration' (poses from calibration_file) or 'tf' "
@@ -80,8 +85,9 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("multi_person.ghost_check", True, "reject two-view people whose triangulated skeleton has an "
                   "implausible size (two-view ghosts, docs/multi-person.md)"),
     ParameterSpec("multi_person.floor_check", False, "also reject two-view people with no ankle near the floor "
-                  "(world z up; needs multi_person.floor_z_m)"),
-    ParameterSpec("multi_person.floor_z_m", 0.0, "world height of the floor for multi_person.floor_check, metres"),
+                  "(needs multi_person.floor_z_m)"),
+    ParameterSpec("multi_person.floor_z_m", 0.0, "height of the floor along world_up for multi_person.floor_check "
+                  "(the world z of the floor in a z-up world), metres"),
     ParameterSpec("tracking.enabled", False, "stable person ids across sets (3D tracks)"),
     ParameterSpec("tracking.max_distance_m", 0.3, "track gate: mean joint distance to the predicted track, metres"),
     ParameterSpec("tracking.gate_growth_mps", 0.5, "widening of the track gate while a track is unmatched, m/s"),
@@ -147,6 +153,7 @@ class NodeSettings:
     ghost_check: GhostCheck | None = field(default_factory=GhostCheck)
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
+    world_up: tuple[float, float, float] | None = None
 
 
 def _typed(values: Mapping[str, Any], spec: ParameterSpec, problems: list[str], key: str | None = None) -> Any:
@@ -260,6 +267,12 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         if unknown:
             problems.append(f"unknown parameters: {unknown} (typo? per-camera parameters are "
                             f"{[s.name for s in CAMERA_PARAMETERS]}, for cameras {names})")
+    world_up = None
+    try:
+        up = parse_world_up(g["world_up"])
+        world_up = None if up is None else (float(up[0]), float(up[1]), float(up[2]))
+    except ValueError as exc:
+        problems.append(str(exc))
     if problems:
         raise SettingsError("invalid lifter_node parameters:\n  - " + "\n  - ".join(problems))
     return NodeSettings(
@@ -291,4 +304,5 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         ghost_check=ghost_check,
         tracking=tracking,
         smoothing=smoothing,
+        world_up=world_up,
     )

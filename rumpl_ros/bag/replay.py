@@ -152,6 +152,8 @@ class ReplayResult:
         calibrated: camera name -> the calibration the session ended with (None when it never had one).
         counters: session, pipeline and synchroniser counters.
         model: path of the lifter model.
+        world_up: the world frame's up direction at the end of the replay
+            (``geometry.world_up.WorldUpStatus.as_dict``: vector, source, settled, spread, disagreement).
     """
 
     bag: Path
@@ -165,6 +167,7 @@ class ReplayResult:
     calibrated: dict[str, Camera | None] = field(default_factory=dict)
     counters: dict[str, int] = field(default_factory=dict)
     model: str = ""
+    world_up: dict[str, Any] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- static TF
@@ -430,6 +433,7 @@ def replay_bag(
     counters = {**session.counters, **session.pipeline.counters}
     counters.update(sets_full=st.sets_full, sets_partial=st.sets_partial, messages_dropped=st.dropped)
     result.counters = {k: int(v) for k, v in sorted(counters.items())}
+    result.world_up = session.pipeline.world_up.status().as_dict()
     if not any(cam is not None for cam in result.calibrated.values()):
         raise BagError(f"{path}: no camera could be calibrated (camera_info + /tf_static from {world!r} to each "
                        "optical frame, or a calibration file, are needed); see docs/bags.md")

@@ -53,6 +53,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--deadline-ms", type=float, default=100.0, help="sync deadline for partial sets (ms)")
     p.add_argument("--min-views", type=int, default=2, help="fewest cameras per set / person (default 2)")
     p.add_argument("--world-frame", default="world", help="world frame id (default world)")
+    p.add_argument("--world-up", default="auto",
+                   help="up direction of the world frame: 'auto' (default: estimated from the rig, then the "
+                        "people seen) or 'x,y,z' (node parameter world_up)")
     p.add_argument("--ground-truth-topic", default="/ground_truth/skeletons", help="ground-truth skeleton topic")
     p.add_argument("--multi-person", choices=("auto", "on", "off"), default="auto",
                    help="associate, lift and track several people and add the multi-person metrics; "
@@ -61,7 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="multi-person association gate, metres (node parameter multi_person.max_ray_distance_m)")
     p.add_argument("--floor-z-m", type=float, default=None,
                    help="multi-person: reject two-view people whose ankles are not near this floor height "
-                        "(world z up), metres (default: no floor test; synthetic bags have the floor at 0)")
+                        "(along the world's up), metres (default: no floor test; synthetic bags have the floor at 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -71,13 +74,16 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                  calibration: str | None = None, slop_ms: float = 15.0, deadline_ms: float = 100.0,
                  min_views: int = 2, world_frame: str = "world", ground_truth_topic: str = "/ground_truth/skeletons",
                  plots: bool = True, progress: bool = False, model_note: str = "", multi_person: str = "auto",
-                 max_ray_distance_m: float = 0.15, floor_z_m: float | None = None) -> dict[str, Any]:
+                 max_ray_distance_m: float = 0.15, floor_z_m: float | None = None,
+                 world_up: tuple[float, float, float] | None = None) -> dict[str, Any]:
     """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary.
 
     ``multi_person``: ``"on"``, ``"off"`` or ``"auto"`` (on when the ground truth has 2+ people at an
     instant); on, the pipeline associates every person (gate ``max_ray_distance_m``, metres) and
     tracks them, and the summary gains ``multi_person`` (``score_multi_person``); ``floor_z_m``
-    adds the floor test to the two-view ghost check (``GhostCheck``).
+    adds the floor test to the two-view ghost check (``GhostCheck``). ``world_up``: the world
+    frame's up direction, or None to estimate it (``geometry.world_up``); the summary's
+    ``world_up`` says what was used.
     """
     from rumpl_ros.bag.replay import ground_truth_people, replay_bag, write_replay_bag
     from rumpl_ros.evaluation.replay_report import (
@@ -106,7 +112,8 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     config = SessionConfig(slop_ns=slop_ns, deadline_ns=deadline_ns, min_views=min_views,
                            pipeline=PipelineConfig(world_frame=world_frame, min_views=min_views, multi_person=many,
                                                    max_ray_distance_m=max_ray_distance_m, tracking=tracker,
-                                                   ghost_check=GhostCheck(floor_z_m=floor_z_m)))
+                                                   ghost_check=GhostCheck(floor_z_m=floor_z_m),
+                                                   world_up=world_up))
     rig = load_cameras(calibration) if calibration else None
     result = replay_bag(bag, lifter, cameras=cameras, config=config, calibration=rig,
                         ground_truth_topic=ground_truth_topic, progress=progress, record_sets=many)
@@ -128,6 +135,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         "multi_person_mode": many,
         "multi_person": None,
         "counters": result.counters,
+        "world_up": result.world_up,
         "outputs": {"lifted_bag": str(lifted)},
     }
     if result.ground_truth:
@@ -138,6 +146,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                        lifter=scores["lifter"], triangulation=scores["triangulation"])
         report = out / "report.md"
         head = f"# {Path(bag).name}\n\nmodel: {result.model}" + (f" ({model_note})" if model_note else "")
+        head += f"\n\nworld up: {_world_up_line(result.world_up)}"
         text = format_report(json_safe(scores))
         multi_rows = None
         if many:
@@ -159,6 +168,19 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     return json_safe(summary)
 
 
+def _world_up_line(status: dict[str, Any]) -> str:
+    """One line on the up direction used: vector, source, and how the people agree with it."""
+    if not status:
+        return "unknown"
+    up = ", ".join(f"{v:.3f}" for v in status["up"])
+    line = f"({up}) from the {status['source']}"
+    if status["source"] == "people":
+        line += f" ({status['samples']} torso directions, spread {status['spread_deg']:.1f} deg)"
+    elif status["samples"]:
+        line += f"; the people seen differ from it by {status['disagreement_deg']:.1f} deg"
+    return line
+
+
 def _print_summary(summary: dict[str, Any]) -> None:
     from rumpl_ros.evaluation.replay_report import format_multi_report, format_report
 
@@ -168,6 +190,7 @@ def _print_summary(summary: dict[str, Any]) -> None:
     if summary["model_note"]:
         print(f"  note: {summary['model_note']}")
     print(f"cameras: {cams}\nsets: {summary['sets']}, frames with a skeleton: {summary['frames']}")
+    print(f"world up: {_world_up_line(summary.get('world_up') or {})}")
     if summary["lifter"] is None:
         print("no ground truth in the bag (/ground_truth/skeletons, see docs/bags.md): no metrics")
     else:
@@ -184,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.models import resolve_model
     from rumpl_ros.geometry import CalibrationError
+    from rumpl_ros.geometry.world_up import parse_world_up
     from rumpl_ros.model.errors import ModelError
     from rumpl_ros.model.runtime import Lifter
 
@@ -193,6 +217,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.model and args.no_model:
             raise BagError("--model and --no-model exclude each other")
+        up = parse_world_up(args.world_up)
         with tempfile.TemporaryDirectory(prefix="rumpl_model_") as tmp:
             choice = resolve_model(args.model, fallback_dir=tmp if args.no_model else None,
                                    zero_correction=args.no_model)
@@ -204,7 +229,8 @@ def run(args: argparse.Namespace) -> int:
             deadline_ms=args.deadline_ms, min_views=args.min_views, world_frame=args.world_frame,
             ground_truth_topic=args.ground_truth_topic, plots=not args.no_plots,
             progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note,
-            multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m, floor_z_m=args.floor_z_m)
+            multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m, floor_z_m=args.floor_z_m,
+            world_up=None if up is None else (float(up[0]), float(up[1]), float(up[2])))
     except (BagError, CalibrationError, ModelError, ValueError) as exc:
         print(f"rumpl eval: error: {exc}", file=sys.stderr)
         return 2

@@ -361,27 +361,50 @@ class Lifter:
         world = out.astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
         return np.where(inp.observed[..., None], world, np.nan)
 
-    def lift_arrays(self, arrays: RayArrays) -> LiftResult:
-        """Lift padded ray arrays (see ``views_to_arrays``)."""
+    def lift_arrays(self, arrays: RayArrays, world_to_lifter: np.ndarray | None = None) -> LiftResult:
+        """Lift padded ray arrays (see ``views_to_arrays``).
+
+        Args:
+            arrays: rays, centres and projections in the world frame.
+            world_to_lifter: (3, 3) rotation ``Q`` into the lifter's gravity-aligned frame
+                (``p_lifter = Q p_world``, ``geometry.world_up``); None: the world frame is z up.
+                The arrays are turned into that frame before the preprocessing and the network,
+                and the joints turned back, so the result is in the world frame either way.
+        """
         p = arrays.ray_dirs.shape[0]
         if p == 0 or arrays.ray_dirs.shape[1] == 0:
             return _no_lift(p)
+        if world_to_lifter is not None:
+            arrays = _turned(arrays, np.asarray(world_to_lifter, dtype=np.float64))
         inp = self.prep.build_inputs(*arrays)
         joints = self.lift_inputs(inp)
         valid = inp.observed & np.all(np.isfinite(joints), axis=-1)
         joints = np.where(valid[..., None], joints, np.nan)
+        triangulated = inp.triangulated_world
+        if world_to_lifter is not None:  # back to the world frame: p_world = Q^T p_lifter
+            joints, triangulated = joints @ world_to_lifter, triangulated @ world_to_lifter
         nviews = arrays.joint_mask.sum(axis=1)
         conf = joint_confidence(arrays.confidence, arrays.joint_mask)
         conf = np.where(valid, conf, 0.0)
-        return LiftResult(joints, conf, valid, inp.triangulated_world, nviews)
+        return LiftResult(joints, conf, valid, triangulated, nviews)
 
-    def lift(self, persons: Sequence[PersonViews]) -> LiftResult:
-        """Lift P persons, each with its own cameras, in one batched network call (P = 0: empty arrays)."""
+    def lift(self, persons: Sequence[PersonViews], world_to_lifter: np.ndarray | None = None) -> LiftResult:
+        """Lift P persons, each with its own cameras, in one batched network call (P = 0: empty arrays).
+
+        ``world_to_lifter``: as in ``lift_arrays``.
+        """
         if not persons:
             return _no_lift(0)
         if any(len(x.cameras) == 0 for x in persons):
             raise ModelError("every person needs at least one view")
-        return self.lift_arrays(views_to_arrays(persons, self.prep))
+        return self.lift_arrays(views_to_arrays(persons, self.prep), world_to_lifter)
+
+
+def _turned(arrays: RayArrays, q: np.ndarray) -> RayArrays:
+    """``arrays`` expressed in the frame ``p' = q p``: directions and centres turned, projections ``[R q^T | t]``."""
+    proj = arrays.projections.copy()
+    proj[..., :3] = proj[..., :3] @ q.T
+    return arrays._replace(ray_dirs=arrays.ray_dirs @ q.T, cam_centres=arrays.cam_centres @ q.T, projections=proj)
 
 
 def _no_lift(p: int) -> LiftResult:

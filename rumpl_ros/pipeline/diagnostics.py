@@ -60,4 +60,27 @@ def session_report(session: LiftingSession, now_ns: int, *, node_name: str = "li
                    ("persons_below_min_views", str(c["persons_below_min_views"])))
     out.append(StatusReport(OK, f"{node_name}: lifter", f"p50 {lat.percentile_ms(50):.2f} ms, "
                             f"p99 {lat.percentile_ms(99):.2f} ms", lift_values))
+    out.append(world_up_report(session, node_name))
     return out
+
+
+def world_up_report(session: LiftingSession, node_name: str = "lifter_node") -> StatusReport:
+    """The world frame's up direction in use: its source, whether it has settled, the people's disagreement.
+
+    WARN while ``auto`` has not seen enough people (the rig's image-up is in use) and where a configured
+    ``world_up`` disagrees with the people by more than the estimator's ``disagree_warn_deg``.
+    """
+    est = session.pipeline.world_up
+    st = est.status()
+    values = (("up", ", ".join(f"{v:.4f}" for v in st.up)), ("source", st.source), ("settled", str(st.settled)),
+              ("torso_directions", str(st.samples)), ("spread_deg", f"{st.spread_deg:.2f}"),
+              ("people_up", ", ".join(f"{v:.4f}" for v in st.people_up)),
+              ("disagreement_deg", f"{st.disagreement_deg:.2f}"))
+    up = f"({st.up[0]:.3f}, {st.up[1]:.3f}, {st.up[2]:.3f})"
+    if st.source == "configured" and st.disagreement_deg > est.config.disagree_warn_deg:
+        return StatusReport(WARN, f"{node_name}: world up", f"configured {up} disagrees with the people by "
+                            f"{st.disagreement_deg:.0f} deg", values)
+    if not st.settled:
+        return StatusReport(WARN, f"{node_name}: world up", f"{up} from the {st.source}: not settled "
+                            f"({st.samples} of {est.config.min_samples} torso directions)", values)
+    return StatusReport(OK, f"{node_name}: world up", f"{up} from the {st.source}", values)

@@ -13,11 +13,15 @@ drivers reject the same bad data with the same diagnostics:
   keypoints of each view are undistorted once, for both: ``ViewRays``),
   and, with ``tracking``, get stable ``person_id``s (``tracking``), optionally
   smoothed over time (``smoothing``); see ``docs/multi-person.md``;
+* the lifter works in a gravity-aligned frame of its own: up in the world frame is
+  ``world_up`` when configured, else estimated from the rig and the people seen
+  (``geometry.world_up``); the world frame's axes may point any way;
 * no NaN ever leaves: invalid joints are flagged and left out by the adapters.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections import Counter, deque
@@ -29,6 +33,7 @@ import numpy as np
 
 from rumpl_ros.geometry import Camera
 from rumpl_ros.geometry.projection import CameraBatch
+from rumpl_ros.geometry.world_up import WorldUpConfig, WorldUpEstimator
 from rumpl_ros.model.runtime import Lifter, PersonViews, RayArrays
 from rumpl_ros.skeleton import NUM_JOINTS
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
@@ -64,6 +69,8 @@ class PipelineConfig:
             size, and the floor when ``floor_z_m`` is set); ``None`` is off.
         tracking: 3D track settings; ``None`` leaves ``person_id`` at -1.
         smoothing: One-Euro settings for tracked people; ``None`` is off.
+        world_up: the world frame's up direction (3 numbers, any length), or ``None`` to estimate
+            it from the rig and the people seen (``auto``; ``geometry.world_up``).
     """
 
     world_frame: str = "world"
@@ -77,8 +84,13 @@ class PipelineConfig:
     ghost_check: GhostCheck | None = field(default_factory=GhostCheck)
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
+    world_up: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.world_up is not None:
+            up = np.asarray(self.world_up, dtype=np.float64)
+            if up.shape != (3,) or not np.all(np.isfinite(up)) or np.linalg.norm(up) < 1e-9:
+                raise ValueError(f"world_up must be three finite numbers, not all zero, got {self.world_up}")
         if self.min_views < 1:
             raise ValueError(f"min_views must be >= 1, got {self.min_views}")
         if not 0.0 <= self.min_joint_confidence < 1.0:
@@ -151,6 +163,10 @@ class LiftingPipeline:
         )
         self.tracker = Tracker(cfg.tracking) if cfg.tracking is not None else None
         self.smoother = SkeletonSmoother(cfg.smoothing) if cfg.smoothing is not None else None
+        up = None if cfg.world_up is None else np.asarray(cfg.world_up, dtype=np.float64)
+        #: Up in the world frame: configured, or estimated from the rig and the people (``geometry.world_up``).
+        self.world_up = WorldUpEstimator(WorldUpConfig(up=None if up is None else up / np.linalg.norm(up)), log)
+        self.world_up.set_cameras(list(self.cameras.values()))
         self.counters: Counter[str] = Counter()
         self.latency = LatencyStats()
         self._batches: dict[tuple[int, ...], CameraBatch] = {}
@@ -163,6 +179,15 @@ class LiftingPipeline:
             self.cameras.pop(name, None)
         else:
             self.cameras[name] = camera
+        self.world_up.set_cameras(list(self.cameras.values()))
+
+    def _follow_up(self, associator: MultiViewAssociator) -> None:
+        """Keep the associator's floor test on the current up direction."""
+        check = associator.options.get("ghost_check")
+        if isinstance(check, GhostCheck) and check.floor_z_m is not None:
+            up = tuple(float(v) for v in self.world_up.up)
+            if up != check.up:
+                associator.options["ghost_check"] = dataclasses.replace(check, up=up)
 
     def clean(self, camera: Camera, det: Detections2D) -> Detections2D:
         """Drop non-finite, low-confidence and out-of-image keypoints (counted in ``counters``)."""
@@ -253,7 +278,9 @@ class LiftingPipeline:
                 continue
             usable[name] = self.clean(cam, det)
         rays: dict[str, ViewRays] | None = None
+        to_lifter = self.world_up.world_to_lifter()
         if self.associator is not None:  # undistort once, for the association and the lifter
+            self._follow_up(self.associator)
             names = sorted(usable)
             cams = [self.cameras[n] for n in names]
             rays = dict(zip(names, view_rays_many(cams, [usable[n] for n in names], self._camera_batch(cams)),
@@ -280,10 +307,11 @@ class LiftingPipeline:
         if persons:
             t0 = time.perf_counter()
             if rays is None:
-                res = self.lifter.lift(persons)
+                res = self.lifter.lift(persons, to_lifter)
             else:
-                res = self.lifter.lift_arrays(self._ray_arrays(groups, usable, rays))
+                res = self.lifter.lift_arrays(self._ray_arrays(groups, usable, rays), to_lifter)
             self.latency.add(time.perf_counter() - t0)
+            self.world_up.add_skeletons(res.triangulated_world_m)
             for k in range(len(persons)):
                 valid = res.valid[k] & np.all(np.isfinite(res.joints_world_m[k]), axis=-1)
                 if not valid.any():

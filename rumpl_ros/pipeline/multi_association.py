@@ -32,7 +32,7 @@ Method, parameters and measured numbers: ``docs/multi-person.md``.
    exactly two views is triangulated from them (midpoints of the closest approach of
    each joint's rays) and rejected when that skeleton is not a person: its size (median
    bone length over a reference adult's) outside ``bone_scale_range``, or, with
-   ``floor_z_m`` set (world z up), every ankle it has off the floor by more than
+   ``floor_z_m`` set (a height along the world's up), every ankle it has off the floor by more than
    ``floor_band_m``. Two views of different people whose rays nearly meet triangulate
    to a scaled copy of a person, floating above or sunk below the floor. The rejected
    pair is vetoed and the grouping redone (up to ``max_ghost_rounds`` times), so its
@@ -99,12 +99,15 @@ class GhostCheck:
     Attributes:
         bone_scale_range: (low, high) allowed median ratio of the pair's bone lengths to a 1.75 m
             adult's; (0.65, 1.45) is about 1.15 m to 2.5 m tall.
-        floor_z_m: world height of the floor (world z up), or ``None`` to skip the floor test.
+        floor_z_m: height of the floor along ``up`` (metres; the world z of the floor in a z-up
+            world), or ``None`` to skip the floor test.
         floor_band_m: (below, above) band around the floor, metres: a skeleton none of whose
             triangulated ankles is in it is rejected (one without ankles is not judged by the floor).
         min_bones: bones the pair must measure to be judged (else it passes).
         max_parallel_cos: pairs whose median ray-angle cosine exceeds this (rays within about 10
             degrees) are not judged: their depth, so their size, is too uncertain.
+        up: unit up direction of the world frame (``LiftingPipeline`` keeps it at its
+            ``world_up`` estimate).
     """
 
     bone_scale_range: tuple[float, float] = (0.65, 1.45)
@@ -112,6 +115,7 @@ class GhostCheck:
     floor_band_m: tuple[float, float] = (-0.25, 0.3)
     min_bones: int = 3
     max_parallel_cos: float = 0.985
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         lo, hi = self.bone_scale_range
@@ -150,7 +154,7 @@ def two_view_implausible(points_m: np.ndarray, cos_angle: np.ndarray, check: Gho
     low, high = check.bone_scale_range
     bad = judged & ((scale < low) | (scale > high))
     if check.floor_z_m is not None:
-        height = pts[:, _ANKLES, 2] - check.floor_z_m  # (M, 2), NaN where missing
+        height = pts[:, _ANKLES] @ np.asarray(check.up, dtype=np.float64) - check.floor_z_m  # (M, 2), NaN: missing
         below, above = check.floor_band_m
         with np.errstate(invalid="ignore"):
             on_floor = ((height >= below) & (height <= above)).any(axis=1)
