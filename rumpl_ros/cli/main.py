@@ -27,6 +27,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "play",
     "record",
     "convert",
+    "reframe",
     "mhp",
 )
 
