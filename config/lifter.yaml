@@ -5,7 +5,8 @@ lifter_node:
   ros__parameters:
     # Camera names; each has its own block below.
     cameras: [cam_front, cam_left, cam_ceiling_fisheye]
-    world_frame: world                  # frame of the output skeletons (REP-103, z up, metres)
+    world_frame: world                  # the calibration's world and the output skeletons' frame (metres, any axes)
+    world_up: auto                      # 'auto' (rig, then the people seen) or 'x,y,z' in world_frame, e.g. '0,0,1'
     # Rig calibration with intrinsics and extrinsics per camera name (native YAML,
     # Pose2Sim/anipose TOML or OpenCV YAML; see docs/geometry.md). '' if camera_info + TF give them.
     calibration_file: config/cameras.example.yaml

@@ -9,8 +9,8 @@ network and the joints turned back (``Lifter.lift(..., world_to_lifter=Q)``).
 
 * configured (``world_up`` given): that vector; people are still watched, and a warning says
   when they disagree with it by more than ``disagree_warn_deg``;
-* ``auto``: first the rig's mean image-up direction (each camera's ``-y`` optical axis in
-  the world: cameras are usually mounted roughly level), then, once ``min_samples``
+* ``auto``: first the rig's (``rig_image_up``: cameras are rarely rolled, so their image x
+  axes are level and their image-up axes point roughly up), then, once ``min_samples``
   people have been seen, what their triangulated skeletons say over the last ``window``
   samples: up is nearly perpendicular to every across-body axis (left minus right hip, left
   minus right shoulder: level whether a person stands straight or leans forward) and close
@@ -18,8 +18,9 @@ network and the joints turned back (``Lifter.lift(..., world_to_lifter=Q)``).
   minimises ``mean((a . u)^2) - torso_weight * mean((t . u)^2)`` over the across axes ``a``
   and torso directions ``t`` (the smallest eigenvector of a 3 x 3 matrix): where people turn,
   the across axes fix up and a forward lean does not bias it; where they all face one way,
-  the torso directions fix the remaining direction. The rig's image-up counts as
-  ``rig_weight`` torso directions, so a few people do not throw the estimate far from it.
+  the torso directions fix the remaining direction. The rig counts as ``rig_weight`` people:
+  its cameras' image x axes as across axes, their image-up axes as torso directions, so a few
+  people do not throw the estimate far from the rig's.
   Samples beyond ``outlier_deg`` of the estimate are left out and it is solved again.
 
 ``world_to_lifter`` is the rotation ``Q`` (``p_lifter = Q p_world``). With a configured up it is
@@ -95,13 +96,23 @@ def _rig_yaw_axis(cameras: Sequence[Camera], up: np.ndarray) -> np.ndarray | Non
     return None
 
 
-def rig_image_up(cameras: Sequence[Camera]) -> np.ndarray | None:
-    """Mean world direction of the cameras' image-up axes (``-y`` optical), normalised; None without cameras."""
+def rig_image_up(cameras: Sequence[Camera], image_up_weight: float = 0.2) -> np.ndarray | None:
+    """The rig's idea of up (world frame, unit), or None without cameras.
+
+    Cameras are rarely rolled, however far they pitch down: their image x axes are level, so
+    up is nearly perpendicular to every camera's x axis and close to its image-up (``-y``
+    optical) axis. The estimate is the unit ``u`` minimising ``mean((x . u)^2) -
+    image_up_weight * mean((y_up . u)^2)`` (with one camera, or parallel x axes, the image-up
+    decides), signed to agree with the mean image-up.
+    """
     if not cameras:
         return None
-    mean = -np.mean([c.R[1] for c in cameras], axis=0)
-    n = float(np.linalg.norm(mean))
-    return mean / n if n > 1e-6 else None
+    xs = np.array([c.R[0] for c in cameras])
+    ups = -np.array([c.R[1] for c in cameras])
+    m = xs.T @ xs / len(xs) - image_up_weight * (ups.T @ ups) / len(ups)
+    u = np.linalg.eigh(m)[1][:, 0]
+    mean_up = ups.mean(axis=0)
+    return u * (1.0 if u @ mean_up >= 0 else -1.0)
 
 
 @dataclass(frozen=True)
@@ -115,7 +126,8 @@ class WorldUpConfig:
         outlier_deg: torso directions further than this from the estimate, and across axes further
             than this from level, are left out.
         torso_weight: weight of the torso directions against the across-body axes.
-        rig_weight: the rig's image-up counts as this many torso directions (0: people only).
+        rig_weight: the rig counts as this many people (its image x axes as across axes, its
+            image-up axes as torso directions; 0: people only).
         report_change_deg: the estimate is logged when it moves by more than this.
         renew_deg: the lifter's frame follows the estimate when it moves by more than this.
         disagree_warn_deg: a configured up that disagrees with the people by more than this is warned about.
@@ -126,7 +138,7 @@ class WorldUpConfig:
     min_samples: int = 60
     outlier_deg: float = 30.0
     torso_weight: float = 0.2
-    rig_weight: float = 30.0
+    rig_weight: float = 150.0
     report_change_deg: float = 3.0
     renew_deg: float = 0.5
     disagree_warn_deg: float = 20.0
@@ -185,6 +197,8 @@ class WorldUpEstimator:
         self._people: np.ndarray | None = None
         self._rig: np.ndarray | None = None
         self._cameras: tuple[Camera, ...] = ()
+        self._rig_across = np.zeros((3, 3))  # mean x x^T of the cameras' image x axes (level)
+        self._rig_ups = np.zeros((3, 3))  # mean y y^T of their image-up axes
         self._reported: np.ndarray | None = None
         self._reported_source = ""
         self._warned = False
@@ -198,6 +212,9 @@ class WorldUpEstimator:
         """The rig (its image-up direction is the starting estimate under ``auto``)."""
         self._rig = rig_image_up(cameras)
         self._cameras = tuple(cameras)
+        n = max(len(self._cameras), 1)
+        self._rig_across = sum((np.outer(c.R[0], c.R[0]) for c in self._cameras), np.zeros((3, 3))) / n
+        self._rig_ups = sum((np.outer(c.R[1], c.R[1]) for c in self._cameras), np.zeros((3, 3))) / n
         self._report()
 
     def add_skeletons(self, triangulated_world_m: np.ndarray) -> int:
@@ -238,12 +255,8 @@ class WorldUpEstimator:
             a = across[np.abs(across @ up) <= sin_gate]
             if len(t) < cfg.min_samples // 2:
                 return None
-            scatter, n = t.T @ t, float(len(t))
-            if self._rig is not None and cfg.rig_weight > 0:
-                scatter, n = scatter + cfg.rig_weight * np.outer(self._rig, self._rig), n + cfg.rig_weight
-            m = -cfg.torso_weight * scatter / n
-            if len(a):
-                m += (a.T @ a) / len(a)
+            m = -cfg.torso_weight * (t.T @ t + cfg.rig_weight * self._rig_ups) / (len(t) + cfg.rig_weight)
+            m += (a.T @ a + cfg.rig_weight * self._rig_across) / (len(a) + cfg.rig_weight)
             vecs = np.linalg.eigh(m)[1]
             new = vecs[:, 0] * np.sign(vecs[:, 0] @ t.mean(axis=0) or 1.0)
             if _angle_deg(new, up) < 1e-6:

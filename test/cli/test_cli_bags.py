@@ -54,6 +54,25 @@ def test_eval_json_reports_lifter_and_triangulation(builtin_bag: Path, lifter_mo
         assert (tmp_path / name).is_file(), name
 
 
+def test_eval_world_up_in_any_frame(builtin_bag: Path, lifter_model_path: Path, tmp_path: Path,
+                                    capsys: Any) -> None:
+    """``rumpl reframe`` to y up, then ``rumpl eval``: the same metrics as z up, the up reported in the new frame."""
+    yup = tmp_path / "yup.mcap"
+    assert main(["reframe", str(builtin_bag), str(yup), "--frame", "yup"]) == 0
+    base = _eval_json(capsys, str(builtin_bag), "--model", str(lifter_model_path), "--out", str(tmp_path / "z"),
+                      "--no-plots")
+    turned = _eval_json(capsys, str(yup), "--model", str(lifter_model_path), "--out", str(tmp_path / "y"), "--no-plots")
+    for method in ("lifter", "triangulation"):
+        assert turned[method]["mpjpe_mm"] == pytest.approx(base[method]["mpjpe_mm"], abs=1e-3)
+    assert turned["world_up"]["up"][1] == pytest.approx(base["world_up"]["up"][2], abs=1e-6)  # old z is new y
+    given = _eval_json(capsys, str(yup), "--model", str(lifter_model_path), "--out", str(tmp_path / "g"),
+                       "--no-plots", "--world-up", "0,1,0")
+    assert given["world_up"]["source"] == "configured" and given["lifter"]["mpjpe_mm"] > 0
+    assert main(["eval", str(yup), "--model", str(lifter_model_path), "--out", str(tmp_path / "bad"),
+                 "--world-up", "up"]) == 2
+    assert "world_up: 'up' is not" in capsys.readouterr().err
+
+
 def test_eval_camera_subset(builtin_bag: Path, lifter_model_path: Path, tmp_path: Path, capsys: Any) -> None:
     summary = _eval_json(capsys, str(builtin_bag), "--model", str(lifter_model_path), "--out", str(tmp_path),
                          "--cameras", "cam0,cam2", "--no-plots")

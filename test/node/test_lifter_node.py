@@ -104,11 +104,17 @@ def _run(
     frames: int,
     hooks: dict[int, Any] | None = None,
     extra: list[Parameter] | None = None,
+    world: tuple[np.ndarray, np.ndarray] | None = None,
 ):
     cams = rig(3)
+    motion = known_motion(frames, FPS)
+    if world is not None:  # the same scene in another world frame: p_new = R p + t
+        rot, t = world
+        cams = [Camera(c.name, c.K, c.D, c.image_size, R=c.R @ rot.T, t=c.t - c.R @ rot.T @ t,
+                       distortion_model=c.distortion_model, frame_id=c.frame_id) for c in cams]
+        motion = motion @ rot.T + t
     calib = tmp_path / "rig.yaml"
     save_cameras_yaml(cams, calib)
-    motion = known_motion(frames, FPS)
     player = Player(ctx, cams, motion)
     player.hooks = hooks or {}
     lifter = LifterNode(context=ctx, parameter_overrides=_params(calib, model, cams) + (extra or []))
@@ -185,6 +191,26 @@ def test_node_lifts_three_cameras_close_to_ground_truth(
     assert diagnostics, "no /diagnostics published"
     names = {s.name for d in diagnostics for s in d.status}
     assert any("camera cam0" in n for n in names) and any("lifter" in n for n in names)
+
+
+def test_node_lifts_in_a_y_up_world_and_reports_its_up(
+    rclpy_context: Any, tmp_path: Path, lifter_model_path: Path
+) -> None:
+    """A calibration whose world is y up (and offset): the skeletons come out in it, as accurate as in z up."""
+    rot = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # old z becomes new y
+    t = np.array([0.5, 1.0, -2.0])
+    frames = 45
+    player, _lifter, motion, out, _raw, diagnostics = _run(rclpy_context, tmp_path, lifter_model_path, frames,
+                                                           world=(rot, t))
+    matched = _match(player, out, motion)
+    assert len(matched) >= 0.9 * frames
+    errors = [np.linalg.norm(f.skeletons[0].joints_world_m - motion[i], axis=-1) for i, f in matched]
+    assert float(np.nanmean(np.concatenate(errors)) * 1000) < 40.0
+    status = [s for d in diagnostics for s in d.status if s.name.endswith("world up")]
+    assert status, "no world up status in /diagnostics"
+    values = {kv.key: kv.value for kv in status[-1].values}
+    up = np.array([float(v) for v in values["up"].split(",")])
+    assert up @ np.array([0.0, 1.0, 0.0]) > np.cos(np.radians(15)), values  # the rig's (and people's) y up
 
 
 def test_output_continues_when_a_camera_stops(rclpy_context: Any, tmp_path: Path, lifter_model_path: Path) -> None:
