@@ -187,9 +187,9 @@ def main() -> int:
         seen["assocs"].append(out)
         return out
 
-    def timed_lift(arrays):
+    def timed_lift(arrays, world_to_lifter=None):
         t0 = now()
-        out = lift(arrays)
+        out = lift(arrays, world_to_lifter)
         clock["lift"] = now() - t0
         return out
 
