@@ -41,7 +41,8 @@ def test_everyone_is_lifted_in_one_call_and_keeps_an_id(zero_lifter: Lifter, mon
     pipe = LiftingPipeline(zero_lifter, scene.cameras, config)
     calls = []
     lift = zero_lifter.lift_arrays
-    monkeypatch.setattr(zero_lifter, "lift_arrays", lambda arrays: calls.append(len(arrays.ray_dirs)) or lift(arrays))
+    monkeypatch.setattr(zero_lifter, "lift_arrays",
+                        lambda arrays, q=None: calls.append(len(arrays.ray_dirs)) or lift(arrays, q))
     frames = [pipe.process(k * 33_333_333, _with_fresh_noise(scene, rng)) for k in range(6)]
     assert calls == [3] * 6
     assert [s.person_id for s in frames[0].skeletons] == [-1, -1, -1]
@@ -101,6 +102,6 @@ def test_shared_rays_give_the_lifter_the_arrays_it_would_build_itself(zero_lifte
     theirs = views_to_arrays(persons)
     for name in theirs._fields:
         np.testing.assert_array_equal(getattr(mine, name), getattr(theirs, name), err_msg=name)
-    direct = zero_lifter.lift(persons)
+    direct = zero_lifter.lift(persons, pipe.world_up.world_to_lifter())  # in the lifter's frame, as the pipeline
     for k, skeleton in enumerate(frame.skeletons):
         np.testing.assert_allclose(skeleton.joints_world_m, direct.joints_world_m[k], atol=1e-9)
