@@ -156,17 +156,24 @@ class BagPlayer:
                 return pending
             time.sleep(0.05)
 
-    def play(self, *, loop: bool = False, stop: threading.Event | None = None,
+    def play(self, *, loop: bool = False, loops: int | None = None, stop: threading.Event | None = None,
              on_message: Callable[[str, int], None] | None = None) -> int:
         """Publish every message at its time (log time / rate after the start); returns how many were published.
 
+        Each pass publishes the bag's bytes unchanged, so the stamps jump back at every new
+        pass; the lifter detects that (``docs/sync.md``, time jumps).
+
         Args:
             loop: start again at the end until ``stop`` is set.
+            loops: with ``loop``, stop after this many passes (None: until ``stop``).
             stop: ends playing when set (checked between messages).
             on_message: called with (topic, log time) after each publish.
         """
+        if loops is not None and loops < 1:
+            raise BagError(f"loops must be >= 1, got {loops}")
         stop = stop or threading.Event()
         first = self._messages[0][0]
+        passes = 0
         while True:
             start = time.monotonic()
             for log_ns, topic, raw in self._messages:
@@ -182,7 +189,8 @@ class BagPlayer:
                 self.published += 1
                 if on_message is not None:
                     on_message(topic, log_ns)
-            if not loop:
+            passes += 1
+            if not loop or (loops is not None and passes >= loops):
                 return self.published
 
 

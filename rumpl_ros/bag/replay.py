@@ -13,7 +13,9 @@ the skeletons the node gives when the bag is played into it:
    ``LiftingSession.on_transform``; or from a calibration file, as the node does.
 3. All other messages are read, sorted by ``header.stamp`` (camera_info before
    keypoints of the same stamp) and fed to ``on_camera_info`` / ``on_keypoints``;
-   ``flush`` decides what is left at the end.
+   ``flush`` decides what is left at the end. Where the stamps jump (a bag recorded
+   from a looping player), each stretch between jumps is sorted on its own and the
+   stretches keep their log order (:func:`_play_order`).
 
 The robust triangulation of every synchronised set, the lifter's starting
 estimate, is kept beside the lifted skeletons (``Skeleton3D.triangulated_world_m``,
@@ -141,7 +143,8 @@ class ReplayResult:
     Attributes:
         bag: the replayed bag.
         cameras: the cameras used.
-        frames: one ``SkeletonFrame`` per synchronised set, in stamp order.
+        frames: one ``SkeletonFrame`` per synchronised set, in stamp order (within each stretch
+            between time jumps of the stamps).
         triangulated: per frame, per skeleton the (17, 3) robust triangulation of the same set.
         sets: per frame, what its set was made of (detections and the association of each
             skeleton, ``pipeline.lifting.SetRecord``), for multi-person evaluation; empty
@@ -229,6 +232,36 @@ class _Item(NamedTuple):
     log_time_ns: int
     camera: str
     msg: Any
+
+
+def _play_order(items: Iterable[_Item], jump_back_ns: int, jump_forward_ns: int) -> list[_Item]:
+    """Items sorted by stamp within each stretch between time jumps of the stamps; stretches in log order.
+
+    Sorting a bag whose stamps jump back (recorded from a looping player, across a clock
+    reset) by stamp as a whole would interleave its loops. In log-time order a stretch
+    ends before a message more than ``jump_back_ns`` behind the stretch's newest stamp
+    and its own stream's previous one, or more than ``jump_forward_ns`` ahead of the
+    newest: the synchroniser's evidence of a jump (``docs/sync.md``). A bag without
+    jumps is one stretch, in plain stamp order.
+    """
+    def order(it: _Item) -> tuple[int, int, int]:
+        return it.stamp_ns, it.priority, it.log_time_ns
+
+    out: list[_Item] = []
+    stretch: list[_Item] = []
+    newest_ns: int | None = None
+    previous_ns: dict[tuple[str, int], int] = {}  # (camera, priority) -> previous stamp
+    for it in sorted(items, key=lambda it: it.log_time_ns):
+        previous = previous_ns.get((it.camera, it.priority))
+        back = newest_ns is not None and it.stamp_ns < newest_ns - jump_back_ns and (
+            previous is None or it.stamp_ns < previous - jump_back_ns)
+        if newest_ns is not None and (back or it.stamp_ns > newest_ns + jump_forward_ns):
+            out += sorted(stretch, key=order)
+            stretch, newest_ns = [], None
+        stretch.append(it)
+        previous_ns[(it.camera, it.priority)] = it.stamp_ns
+        newest_ns = it.stamp_ns if newest_ns is None else max(newest_ns, it.stamp_ns)
+    return out + sorted(stretch, key=order)
 
 
 def _read_all(reader: BagReader, topics: Iterable[str], progress: Callable[[Iterable], Iterable] | None
@@ -382,7 +415,7 @@ def replay_bag(
                 raise BagError(f"{path}: topic {ground_truth_topic!r}: not a structured skeleton cloud "
                                f"(see docs/bags.md): {exc}") from None
     truth.sort(key=lambda f: f.stamp_ns)
-    items.sort(key=lambda it: (it.stamp_ns, it.priority, it.log_time_ns))
+    items = _play_order(items, config.jump_back_ns, config.jump_forward_ns)
 
     sources = []
     for cam in found:

@@ -23,7 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="bag folder or .mcap file")
     p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: recorded rate)")
-    p.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
+    p.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C (or --loops passes)")
+    p.add_argument("--loops", type=int, default=None, metavar="N", help="with --loop: stop after N passes")
     p.add_argument("--topics", nargs="+", default=None, help="play only these topics")
     p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
                    help="wait up to S seconds for a subscriber on each topic before starting (default 2)")
@@ -37,6 +38,9 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.live import BagPlayer
 
+    if args.loops is not None and args.loops < 1:
+        print(f"rumpl play: error: --loops must be >= 1, got {args.loops}", file=sys.stderr)
+        return 2
     rclpy.init()
     node = rclpy.create_node("rumpl_player")  # publishing needs no executor
     stop = threading.Event()
@@ -53,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         if args.wait_subscribers > 0:
             player.wait_for_subscribers([t.name for t in player.topics], args.wait_subscribers)
         print(f"playing {args.bag} ({player.duration_s:.1f} s at rate {args.rate:g}{', looping' if args.loop else ''})")
-        sent = player.play(loop=args.loop, stop=stop)
+        sent = player.play(loop=args.loop, loops=args.loops, stop=stop)
         print(f"published {sent} messages")
     except (KeyboardInterrupt, ExternalShutdownException):
         stop.set()

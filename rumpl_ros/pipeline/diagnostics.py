@@ -49,9 +49,10 @@ def session_report(session: LiftingSession, now_ns: int, *, node_name: str = "li
     sync_values = (("sets_full", str(st.sets_full)), ("sets_partial", str(st.sets_partial)),
                    ("messages_dropped", str(st.dropped)), ("dropped_stale", str(st.dropped_stale)),
                    ("dropped_duplicate", str(st.dropped_duplicate)), ("dropped_overflow", str(st.dropped_overflow)),
-                   ("dropped_unmatched", str(st.dropped_unmatched)))
+                   ("dropped_unmatched", str(st.dropped_unmatched)), ("time_jumps", str(st.time_jumps)))
+    jumps = f", {st.time_jumps} time jump{'s' if st.time_jumps != 1 else ''} of the stamps" if st.time_jumps else ""
     out.append(StatusReport(OK, f"{node_name}: synchroniser", f"{st.sets_emitted} sets emitted, "
-                            f"{st.dropped} messages dropped", sync_values))
+                            f"{st.dropped} messages dropped{jumps}", sync_values))
     lat = session.pipeline.latency
     c = session.pipeline.counters
     lift_values = (("lift_latency_p50_ms", f"{lat.percentile_ms(50):.2f}"),

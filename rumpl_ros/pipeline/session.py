@@ -57,12 +57,18 @@ class CameraSource:
 
 @dataclass(frozen=True)
 class SessionConfig:
-    """Synchroniser and pipeline settings of a session (durations in nanoseconds)."""
+    """Synchroniser and pipeline settings of a session (durations in nanoseconds).
+
+    ``jump_back_ns`` / ``jump_forward_ns``: time-jump thresholds of the synchroniser
+    (``SyncPolicy``); after a jump the tracks and the smoothing start again.
+    """
 
     slop_ns: int = 15_000_000
     deadline_ns: int = 100_000_000
     min_views: int = 2
     max_queue: int = 32
+    jump_back_ns: int = 500_000_000
+    jump_forward_ns: int = 10_000_000_000
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
 
@@ -94,7 +100,11 @@ class LiftingSession:
         names = [s.name for s in sources]
         self.sync: ApproxTimeSync[Detections2D] = ApproxTimeSync(SyncPolicy(
             cameras=tuple(names), slop_ns=self.config.slop_ns, min_views=self.config.min_views,
-            deadline_ns=self.config.deadline_ns, max_queue=self.config.max_queue))
+            deadline_ns=self.config.deadline_ns, max_queue=self.config.max_queue,
+            jump_back_ns=self.config.jump_back_ns, jump_forward_ns=self.config.jump_forward_ns))
+        self._epoch = 0  # the synchroniser's time jumps the tracker and smoother have followed
+        #: receive - stamp of recent messages on the synchroniser's timeline (restarted at a time jump).
+        self._stamp_offsets_ns: deque[int] = deque(maxlen=300 * max(len(names), 1))
         self.pipeline = LiftingPipeline(lifter, {}, self.config.pipeline)
         self.cameras: dict[str, CameraState] = {}
         for s in sources:
@@ -215,7 +225,15 @@ class LiftingSession:
         if receive_ns is not None:
             state.arrivals_ns.append((receive_ns, det.stamp_ns))
         state.last_stamp_ns = det.stamp_ns
-        return self._lift_sets(self.sync.push(name, det.stamp_ns, det))
+        jumps = self.sync.time_jumps
+        sets = self.sync.push(name, det.stamp_ns, det)
+        if receive_ns is not None:
+            if self.sync.time_jumps != jumps:  # the receive clock maps onto the new timeline differently
+                self._stamp_offsets_ns.clear()
+            clock_ns = self.sync.clock_ns
+            if clock_ns is not None and det.stamp_ns <= clock_ns:  # not held as a jump ahead, not a leftover
+                self._stamp_offsets_ns.append(receive_ns - det.stamp_ns)
+        return self._lift_sets(sets)
 
     def poll(self, now_ns: int) -> list[SkeletonFrame]:
         """Decide sets whose deadline passed at stamp time ``now_ns``."""
@@ -228,13 +246,22 @@ class LiftingSession:
     def _lift_sets(self, sets: list) -> list[SkeletonFrame]:
         frames = []
         for s in sets:
+            if s.epoch != self._epoch:  # a time jump: no track or smoothing carries across it
+                self._epoch = s.epoch
+                if self.pipeline.tracker is not None:
+                    self.pipeline.tracker.reset()
+                if self.pipeline.smoother is not None:
+                    self.pipeline.smoother.reset()
             views = {cam: payload for cam, (_stamp, payload) in s.members.items()}
             frames.append(self.pipeline.process(s.stamp_ns, views))
         return frames
 
     def stamp_clock_offset_ns(self) -> int | None:
-        """Smallest (receive - stamp) over recent messages: maps the receive clock onto stamp time."""
-        offsets = [r - s for st in self.cameras.values() for r, s in st.arrivals_ns]
+        """Smallest (receive - stamp) over recent messages: maps the receive clock onto stamp time.
+
+        Only messages on the synchroniser's timeline count, and only since its last time jump.
+        """
+        offsets = self._stamp_offsets_ns
         return min(offsets) if offsets else None
 
     def camera_rates(self, now_ns: int) -> Mapping[str, tuple[float, float]]:

@@ -14,7 +14,10 @@ Here ``x`` is a 3D joint (metres) and ``|dx_hat|`` its speed (metres per second)
 so the three coordinates of a joint share one cut-off. Stamps are integer
 nanoseconds. A joint that is not valid in a set is left out (its output stays
 invalid, nothing is invented) and its filter keeps its state; a joint unseen for
-longer than ``reset_after_s`` restarts from its next sample.
+longer than ``reset_after_s`` restarts from its next sample. A person whose stamp
+goes back, or moves on by more than ``reset_after_s`` (a time jump), is forgotten,
+so nothing is smoothed across a jump; ``LiftingSession`` also calls
+:meth:`SkeletonSmoother.reset` at a time jump the synchroniser declares.
 """
 
 from __future__ import annotations

@@ -9,7 +9,10 @@ and costs ``O(N)`` per message for ``N`` cameras.
 
 All times are integer nanoseconds on the clock of the message stamps
 (``stamp.sec * 10**9 + stamp.nanosec``); the module never reads a clock itself.
-See ``docs/sync.md`` for the semantics in full.
+A jump of the stamps (a bag played in a loop, a clock reset, a replay restarted)
+is detected, logged once and counted (``SyncStats.time_jumps``); the
+synchroniser then starts again on the new timeline (``SyncPolicy.jump_back_ns``,
+``SyncPolicy.jump_forward_ns``). See ``docs/sync.md`` for the semantics in full.
 
 Example:
     >>> sync = ApproxTimeSync(SyncPolicy(cameras=("a", "b"), slop_ns=5_000_000))
@@ -22,6 +25,7 @@ Example:
 from __future__ import annotations
 
 import bisect
+import logging
 import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -40,6 +44,8 @@ __all__ = [
 ]
 
 T = TypeVar("T")
+
+log = logging.getLogger("rumpl.pipeline.sync")
 
 
 class SyncPolicyError(PipelineError):
@@ -63,6 +69,20 @@ class SyncPolicy:
             :meth:`ApproxTimeSync.poll` when that is later. Must be >= ``slop_ns``.
         max_queue: most pending messages kept per camera; the oldest is dropped
             (counted as overflow) when a push would exceed it.
+        jump_back_ns: a message more than this behind both the stamp clock and
+            its own camera's previous stamp is evidence of a jump back in time.
+            The default, 0.5 s (15 frames at 30 Hz), is far beyond the reordering
+            of one camera's messages and the lateness the deadline tolerates, and
+            below the length of any recording worth looping.
+        jump_forward_ns: a message more than this ahead of the stamp clock is
+            evidence of a jump forward. The default, 10 s, is longer than any
+            pause of a working rig; tracks die after ``TrackerConfig.max_coast_s``
+            anyway, so a longer gap loses nothing by starting afresh.
+
+    A jump is declared when ``min_views`` cameras (the fewest that make a set)
+    have sent such evidence in the same direction, with stamps within
+    ``jump_back_ns`` of each other: one late or misconfigured camera cannot
+    reset the others.
     """
 
     cameras: tuple[str, ...]
@@ -70,6 +90,8 @@ class SyncPolicy:
     min_views: int = 2
     deadline_ns: int = 100_000_000
     max_queue: int = 32
+    jump_back_ns: int = 500_000_000
+    jump_forward_ns: int = 10_000_000_000
 
     def __post_init__(self) -> None:
         cameras = self.cameras
@@ -85,7 +107,7 @@ class SyncPolicy:
         if len(set(cameras)) != len(cameras):
             duplicated = sorted({name for name in cameras if cameras.count(name) > 1})
             raise SyncPolicyError(f"camera names must be unique; repeated: {duplicated}")
-        for name in ("slop_ns", "min_views", "deadline_ns", "max_queue"):
+        for name in ("slop_ns", "min_views", "deadline_ns", "max_queue", "jump_back_ns", "jump_forward_ns"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise SyncPolicyError(f"{name} must be an int, got {value!r}")
@@ -97,6 +119,9 @@ class SyncPolicy:
             raise SyncPolicyError(f"deadline_ns ({self.deadline_ns}) must be >= slop_ns ({self.slop_ns})")
         if self.max_queue < 1:
             raise SyncPolicyError(f"max_queue must be >= 1, got {self.max_queue}")
+        for name in ("jump_back_ns", "jump_forward_ns"):
+            if getattr(self, name) < 1:
+                raise SyncPolicyError(f"{name} must be >= 1, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -109,11 +134,15 @@ class SyncedSet(Generic[T]):
         members: camera -> ``(stamp_ns, payload)``, in the policy's camera order;
             only the cameras in the set. Treat it as read-only.
         complete: True when every camera of the policy is a member.
+        epoch: time jumps declared before this set; sets of one epoch share one
+            timeline (a consumer that keeps state over time, such as a tracker,
+            starts again when it changes).
     """
 
     stamp_ns: int
     members: dict[str, tuple[int, T]]
     complete: bool
+    epoch: int = 0
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -145,7 +174,8 @@ class SyncStats:
         sets_full, sets_partial: sets emitted with every camera / with fewer.
         dropped_stale: older than the decided horizon (the reference stamp of the
             last set decided) or than a later message of the same camera that
-            has already left the queue.
+            has already left the queue; also evidence of a time jump that was
+            never confirmed, and a camera's messages from before a confirmed one.
         dropped_duplicate: same camera and stamp as a pending message, or as that
             camera's last message to leave the queue; the first one is kept.
         dropped_overflow: pushed out of a full per-camera queue (oldest first).
@@ -161,7 +191,10 @@ class SyncStats:
         work: per-camera queue examinations so far; a cost measure: about
             ``2 * N`` per message for ``N`` cameras in a steady stream, at most
             about ``4 * N``.
-        per_camera: camera -> :class:`CameraSyncStats` (configured cameras only).
+        time_jumps: jumps of the stamps declared (back or forward; each one
+            logged once as a warning, and each one restarts the timeline).
+        per_camera: camera -> :class:`CameraSyncStats` (configured cameras only;
+            ``pending`` includes messages held as evidence of a time jump).
     """
 
     sets_full: int
@@ -175,6 +208,7 @@ class SyncStats:
     dropped_superseded: int
     reordered: int
     work: int
+    time_jumps: int
     per_camera: MappingProxyType[str, CameraSyncStats] = field(repr=False)
 
     @property
@@ -198,13 +232,16 @@ class SyncStats:
 class _CameraQueue(Generic[T]):
     """Pending messages of one camera, sorted by stamp, unique stamps."""
 
-    __slots__ = ("dropped", "emitted", "newest_ns", "payloads", "received", "reordered", "settled_ns", "stamps")
+    __slots__ = ("dropped", "emitted", "held", "last_ns", "newest_ns", "payloads", "received", "reordered",
+                 "settled_ns", "stamps")
 
     def __init__(self) -> None:
         self.stamps: list[int] = []
         self.payloads: list[T] = []
         self.newest_ns: int | None = None  # newest stamp ever accepted
         self.settled_ns: int | None = None  # newest stamp that has left the queue
+        self.last_ns: int | None = None  # last stamp on the clock's timeline (kept over a time jump)
+        self.held = 0  # messages held as evidence of a time jump
         self.received = 0
         self.emitted = 0
         self.dropped = 0
@@ -265,6 +302,9 @@ class ApproxTimeSync(Generic[T]):
         self._dropped_superseded = 0
         self._reordered = 0
         self._work = 0
+        self._time_jumps = 0
+        #: Evidence of a time jump, in arrival order: (camera, stamp_ns, payload, direction -1 / +1).
+        self._held: list[tuple[str, int, T, int]] = []
 
     @property
     def policy(self) -> SyncPolicy:
@@ -282,8 +322,13 @@ class ApproxTimeSync(Generic[T]):
 
     @property
     def pending(self) -> int:
-        """Messages waiting in the per-camera queues."""
-        return sum(len(queue.stamps) for queue in self._queues.values())
+        """Messages waiting in the per-camera queues or held as evidence of a time jump."""
+        return sum(len(queue.stamps) for queue in self._queues.values()) + len(self._held)
+
+    @property
+    def time_jumps(self) -> int:
+        """Time jumps declared so far (cheap; also in :attr:`stats`). The epoch of the next set."""
+        return self._time_jumps
 
     @property
     def stats(self) -> SyncStats:
@@ -293,7 +338,7 @@ class ApproxTimeSync(Generic[T]):
                 emitted=queue.emitted,
                 dropped=queue.dropped,
                 reordered=queue.reordered,
-                pending=len(queue.stamps),
+                pending=len(queue.stamps) + queue.held,
             )
             for name, queue in self._ordered
         }
@@ -309,11 +354,18 @@ class ApproxTimeSync(Generic[T]):
             dropped_superseded=self._dropped_superseded,
             reordered=self._reordered,
             work=self._work,
+            time_jumps=self._time_jumps,
             per_camera=MappingProxyType(per_camera),
         )
 
     def push(self, camera: str, stamp_ns: int, payload: T) -> list[SyncedSet[T]]:
         """Add one message; return the sets this decides (often none).
+
+        A message far behind or ahead of the stamp clock is held as evidence of a
+        time jump (see :class:`SyncPolicy`); once ``min_views`` cameras agree, the
+        sets pending on the old timeline are decided (as by :meth:`flush`), the
+        synchroniser starts again and the held messages are pushed anew, so the
+        sets returned may span the jump (their ``epoch`` tells them apart).
 
         Args:
             camera: a camera name of the policy; other names are counted and dropped.
@@ -329,6 +381,24 @@ class ApproxTimeSync(Generic[T]):
             self._dropped_unknown_camera += 1
             return []
         queue.received += 1
+        return self._admit(camera, queue, stamp_ns, payload)
+
+    def _admit(self, camera: str, queue: _CameraQueue[T], stamp_ns: int, payload: T) -> list[SyncedSet[T]]:
+        """A received message: held as jump evidence, dropped, or queued; returns the sets decided."""
+        direction = self._jump_direction(queue, stamp_ns)
+        if direction:
+            return self._hold(camera, queue, stamp_ns, payload, direction)
+        if queue.held:  # the camera is on the clock's timeline after all: its evidence was not a jump
+            self._drop_held(camera, queue)
+        clock_ns = self._clock_ns
+        if (clock_ns is not None and queue.last_ns is not None and queue.last_ns > clock_ns + self._policy.jump_back_ns
+                and stamp_ns > clock_ns + self._policy.jump_back_ns):
+            # Only after a jump back is a camera's last stamp ahead of the clock: this message still
+            # belongs to the timeline that ended (it was sent before the jump, delivered after it).
+            queue.dropped += 1
+            self._dropped_stale += 1
+            return []
+        queue.last_ns = stamp_ns
         if stamp_ns == queue.settled_ns or queue.contains(stamp_ns):
             queue.dropped += 1
             self._dropped_duplicate += 1
@@ -362,24 +432,111 @@ class ApproxTimeSync(Generic[T]):
         return self._drain(final=False)
 
     def flush(self) -> list[SyncedSet[T]]:
-        """Decide every pending message now, as if every deadline had passed (end of a bag)."""
+        """Decide every pending message now, as if every deadline had passed (end of a bag).
+
+        Evidence of a time jump that no other camera confirmed is dropped as stale.
+        """
+        for name, queue in self._ordered:
+            if queue.held:
+                self._drop_held(name, queue)
         return self._drain(final=True)
 
     def reset(self) -> None:
-        """Forget pending messages, the clock and the horizon (e.g. after a jump back in time).
+        """Forget pending and held messages, the clock and the horizon: start afresh.
 
-        Pending messages are counted as ``dropped_reset``; counters are kept.
+        Pending messages are counted as ``dropped_reset``; counters are kept. A
+        jump of the stamps needs no call: :meth:`push` detects it.
         """
         for queue in self._queues.values():
-            dropped = len(queue.stamps)
+            dropped = len(queue.stamps) + queue.held
             queue.dropped += dropped
             self._dropped_reset += dropped
             queue.stamps.clear()
             queue.payloads.clear()
             queue.newest_ns = None
             queue.settled_ns = None
+            queue.last_ns = None
+            queue.held = 0
+        self._held = []
         self._clock_ns = None
         self._horizon_ns = None
+
+    # ------------------------------------------------------------------ time jumps
+    def _jump_direction(self, queue: _CameraQueue[T], stamp_ns: int) -> int:
+        """-1 / +1 when the message is evidence of a jump back / forward, else 0.
+
+        Back: more than ``jump_back_ns`` behind the clock *and* behind the camera's
+        own previous stamp (a camera that was merely slow, e.g. a stalled detector
+        delivering its backlog, still moves forward on its own timeline and is
+        only stale). Forward: more than ``jump_forward_ns`` ahead of the clock.
+        """
+        clock_ns = self._clock_ns
+        if clock_ns is None:
+            return 0
+        policy = self._policy
+        if stamp_ns > clock_ns + policy.jump_forward_ns:
+            return 1
+        if stamp_ns < clock_ns - policy.jump_back_ns and (
+                queue.last_ns is None or stamp_ns < queue.last_ns - policy.jump_back_ns):
+            return -1
+        return 0
+
+    def _hold(self, camera: str, queue: _CameraQueue[T], stamp_ns: int, payload: T,
+              direction: int) -> list[SyncedSet[T]]:
+        """Keep a message that looks like a time jump; declare the jump once ``min_views`` cameras agree.
+
+        Cameras agree when they hold evidence in the same direction with a stamp within
+        ``jump_back_ns`` of this one: they moved to the same new timeline (the held
+        messages of a camera with a clock of its own do not count and do not lead).
+        """
+        held = self._held
+        held.append((camera, stamp_ns, payload, direction))
+        queue.held += 1
+        if queue.held > self._policy.max_queue:  # bounded: drop this camera's oldest evidence
+            index = next(i for i, item in enumerate(held) if item[0] == camera)
+            del held[index]
+            queue.held -= 1
+            queue.dropped += 1
+            self._dropped_stale += 1
+        window_ns = self._policy.jump_back_ns
+        agreeing = {item[0] for item in held if item[3] == direction and abs(item[1] - stamp_ns) <= window_ns}
+        if len(agreeing) < self._policy.min_views:
+            return []
+        return self._jump(camera, stamp_ns, direction, agreeing)
+
+    def _drop_held(self, camera: str, queue: _CameraQueue[T]) -> None:
+        """Drop a camera's held evidence (counted stale): the camera did not jump."""
+        self._held = [item for item in self._held if item[0] != camera]
+        queue.dropped += queue.held
+        self._dropped_stale += queue.held
+        queue.held = 0
+
+    def _jump(self, camera: str, stamp_ns: int, direction: int, agreeing: set[str]) -> list[SyncedSet[T]]:
+        """Declare a time jump: decide the old timeline, start again, push the held messages anew.
+
+        The agreeing cameras' evidence goes first (in arrival order) and sets the new
+        clock; other held messages follow and are judged against it.
+        """
+        old_clock_ns = self._clock_ns
+        emitted = self._drain(final=True)  # the old timeline ends as a recording does
+        held, self._held = self._held, []
+        for queue in self._queues.values():
+            queue.newest_ns = None
+            queue.settled_ns = None
+            queue.held = 0
+        self._clock_ns = None
+        self._horizon_ns = None
+        self._time_jumps += 1
+        jump_s = (stamp_ns - (old_clock_ns or 0)) / 1e9
+        log.warning("time jump %s of the stamps (%+.3f s: camera %r at %.3f s, clock at %.3f s; %d camera(s) agree): "
+                    "synchroniser restarted, %d set(s) of the old timeline decided (time jump %d)",
+                    "back" if direction < 0 else "forward", jump_s, camera, stamp_ns / 1e9,
+                    (old_clock_ns or 0) / 1e9, len(agreeing), len(emitted), self._time_jumps)
+        lead = [item for item in held if item[0] in agreeing and item[3] == direction]
+        rest = [item for item in held if not (item[0] in agreeing and item[3] == direction)]
+        for name, held_ns, payload, _direction in lead + rest:
+            emitted.extend(self._admit(name, self._queues[name], held_ns, payload))
+        return emitted
 
     def _drain(self, *, final: bool) -> list[SyncedSet[T]]:
         """Decide pending sets, oldest first, until one must wait. O(N) per decision."""
@@ -437,4 +594,5 @@ class ApproxTimeSync(Generic[T]):
                 self._sets_full += 1
             else:
                 self._sets_partial += 1
-            emitted.append(SyncedSet(stamp_ns=pivot_ns, members=set_members, complete=complete))
+            emitted.append(SyncedSet(stamp_ns=pivot_ns, members=set_members, complete=complete,
+                                     epoch=self._time_jumps))

@@ -18,13 +18,16 @@ Life cycle (thresholds in ``TrackerConfig``):
 
 Skeletons of tentative tracks come out with ``person_id = -1`` (untracked).
 Stamps are integer nanoseconds; a stamp earlier than the previous one (a bag
-replay that loops) clears all tracks. Method and measured numbers:
-``docs/multi-person.md``.
+replay that loops) clears all tracks, with a warning; after a long gap forward the
+tracks die of coasting (``max_coast_s``). ``LiftingSession`` resets the tracker
+itself at a time jump the synchroniser declares (``docs/sync.md``). Method and
+measured numbers: ``docs/multi-person.md``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,6 +44,8 @@ from .errors import PipelineError
 __all__ = ["TrackState", "Tracker", "TrackerConfig", "skeleton_distances"]
 
 _NO_MATCH = 1e9
+
+log = logging.getLogger("rumpl.pipeline.tracking")
 
 
 @dataclass(frozen=True)
@@ -199,6 +204,9 @@ class Tracker:
         stamp_ns = int(stamp_ns)
         if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
             self.counters["time_jumps_back"] += 1
+            log.warning("tracker: set stamp %.3f s is %.3f s before the previous one (a jump back in time): "
+                        "%d track(s) dropped, new ones start", stamp_ns / 1e9,
+                        (self._last_stamp_ns - stamp_ns) / 1e9, len(self._tracks))
             self.reset()
         self._last_stamp_ns = stamp_ns
         cfg = self.config
