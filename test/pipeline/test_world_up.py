@@ -98,6 +98,15 @@ def test_skeletons_are_the_same_in_every_world_frame(lifter: Lifter, scene) -> N
         np.testing.assert_allclose(up.up, rot @ up_ref.up, atol=1e-9, err_msg=name)
 
 
+def test_auto_finds_up_from_people_with_the_calibrated_2d_errors(lifter: Lifter, scene) -> None:
+    """The synthetic scene's keypoints carry the calibrated detector error model; its world is z up."""
+    _, pipe = _run(lifter, scene, {c.name: c for c in scene.cameras})
+    st = pipe.world_up.status()
+    assert st.source == "people" and st.settled and st.samples == 120
+    assert math.degrees(math.acos(st.up @ np.array([0.0, 0.0, 1.0]))) < 8.0
+    assert math.degrees(math.acos(st.people_up @ np.array([0.0, 0.0, 1.0]))) < 8.0
+
+
 def test_configured_z_up_reproduces_the_lift_without_a_frame_change(lifter: Lifter, scene) -> None:
     cams = {c.name: c for c in scene.cameras}
     got, pipe = _run(lifter, scene, cams, world_up=(0.0, 0.0, 1.0))
