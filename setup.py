@@ -86,6 +86,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/config", _files("config/*")),
+        ("share/" + PACKAGE + "/launch", _files("launch/*.launch.py")),
+        ("share/" + PACKAGE + "/rviz", _files("rviz/*.rviz")),
         ("share/" + PACKAGE + "/resource/models", _files("resource/models/*")),
         ("share/" + PACKAGE + "/resource/bags", _files("resource/bags/*")),
         ("share/" + PACKAGE + "/resource/error_bank", _files("resource/error_bank/*")),

@@ -113,6 +113,10 @@ def test_install_layout(workspace: Path) -> None:
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
     assert (prefix / "share" / PACKAGE / "package.xml").is_file()
     assert (prefix / "share" / PACKAGE / "config").is_dir()
+    assert (prefix / "share" / PACKAGE / "config" / "demo.yaml").is_file()
+    for name in ("lifter.launch.py", "demo.launch.py"):
+        assert (prefix / "share" / PACKAGE / "launch" / name).is_file(), name
+    assert (prefix / "share" / PACKAGE / "rviz" / "rumpl.rviz").is_file()
     assert (prefix / "lib" / PACKAGE / "lifter_node").is_file()
     assert (prefix / "lib" / PACKAGE / "rumpl").is_file()
     assert (workspace / "install" / "setup.bash").is_file()
