@@ -11,11 +11,12 @@ ROS-free core also used by bag replay); it publishes what the session returns.
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, ClassVar
 
 import rclpy
 import rclpy.time
@@ -44,7 +45,7 @@ from rumpl_ros.pipeline.diagnostics import session_report
 from rumpl_ros.pipeline.lifting import PipelineConfig
 from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
 
-__all__ = ["LifterNode", "main"]
+__all__ = ["LifterNode", "RosLogHandler", "main"]
 
 _DESCRIPTION = (
     "RUMPL lifter node: per-camera 2D keypoints -> 3D skeletons in the world frame. "
@@ -61,11 +62,111 @@ def _parameter_help() -> str:
     return "\n".join(lines)
 
 
+class RosLogHandler(logging.Handler):
+    """Sends the records of the project's Python loggers (``rumpl.*``) to a node's ROS logger.
+
+    The pipeline, session and model code log with :mod:`logging`, which knows nothing of
+    ROS: without this its warnings print as bare text and its INFO lines not at all (the
+    root logger's level is WARNING). Here each record goes to a child of the node's logger
+    (``rumpl.session`` -> ``lifter_node.session``) with the matching severity (DEBUG, INFO,
+    WARN, ERROR, FATAL), so it gets the console format (severity, time, logger name) and
+    reaches ``/rosout``. While installed, the ``rumpl`` logger's level is the node logger's
+    effective level (``--ros-args --log-level warn`` applies to both) and its records do not
+    also go on to Python's root handlers.
+
+    :meth:`install` puts one on the ``rumpl`` logger; :meth:`remove` takes it off and, with
+    the last one gone, puts back that logger's level and propagation.
+    """
+
+    ROOT: ClassVar[str] = "rumpl"
+    _installed: ClassVar[list[RosLogHandler]] = []
+    _saved: ClassVar[tuple[int, bool] | None] = None
+
+    def __init__(self, ros_logger: Any) -> None:
+        super().__init__()
+        self.ros_logger = ros_logger
+        self._children: dict[str, Any] = {}
+
+    @classmethod
+    def install(cls, node: Node) -> RosLogHandler:
+        """Forward ``rumpl.*`` records to ``node.get_logger()`` until :meth:`remove`."""
+        handler = cls(node.get_logger())
+        handler.setLevel(int(handler.ros_logger.get_effective_level()))  # rcutils' levels are Python's numbers
+        root = logging.getLogger(cls.ROOT)
+        if not cls._installed:
+            cls._saved = (root.level, root.propagate)
+        cls._installed.append(handler)
+        root.addHandler(handler)
+        root.propagate = False
+        root.setLevel(min(h.level for h in cls._installed))
+        return handler
+
+    def remove(self) -> None:
+        """Stop forwarding (a second call does nothing)."""
+        if self not in self._installed:
+            return
+        self._installed.remove(self)
+        root = logging.getLogger(self.ROOT)
+        root.removeHandler(self)
+        if self._installed:
+            root.setLevel(min(h.level for h in self._installed))
+        elif self._saved is not None:
+            root.setLevel(self._saved[0])
+            root.propagate = self._saved[1]
+        self._children.clear()
+
+    def _logger_for(self, name: str) -> Any:
+        child = name.removeprefix(self.ROOT).lstrip(".")
+        if not child:
+            return self.ros_logger
+        if child not in self._children:
+            self._children[child] = self.ros_logger.get_child(child)
+        return self._children[child]
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            text = self.format(record)
+            ros = self._logger_for(record.name)
+            # One call site per severity: rclpy keeps a context per call site and refuses
+            # a second severity from the same one.
+            if record.levelno >= logging.CRITICAL:
+                ros.fatal(text)
+            elif record.levelno >= logging.ERROR:
+                ros.error(text)
+            elif record.levelno >= logging.WARNING:
+                ros.warning(text)
+            elif record.levelno >= logging.INFO:
+                ros.info(text)
+            else:
+                ros.debug(text)
+        except Exception:
+            self.handleError(record)
+
+
 class LifterNode(Node):
-    """Thin rclpy driver over ``LiftingSession``."""
+    """Thin rclpy driver over ``LiftingSession``.
+
+    The project's Python loggers go to this node's ROS logger while it exists
+    (:class:`RosLogHandler`, installed before anything else is built, removed by
+    :meth:`destroy_node` or when the constructor fails).
+    """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("lifter_node", **kwargs)
+        self._log_handler = RosLogHandler.install(self)
+        try:
+            self._build()
+        except BaseException:
+            self._log_handler.remove()
+            raise
+
+    def destroy_node(self) -> None:
+        handler = getattr(self, "_log_handler", None)
+        if handler is not None:
+            handler.remove()
+        super().destroy_node()
+
+    def _build(self) -> None:
         self.settings = self._read_settings()
         s = self.settings
         self.factory = RclpyTypes()

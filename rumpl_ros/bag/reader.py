@@ -7,6 +7,10 @@ has them); bags without schemas fall back to the typestore passed in
 and ``hri_msgs``). Every rosbags or storage error, when opening or while
 iterating, is re-raised as :class:`~rumpl_ros.bag.errors.BagError` naming the
 file, so a truncated or corrupt bag gives one clear line instead of a traceback.
+MCAP files are read chunk by chunk: a chunk that cannot be read raises
+:class:`DamagedBagError` naming the file and the chunk, or, with
+``BagReader(path, skip_damaged=True)``, is skipped and listed in
+:attr:`BagReader.damaged` with the messages it held.
 
 Times are integer nanoseconds: ``log_time_ns`` is when the recorder received
 the message; sync and replay use the header stamps (:func:`header_stamp_ns`).
@@ -15,14 +19,15 @@ the message; sync and replay use the header stamps (:func:`header_stamp_ns`).
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from functools import partial
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, NamedTuple
 
 from .errors import BagError
 
-__all__ = ["BagMessage", "BagReader", "BagTopic", "header_stamp_ns"]
+__all__ = ["BagMessage", "BagReader", "BagTopic", "DamagedBagError", "DamagedChunk", "header_stamp_ns"]
 
 
 class BagTopic(NamedTuple):
@@ -76,15 +81,21 @@ class BagReader:
     Args:
         path: the bag folder (with ``metadata.yaml``) or ``.mcap``/``.db3`` file.
         typestore: typestore used only when the bag embeds no definitions.
+        skip_damaged: an MCAP chunk that cannot be read (decompression error, checksum
+            mismatch, truncated record) is skipped and recorded in :attr:`damaged`
+            instead of ending :meth:`messages` with :class:`DamagedBagError`.
 
     Raises:
         BagError: missing, truncated or corrupt bag (message names the file).
     """
 
-    def __init__(self, path: str | Path, typestore: Any = None) -> None:
+    def __init__(self, path: str | Path, typestore: Any = None, *, skip_damaged: bool = False) -> None:
         self.path = Path(path)
         self._default_typestore = typestore
         self._reader: Any = None
+        self.skip_damaged = skip_damaged
+        #: The damaged chunks :meth:`messages` skipped (with ``skip_damaged``), in the order met.
+        self.damaged: list[DamagedChunk] = []
 
     def __enter__(self) -> BagReader:
         self.open()
@@ -157,9 +168,12 @@ class BagReader:
         """Messages in log-time order, optionally only of ``topics``.
 
         Raises:
-            BagError: the storage is damaged (e.g. truncated in the middle of a chunk).
+            DamagedBagError: an MCAP chunk cannot be read (the message names the file and the
+                chunk); with ``skip_damaged`` the chunk is skipped and added to :attr:`damaged`.
+            BagError: the storage is damaged otherwise (e.g. truncated in the middle of a record).
         """
         reader = self._open_reader()
+        _watch_chunks(reader, self._on_damaged_chunk)
         wanted = None if topics is None else set(topics)
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         if not conns:
@@ -170,10 +184,21 @@ class BagReader:
         except _storage_errors() as exc:
             raise BagError(f"{self.path}: cannot read messages (truncated or corrupt?): {_describe(exc)}") from None
         except Exception as exc:  # zstd/lz4 and other codecs raise their own types
-            if type(exc).__module__.split(".")[0] in ("zstandard", "lz4", "rosbags", "ruamel"):
+            if type(exc).__module__.split(".")[0] in ("zstandard", "lz4", "rosbags", "ruamel", "backports",
+                                                      "compression", "_zstd"):
                 raise BagError(f"{self.path}: cannot read messages (truncated or corrupt?): "
                                f"{_describe(exc)}") from None
             raise
+
+    @property
+    def messages_lost(self) -> int:
+        """Messages (of the topics read) in the damaged chunks skipped so far."""
+        return sum(d.messages for d in self.damaged)
+
+    def _on_damaged_chunk(self, chunk: DamagedChunk) -> None:
+        if not self.skip_damaged:
+            raise DamagedBagError(f"{chunk.file}: damaged {chunk.describe()}: {chunk.reason}", chunk)
+        self.damaged.append(chunk)
 
     def deserialize(self, message: BagMessage) -> Any:
         """The message as a rosbags dataclass (fields as in the ``.msg``; numeric arrays are numpy).
@@ -186,6 +211,121 @@ class BagReader:
         except _storage_errors() as exc:
             raise BagError(f"{self.path}: topic {message.topic!r}: cannot decode a {message.msgtype} message at "
                            f"log time {message.log_time_ns} ns: {_describe(exc)}") from None
+
+
+class DamagedChunk(NamedTuple):
+    """An MCAP chunk that could not be read.
+
+    Attributes:
+        file: the MCAP file that holds it.
+        index: its place in the file's chunk index (0: the first chunk).
+        chunks: how many chunks the file has.
+        offset: byte offset of the chunk record in the file.
+        total: messages it holds, of every topic.
+        messages: messages of the topics being read that it holds (lost when skipped).
+        topics: those messages per topic.
+        reason: what is wrong (decompression error, checksum mismatch, truncated record, ...).
+    """
+
+    file: str
+    index: int
+    chunks: int
+    offset: int
+    total: int
+    messages: int
+    topics: dict[str, int]
+    reason: str
+
+    def describe(self) -> str:
+        """``chunk 2 of 5 at byte offset 1048620 (1991 messages)``: the chunk's place and all its messages."""
+        return (f"chunk {self.index + 1} of {self.chunks} at byte offset {self.offset} "
+                f"({self.total} message{'' if self.total == 1 else 's'})")
+
+
+class DamagedBagError(BagError):
+    """An MCAP chunk cannot be read; ``chunk`` says which (:class:`DamagedChunk`)."""
+
+    def __init__(self, message: str, chunk: DamagedChunk) -> None:
+        super().__init__(message)
+        self.chunk = chunk
+
+
+def _watch_chunks(reader: Any, on_damaged: Callable[[DamagedChunk], None]) -> None:
+    """Read the MCAP storages of an open ``AnyReader`` chunk by chunk, with ``on_damaged`` for bad chunks.
+
+    rosbags merges every chunk of a file into one stream, so a chunk that fails to
+    decompress (or fails its checksum, or is cut short) ends the whole iteration with
+    a codec-specific error that does not say where. Each ``McapReader`` storage (of a
+    bare ``.mcap`` file or of a bag folder) gets :func:`_chunk_messages` as its
+    ``messages`` (on the instance only): the same merge, with every chunk guarded.
+    """
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    for sub in getattr(reader, "readers", ()):
+        storage = getattr(sub, "storage", None)
+        for store in getattr(storage, "storages", None) or [storage]:
+            if isinstance(store, McapReader) and "messages" not in vars(store):
+                store.messages = partial(_chunk_messages, store, on_damaged)
+
+
+def _chunk_messages(storage: Any, on_damaged: Callable[[DamagedChunk], None], connections: Any,
+                    start: int | None = None, stop: int | None = None) -> Iterator[tuple[Any, int, bytes]]:
+    """``McapReader.messages`` of an indexed file, each chunk guarded (see :func:`_watch_chunks`)."""
+    import heapq
+
+    from rosbags.rosbag2.storage_mcap import McapReader, msgsrc
+
+    if not storage.chunks:  # no chunk index: rosbags scans the file record by record
+        yield from McapReader.messages(storage, connections, start, stop)
+        return
+    channels = {conn.id: conn for conn in connections}
+    sources = []
+    for index, chunk in enumerate(storage.chunks):
+        if ((start is not None and chunk.message_end_time + 1 <= start)
+                or (stop is not None and chunk.message_start_time >= stop)
+                or not any(chunk.channel_count.get(cid, 0) for cid in channels)):
+            continue
+        src = msgsrc(chunk, channels, chunk.message_start_time if start is None else start,
+                     chunk.message_end_time + 1 if stop is None else stop, storage.bio)
+        sources.append(_guarded_chunk(src, storage, index, chunk, channels, on_damaged,
+                                      whole=start is None and stop is None))
+    for log_time, offset, connection, data in heapq.merge(*sources):
+        if offset:  # (offset 0: the marker each chunk yields before it is read)
+            yield connection, log_time, data
+
+
+def _guarded_chunk(src: Iterator[Any], storage: Any, index: int, chunk: Any, channels: dict[int, Any],
+                   on_damaged: Callable[[DamagedChunk], None], *, whole: bool) -> Iterator[Any]:
+    """The messages of one chunk; a failure to read it goes to ``on_damaged`` (which raises or lets it go).
+
+    A chunk is decompressed and parsed whole before its first message is yielded, so a
+    chunk that fails loses exactly the messages its index entry counts. Damage can also
+    decompress and parse without an error (zstd frames carry no checksum; rosbags skips
+    records it does not expect and messages whose time or channel is off): when the whole
+    chunk is read (``whole``), fewer messages than its index counts is damage too.
+    """
+    seen: dict[int, int] = {}
+    try:
+        for item in src:
+            if item.connection is not None:
+                seen[item.connection.id] = seen.get(item.connection.id, 0) + 1
+            yield item
+    except Exception as exc:  # zstd/lz4 errors, rosbags' ReaderError (checksum, size, truncated record), struct
+        reason = _describe(exc)
+        if type(exc).__name__ != "ReaderError":
+            reason = f"{type(exc).__name__}: {reason}"
+    else:
+        if not whole:
+            return
+        expected = sum(n for cid, n in chunk.channel_count.items() if cid in channels)
+        if sum(seen.values()) >= expected:
+            return
+        reason = (f"{expected - sum(seen.values())} of the {expected} messages its index lists are missing "
+                  "(damaged records)")
+    lost = {channels[cid].topic: n - seen.get(cid, 0) for cid, n in chunk.channel_count.items()
+            if cid in channels and n > seen.get(cid, 0)}
+    on_damaged(DamagedChunk(str(storage.path), index, len(storage.chunks), int(chunk.chunk_start_offset),
+                            sum(chunk.channel_count.values()), sum(lost.values()), lost, reason))
 
 
 def header_stamp_ns(msg: Any) -> int | None:

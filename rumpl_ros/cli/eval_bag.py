@@ -21,6 +21,11 @@ from the ground truth projected into each camera), id switches (and per 1,000
 tracked person-frames); multi_person.png plots AP/PCP and each person's error
 over time. See docs/multi-person.md.
 
+A damaged bag (an MCAP chunk that does not decompress, fails its checksum or
+is cut short) is an error naming the file and the chunk (exit 2);
+--skip-damaged replays the rest and reports the chunks and messages lost
+(also messages that do not decode: zstd passes some corruption on).
+
     rumpl eval scene.mcap --cameras cam0,cam2 --json
     rumpl eval crowd.mcap --multi-person on
 """
@@ -66,6 +71,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="multi-person: reject two-view people whose ankles are not near this floor height "
                         "(along the world's up), metres (default: no floor test; synthetic bags have the floor at 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--skip-damaged", action="store_true",
+                   help="go on past damaged MCAP chunks (a decompression error, checksum mismatch or truncated "
+                        "record) and messages that do not decode, and report the messages lost; without it "
+                        "either is an error (exit 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -75,7 +84,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                  min_views: int = 2, world_frame: str = "world", ground_truth_topic: str = "/ground_truth/skeletons",
                  plots: bool = True, progress: bool = False, model_note: str = "", multi_person: str = "auto",
                  max_ray_distance_m: float = 0.15, floor_z_m: float | None = None,
-                 world_up: tuple[float, float, float] | None = None) -> dict[str, Any]:
+                 world_up: tuple[float, float, float] | None = None, skip_damaged: bool = False) -> dict[str, Any]:
     """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary.
 
     ``multi_person``: ``"on"``, ``"off"`` or ``"auto"`` (on when the ground truth has 2+ people at an
@@ -83,7 +92,10 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     tracks them, and the summary gains ``multi_person`` (``score_multi_person``); ``floor_z_m``
     adds the floor test to the two-view ghost check (``GhostCheck``). ``world_up``: the world
     frame's up direction, or None to estimate it (``geometry.world_up``); the summary's
-    ``world_up`` says what was used.
+    ``world_up`` says what was used. ``skip_damaged``: the readable messages of the bag are
+    copied first, damaged MCAP chunks (``BagReader(skip_damaged=True)``) and messages that do
+    not decode left out, and the copy is replayed; the summary's ``damaged`` says what was
+    lost (None without it).
     """
     from rumpl_ros.bag.replay import ground_truth_people, replay_bag, write_replay_bag
     from rumpl_ros.evaluation.replay_report import (
@@ -106,7 +118,12 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
 
     if multi_person not in ("auto", "on", "off"):
         raise ValueError(f"multi_person must be auto, on or off, got {multi_person!r}")
-    many = multi_person == "on" or (multi_person == "auto" and ground_truth_people(bag, ground_truth_topic) >= 2)
+    source, damaged, scratch = Path(bag), None, None
+    if skip_damaged:  # (the scratch folder goes when this function ends, or with its object on an error)
+        scratch = tempfile.TemporaryDirectory(prefix="rumpl_eval_")
+        source = Path(scratch.name) / (Path(bag).name.removesuffix(".mcap") + ".mcap")
+        damaged = _readable_copy(bag, source)
+    many = multi_person == "on" or (multi_person == "auto" and ground_truth_people(source, ground_truth_topic) >= 2)
     tracker = TrackerConfig() if many else None
     slop_ns, deadline_ns = round(slop_ms * 1e6), round(deadline_ms * 1e6)
     config = SessionConfig(slop_ns=slop_ns, deadline_ns=deadline_ns, min_views=min_views,
@@ -115,7 +132,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                                                    ghost_check=GhostCheck(floor_z_m=floor_z_m),
                                                    world_up=world_up))
     rig = load_cameras(calibration) if calibration else None
-    result = replay_bag(bag, lifter, cameras=cameras, config=config, calibration=rig,
+    result = replay_bag(source, lifter, cameras=cameras, config=config, calibration=rig,
                         ground_truth_topic=ground_truth_topic, progress=progress, record_sets=many)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -136,6 +153,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         "multi_person": None,
         "counters": result.counters,
         "world_up": result.world_up,
+        "damaged": damaged,
         "outputs": {"lifted_bag": str(lifted)},
     }
     if result.ground_truth:
@@ -165,7 +183,45 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
             summary["outputs"][png.stem] = str(png)
     summary["outputs"]["summary"] = str(out / "report.json")
     dump_json(summary, out / "report.json")
+    if scratch is not None:
+        scratch.cleanup()
     return json_safe(summary)
+
+
+def _readable_copy(bag: str | Path, dst: Path) -> dict[str, Any]:
+    """Copy every message of ``bag`` that can be read into ``dst``, damaged MCAP chunks left out.
+
+    A damaged chunk does not always fail to decompress (zstd frames without a checksum
+    pass some corruption on as wrong bytes): messages that then do not decode as their
+    type are left out as well. Returns what was lost: ``chunks`` and ``messages`` (in the
+    chunks), ``topics`` (those per topic), ``undecodable`` (messages left out because they
+    do not decode) and ``detail`` (one line per damaged chunk or undecodable message).
+    """
+    from rumpl_ros.bag.errors import BagError
+    from rumpl_ros.bag.reader import BagReader
+    from rumpl_ros.bag.writer import LATCHED, RELIABLE, BagWriter
+
+    undecodable: list[str] = []
+    with BagReader(bag, skip_damaged=True) as reader:
+        topics = reader.topics
+        with BagWriter(dst, reader.typestore, compress=False) as copy:  # (a scratch copy: speed over size)
+            for name, topic in topics.items():
+                copy.add_topic(name, topic.msgtype, qos=LATCHED if name == "/tf_static" else RELIABLE,
+                               msgdef=topic.msgdef or None, rihs01=topic.digest or None)
+            for m in reader.messages():
+                try:
+                    reader.deserialize(m)
+                except BagError as exc:
+                    undecodable.append(str(exc))
+                    continue
+                copy.write_raw(m.topic, m.log_time_ns, m.raw)
+        lost: dict[str, int] = {}
+        for chunk in reader.damaged:
+            for topic, n in chunk.topics.items():
+                lost[topic] = lost.get(topic, 0) + n
+        return {"chunks": len(reader.damaged), "messages": reader.messages_lost, "topics": dict(sorted(lost.items())),
+                "undecodable": len(undecodable),
+                "detail": [f"{c.file}: {c.describe()}: {c.reason}" for c in reader.damaged] + undecodable}
 
 
 def _world_up_line(status: dict[str, Any]) -> str:
@@ -191,6 +247,11 @@ def _print_summary(summary: dict[str, Any]) -> None:
         print(f"  note: {summary['model_note']}")
     print(f"cameras: {cams}\nsets: {summary['sets']}, frames with a skeleton: {summary['frames']}")
     print(f"world up: {_world_up_line(summary.get('world_up') or {})}")
+    damaged = summary.get("damaged")
+    if damaged is not None:
+        print(f"damaged chunks skipped: {damaged['chunks']}, messages lost: {damaged['messages']}, "
+              f"undecodable messages left out: {damaged['undecodable']}"
+              + "".join(f"\n  {line}" for line in damaged["detail"]))
     if summary["lifter"] is None:
         print("no ground truth in the bag (/ground_truth/skeletons, see docs/bags.md): no metrics")
     else:
@@ -206,6 +267,7 @@ def _print_summary(summary: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.models import resolve_model
+    from rumpl_ros.bag.reader import DamagedBagError
     from rumpl_ros.geometry import CalibrationError
     from rumpl_ros.geometry.world_up import parse_world_up
     from rumpl_ros.model.errors import ModelError
@@ -230,9 +292,11 @@ def run(args: argparse.Namespace) -> int:
             ground_truth_topic=args.ground_truth_topic, plots=not args.no_plots,
             progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note,
             multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m, floor_z_m=args.floor_z_m,
-            world_up=None if up is None else (float(up[0]), float(up[1]), float(up[2])))
+            world_up=None if up is None else (float(up[0]), float(up[1]), float(up[2])),
+            skip_damaged=args.skip_damaged)
     except (BagError, CalibrationError, ModelError, ValueError) as exc:
-        print(f"rumpl eval: error: {exc}", file=sys.stderr)
+        hint = " (--skip-damaged goes on past damaged chunks)" if isinstance(exc, DamagedBagError) else ""
+        print(f"rumpl eval: error: {exc}{hint}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(summary, indent=1))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from rumpl_ros import __version__
@@ -62,9 +63,32 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # (a closed pipe shows here, not in the interpreter's flush at exit)
+        return status
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 0
+
+
+def _quiet_stdout() -> None:
+    """The reader of stdout went away (``rumpl make-bag ... | head``): stop printing, without a traceback.
+
+    What is still buffered for stdout cannot be written; pointing the descriptor at
+    /dev/null lets the interpreter's flush at exit succeed instead of raising again.
+    Files do not depend on stdout: ``make-bag`` and ``eval`` write theirs before they print.
+    """
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # not a file (stdout replaced in process)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)
 
 
 if __name__ == "__main__":

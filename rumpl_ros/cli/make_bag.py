@@ -83,6 +83,9 @@ def run(args: argparse.Namespace) -> int:
             raise BagError(f"{out}: exists already (use --force to overwrite)")
         scene = synthesize_scene(cfg)
         counts = write_scene_bag(scene, out, args.format, overwrite=args.force)
+        calib = None if args.no_calibration else calibration_path(out)
+        if calib is not None:  # (written before anything is printed: a closed stdout must not cost the file)
+            save_cameras_yaml(scene.cameras, calib, world_frame=cfg.world_frame)
     except (BagError, ValueError, MotionFormatError, OSError) as exc:
         print(f"rumpl make-bag: error: {exc}", file=sys.stderr)
         return 2
@@ -95,8 +98,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {cam.name}: {w}x{h}, f = {cam.K[0, 0]:.0f} px, {cam.centre_world.round(2).tolist()} m")
     for topic, n in counts.items():
         print(f"  {topic}: {n} messages")
-    if not args.no_calibration:
-        calib = calibration_path(out)
-        save_cameras_yaml(scene.cameras, calib, world_frame=cfg.world_frame)
+    if calib is not None:
         print(f"rig calibration: {calib}")
     return 0
