@@ -12,19 +12,16 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any, ClassVar
 
 import rclpy
 import rclpy.time
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 
 from msg_adapters import RclpyTypes, get_input_adapter
 from msg_adapters.diagnostics import reports_to_diagnostic_array
@@ -33,6 +30,7 @@ from msg_adapters.outputs import (
     skeleton_frame_to_pointcloud2,
     skeleton_frame_to_yolo3d,
 )
+from rumpl_ros import stop_signals
 from rumpl_ros.geometry.calibration import load_cameras
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.node_settings import (
@@ -301,64 +299,45 @@ class LifterNode(Node):
 
 
 
-#: rcl's error type (rclpy exposes it only through its C extension).
-_RCLError: type[Exception] = _rclpy_impl.RCLError
-
-
-@contextmanager
-def _stop_signals_deferred() -> Iterator[None]:
-    """Hold SIGINT / SIGTERM back while the block runs; one that arrived meanwhile lands after it.
-
-    rclpy's executor cannot be interrupted half-built: a KeyboardInterrupt raised inside its
-    constructor leaves an object whose finaliser prints a traceback at exit.
-    """
-    stops = {signal.SIGINT, signal.SIGTERM}
-    signal.pthread_sigmask(signal.SIG_BLOCK, stops)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)
-
-
 #: What the node says when a stop signal ends it before it is built.
 STOPPED_DURING_START = "lifter_node: stop signal during start-up; stopped before running"
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM; status 0 on a stop, 1 when it cannot start.
+
+    The stop signals are this process's own (:mod:`rumpl_ros.stop_signals`), not rclpy's:
+    rclpy's handler shuts the context down from a thread of its own, at the moment the
+    signal arrives, while this thread may be running a callback or (SIGINT raising
+    KeyboardInterrupt here at once) already destroying the node's subscriptions; that
+    race ended the node with a segmentation fault inside ``Subscription.destroy``. Here
+    the signal only sets a flag; the executor spins in steps of
+    :data:`~rumpl_ros.stop_signals.POLL_S` until it is set, then this thread shuts the
+    executor down, destroys the node and shuts the context down, in that order.
+    """
+    stop = stop_signals.install()  # (the entry point installed them before its imports; they stay)
     argv = list(sys.argv if argv is None else ["lifter_node", *argv])
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     parser = argparse.ArgumentParser(prog="lifter_node", description=_DESCRIPTION, epilog=_parameter_help(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.parse_args(own)
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
     try:
-        with _stop_signals_deferred():
-            executor = SingleThreadedExecutor()
-        try:
-            node = LifterNode()
-        except KeyboardInterrupt:  # a SIGINT while the node was built
+        executor = SingleThreadedExecutor()
+        if not stop.requested:
+            try:
+                node = LifterNode()
+            except Exception as exc:
+                print(f"lifter_node: cannot start: {exc}", file=sys.stderr)  # say what is wrong, no traceback
+                return 1
+        if stop.requested:  # (it arrived while the node was built: nothing ran yet)
             print(STOPPED_DURING_START, file=sys.stderr)
             return 0
-        except Exception as exc:
-            if not rclpy.ok():
-                # A SIGTERM / SIGINT shut the context down (rclpy's signal handler, on whichever thread
-                # the signal reached) while the node created its subscriptions: the requested stop.
-                print(STOPPED_DURING_START, file=sys.stderr)
-                return 0
-            print(f"lifter_node: cannot start: {exc}", file=sys.stderr)  # say what is wrong, no traceback
-            return 1
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _RCLError:
-        # A SIGTERM / SIGINT shuts the context down from rclpy's signal handler; when that lands
-        # while the executor builds its wait set, rcl reports the shut-down context as an error.
-        # That is the requested stop, not a failure; any other rcl error is.
-        if node is None or node.context.ok():
-            raise
+        while not stop.requested:
+            executor.spin_once(timeout_sec=stop_signals.POLL_S)
     finally:
         if executor is not None:
             executor.shutdown()

@@ -11,9 +11,11 @@ rest of ``rumpl_ros.bag`` is ROS-free.
   ``tf2_msgs`` is not on PyPI, so ``/tf_static`` is skipped without ROS).
   Latched topics (``/tf_static``) get a transient-local publisher.
 * :class:`BagRecorder` subscribes with ``raw=True`` (serialized CDR) and writes
-  the bytes unchanged with :class:`~rumpl_ros.bag.writer.BagWriter`, using the
+  the bytes unchanged with :class:`~rumpl_ros.bag.writer.StreamingBagWriter`, using the
   type's definition from the rosbags typestore; log time is the receive time.
-  Topics that do not exist yet are picked up when they appear.
+  Topics that do not exist yet are picked up when they appear. The file is synced
+  to the disk about every second, so a killed recording keeps all but its last
+  second (:mod:`rumpl_ros.bag.recovery`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from typing import Any, NamedTuple
 
 from .errors import BagError
 from .reader import BagReader
-from .writer import LATCHED, RELIABLE, BagWriter
+from .writer import LATCHED, RELIABLE, StreamingBagWriter
 
 __all__ = ["BagPlayer", "BagRecorder", "PlayedTopic", "spinning"]
 
@@ -146,15 +148,16 @@ class BagPlayer:
         """Playing time of one pass at ``rate``, seconds."""
         return (self._messages[-1][0] - self._messages[0][0]) / 1e9 / self.rate
 
-    def wait_for_subscribers(self, topics: Iterable[str], timeout_s: float) -> list[str]:
-        """Wait until each of ``topics`` has a subscriber; returns those still without one."""
+    def wait_for_subscribers(self, topics: Iterable[str], timeout_s: float,
+                             stop: threading.Event | None = None) -> list[str]:
+        """Wait until each of ``topics`` has a subscriber (or ``stop`` is set); returns those still without one."""
+        stop = stop or threading.Event()
         pending = [t for t in topics if t in self.publishers]
         deadline = time.monotonic() + timeout_s
         while True:
             pending = [t for t in pending if self.publishers[t].get_subscription_count() == 0]
-            if not pending or time.monotonic() >= deadline:
+            if not pending or time.monotonic() >= deadline or stop.wait(0.05):
                 return pending
-            time.sleep(0.05)
 
     def play(self, *, loop: bool = False, loops: int | None = None, stop: threading.Event | None = None,
              on_message: Callable[[str, int], None] | None = None) -> int:
@@ -204,12 +207,16 @@ class BagRecorder:
         typestore: rosbags typestore with the topics' types (default ``msg_adapters.make_typestore()``).
         overwrite: replace an existing bag.
         discovery_period_s: how often to look for topics that have not appeared yet.
+        sync_period_s: how often the open chunk is closed and the file synced to the disk
+            (what a kill or a power loss can lose).
 
-    Call :meth:`close` to finish the file (also on Ctrl-C).
+    Call :meth:`close` to finish the file (also on Ctrl-C). Log times are the receive
+    times, kept from going backwards (the file must be readable in file order when it
+    was never finished).
     """
 
     def __init__(self, node: Any, path: str | Path, topics: Sequence[str], *, typestore: Any = None,
-                 overwrite: bool = False, discovery_period_s: float = 0.2) -> None:
+                 overwrite: bool = False, discovery_period_s: float = 0.2, sync_period_s: float = 1.0) -> None:
         from msg_adapters import make_typestore
 
         if not topics:
@@ -218,15 +225,17 @@ class BagRecorder:
         self.path = Path(path)
         self.wanted = [t if t.startswith("/") else f"/{t}" for t in topics]
         self.typestore = typestore if typestore is not None else make_typestore()
-        self._writer = BagWriter(self.path, self.typestore, overwrite=overwrite)
+        self._writer = StreamingBagWriter(self.path, self.typestore, overwrite=overwrite)
         self._writer.open()
         self._lock = threading.Lock()
+        self._last_ns = 0
         self._subs: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
         self._discover()
         self._timer = node.create_timer(discovery_period_s, self._discover)
+        self._sync_timer = node.create_timer(sync_period_s, self.sync)
 
     def _discover(self) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -263,12 +272,18 @@ class BagRecorder:
             log.info("recording %s (%s)", topic, msgtype)
 
     def _on_message(self, topic: str, raw: bytes) -> None:
-        now_ns = self.node.get_clock().now().nanoseconds
         with self._lock:
             if self._closed:
                 return
-            self._writer.write_raw(topic, now_ns, raw)
+            self._last_ns = max(self._last_ns, self.node.get_clock().now().nanoseconds)
+            self._writer.write_raw(topic, self._last_ns, raw)
             self.counts[topic] += 1
+
+    def sync(self) -> None:
+        """Close the open chunk and sync the file to the disk (the timer calls it every ``sync_period_s``)."""
+        with self._lock:
+            if not self._closed:
+                self._writer.sync()
 
     @property
     def missing(self) -> list[str]:
@@ -282,6 +297,7 @@ class BagRecorder:
                 return self.path
             self._closed = True
         self._timer.cancel()
+        self._sync_timer.cancel()
         for sub in self._subs.values():
             self.node.destroy_subscription(sub)
         self._subs.clear()

@@ -14,6 +14,11 @@ MCAP files are read chunk by chunk: a chunk that cannot be read raises
 
 Times are integer nanoseconds: ``log_time_ns`` is when the recorder received
 the message; sync and replay use the header stamps (:func:`header_stamp_ns`).
+
+A ``.mcap`` file without its footer (a recording that was killed, or cut by a power
+loss) is read from a temporary copy of its complete records (:mod:`.recovery`); how much
+was kept is in :attr:`BagReader.recovered` and logged as a warning. A bag folder of an
+unfinished recording (one ``.mcap``, no ``metadata.yaml`` yet) is read as its file.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from types import TracebackType
 from typing import Any, Literal, NamedTuple
 
 from .errors import BagError
+from .recovery import Recovery, has_footer, recover_mcap
 
 __all__ = ["BagMessage", "BagReader", "BagTopic", "DamagedBagError", "DamagedChunk", "header_stamp_ns"]
 
@@ -93,6 +99,9 @@ class BagReader:
         self.path = Path(path)
         self._default_typestore = typestore
         self._reader: Any = None
+        self._scratch: Path | None = None
+        #: What was read of a ``.mcap`` without its footer (:class:`~.recovery.Recovery`); None for a complete bag.
+        self.recovered: Recovery | None = None
         self.skip_damaged = skip_damaged
         #: The damaged chunks :meth:`messages` skipped (with ``skip_damaged``), in the order met.
         self.damaged: list[DamagedChunk] = []
@@ -113,17 +122,58 @@ class BagReader:
 
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag (file or folder)")
+        source = self.path
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
-            raise BagError(f"{self.path}: a folder without metadata.yaml is not a rosbag2 bag")
-        if self.path.is_file() and self.path.suffix.lower() not in (".mcap", ".db3"):
+            files = sorted(self.path.glob("*.mcap"))
+            if len(files) != 1:
+                raise BagError(f"{self.path}: a folder without metadata.yaml is not a rosbag2 bag")
+            source = files[0]  # an unfinished recording: metadata.yaml is written when it ends
+        if source.is_file() and source.suffix.lower() not in (".mcap", ".db3"):
             raise BagError(f"{self.path}: not a bag: expected a rosbag2 folder, an .mcap or a .db3 file")
+        if source.is_file() and source.suffix.lower() == ".mcap" and not has_footer(source):
+            source = self._recovered_copy(source)
         typestore = self._default_typestore if self._default_typestore is not None else make_typestore()
         try:
-            reader = AnyReader([self.path], default_typestore=typestore)
+            reader = AnyReader([source], default_typestore=typestore)
             reader.open()
         except _storage_errors() as exc:
+            self._drop_recovered_copy()
             raise BagError(f"{self.path}: cannot read bag (truncated or corrupt?): {_describe(exc)}") from None
         self._reader = reader
+
+    def _recovered_copy(self, source: Path) -> Path:
+        """A temporary valid copy of the complete records of ``source``, an MCAP file without its footer."""
+        import logging
+        import tempfile
+
+        try:
+            self._scratch = Path(tempfile.mkdtemp(prefix="rumpl-recovered-"))
+            copy = self._scratch / source.name
+            recovery = recover_mcap(source, copy)
+        except OSError as exc:
+            self._drop_recovered_copy()
+            raise BagError(f"{self.path}: cannot read bag (cut short, and no room for a recovered copy?): "
+                           f"{exc.strerror or exc}") from None
+        except BagError:
+            self._drop_recovered_copy()
+            raise
+        if recovery.messages == 0:
+            self._drop_recovered_copy()
+            raise BagError(f"{self.path}: cannot read bag (truncated: the file is cut short before its first "
+                           "complete chunk; no messages to recover)")
+        self.recovered = recovery
+        logging.getLogger("rumpl.bag.reader").warning(
+            "%s: no footer (the recording did not finish): read its %d complete chunk(s), %d message(s) "
+            "recovered, %d byte(s) at the end left out", self.path, recovery.chunks, recovery.messages,
+            recovery.dropped_bytes)
+        return copy
+
+    def _drop_recovered_copy(self) -> None:
+        scratch, self._scratch = self._scratch, None
+        if scratch is not None:
+            import shutil
+
+            shutil.rmtree(scratch, ignore_errors=True)
 
     def close(self) -> None:
         reader, self._reader = self._reader, None
@@ -132,6 +182,7 @@ class BagReader:
                 reader.close()
             except _storage_errors():
                 pass
+        self._drop_recovered_copy()
 
     def _open_reader(self) -> Any:
         if self._reader is None:

@@ -1,40 +1,29 @@
-"""Entry point of ``lifter_node``: a stop signal that lands during start-up ends it quietly.
+"""Entry point of ``lifter_node``: a stop signal ends it quietly at any moment, start-up included.
 
-Importing the node (rclpy, torch) takes seconds, and rclpy installs its own SIGINT / SIGTERM
-handlers only once it is initialised. A launch file or process manager that stops the node in
-that window would otherwise get a KeyboardInterrupt traceback (SIGINT) or a kill by signal
-(SIGTERM). Here either ends the process with status 0 and one line on stderr.
+Importing the node (rclpy, torch) takes seconds. The stop handlers of
+:mod:`rumpl_ros.stop_signals` are installed first thing, so a launch file or process manager
+that stops the node in that window gets status 0 and one line on stderr instead of a
+KeyboardInterrupt traceback (SIGINT) or a kill by signal (SIGTERM); after the imports the
+same handlers stay in place and :func:`rumpl_ros.node.main` polls them.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import signal
 import sys
-from types import FrameType
 
-
-class _StopSignalError(Exception):
-    """A SIGINT or SIGTERM arrived before the node was initialised."""
-
-
-def _request_stop(signum: int, frame: FrameType | None) -> None:
-    raise _StopSignalError(signal.Signals(signum).name)
+from rumpl_ros import stop_signals
 
 
 def main() -> int:
-    """Import the node with stop signals caught, then hand over to :func:`rumpl_ros.node.main`."""
-    stops = (signal.SIGINT, signal.SIGTERM)
-    previous = {s: signal.signal(s, _request_stop) for s in stops}
+    """Import the node with stop signals raising, then hand over to :func:`rumpl_ros.node.main`."""
+    stop = stop_signals.install()
     try:
-        try:
+        with stop.raising():
             from rumpl_ros import node
-        finally:  # (a signal that lands while the handlers are put back is caught below too)
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-    except _StopSignalError as stop:
-        print(f"lifter_node: {stop} during start-up; stopped before running", file=sys.stderr)
+    except stop_signals.StopRequestedError as signal_name:
+        print(f"lifter_node: {signal_name} during start-up; stopped before running", file=sys.stderr)
         return 0
     problem = ros_arguments_problem(sys.argv)
     if problem is not None:  # a missing or malformed parameters file, an unknown ROS argument, ...

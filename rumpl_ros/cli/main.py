@@ -52,7 +52,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Subcommands that stop on SIGINT / SIGTERM with status 0 (``rumpl_ros.stop_signals``).
+STOP_ON_SIGNALS = ("record", "play")
+
+
+def _stop_handlers_first(argv: list[str] | None) -> None:
+    """Install the stop handlers of ``record`` / ``play`` before the seconds of subcommand imports.
+
+    A stop signal in that window is then kept for the command (which ends at once, status 0)
+    instead of killing the process (SIGTERM) or raising a KeyboardInterrupt traceback (SIGINT).
+    """
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    if words and words[0] in STOP_ON_SIGNALS:
+        from rumpl_ros import stop_signals
+
+        stop_signals.install()
+
+
 def main(argv: list[str] | None = None) -> int:
+    _stop_handlers_first(argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(

@@ -4,7 +4,8 @@ Messages go out at the recorded rate (by log time), or --rate times faster,
 as the CDR bytes stored in the bag. Topics whose types rclpy cannot import are
 skipped with a warning (without a ROS installation that includes /tf_static:
 tf2_msgs is not on PyPI; lifter_node then takes extrinsics from its
-calibration file, e.g. the one `rumpl make-bag` writes).
+calibration file, e.g. the one `rumpl make-bag` writes). SIGINT (Ctrl-C) or
+SIGTERM stops it at once, with status 0.
 
     rumpl play scene.mcap --rate 2 --topics /cam0/keypoints /cam0/camera_info
 """
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import threading
 
 __all__ = ["add_parser", "run"]
 
@@ -32,8 +32,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rumpl_ros import stop_signals
+
+    stop = stop_signals.install()  # first: a stop that lands while the bag loads is kept, not lost
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.live import BagPlayer
@@ -41,9 +44,9 @@ def run(args: argparse.Namespace) -> int:
     if args.loops is not None and args.loops < 1:
         print(f"rumpl play: error: --loops must be >= 1, got {args.loops}", file=sys.stderr)
         return 2
-    rclpy.init()
+    # rclpy's own handlers would shut the context down from their thread while a message is published.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("rumpl_player")  # publishing needs no executor
-    stop = threading.Event()
     try:
         try:
             player = BagPlayer(node, args.bag, topics=args.topics, rate=args.rate)
@@ -55,12 +58,13 @@ def run(args: argparse.Namespace) -> int:
         for name, reason in sorted(player.skipped.items()):
             print(f"  skipped {name}: {reason}")
         if args.wait_subscribers > 0:
-            player.wait_for_subscribers([t.name for t in player.topics], args.wait_subscribers)
-        print(f"playing {args.bag} ({player.duration_s:.1f} s at rate {args.rate:g}{', looping' if args.loop else ''})")
+            player.wait_for_subscribers([t.name for t in player.topics], args.wait_subscribers, stop=stop)
+        print(f"playing {args.bag} ({player.duration_s:.1f} s at rate {args.rate:g}{', looping' if args.loop else ''})",
+              flush=True)
         sent = player.play(loop=args.loop, loops=args.loops, stop=stop)
-        print(f"published {sent} messages")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        stop.set()
+        print(f"published {sent} messages", flush=True)
+        if stop.requested:
+            print(f"stopped by {stop.signal_name}", flush=True)
     finally:
         node.destroy_node()
         if rclpy.ok():

@@ -1,9 +1,14 @@
-"""``rumpl record``: record live topics into an MCAP bag (rclpy raw subscriptions, rosbags writer).
+"""``rumpl record``: record live topics into an MCAP bag (rclpy raw subscriptions, streaming MCAP writer).
 
 The serialized messages are stored as received (log time = receive time),
 with each type's definition from the rosbags typestore (ROS 2 Jazzy types plus
 yolo_msgs and hri_msgs). Topics that appear later are picked up. Stops on
-Ctrl-C or after --duration seconds.
+SIGINT (Ctrl-C) or SIGTERM, with status 0, or after --duration seconds.
+
+The file is written in place as the recording goes and synced to the disk about
+every second: after a kill (SIGKILL) or a power loss it holds everything but the
+last second, without its summary; `rumpl eval`, `rumpl play` and the bag reader
+read such a file (they say how many messages they recovered).
 
     rumpl record -o lifted.mcap /lifter_node/skeletons /lifter_node/markers --duration 30
 """
@@ -15,6 +20,9 @@ import sys
 import time
 
 __all__ = ["add_parser", "run"]
+
+#: How often the main loop looks at the stop request and the duration, seconds.
+POLL_S = 0.1
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,13 +36,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rumpl_ros import stop_signals
+
+    stop = stop_signals.install()  # first: a stop that lands while rclpy loads is kept, not lost
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.live import BagRecorder, spinning
 
-    rclpy.init()
+    # rclpy's own handlers would shut the context down from their thread under the running executor.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("rumpl_recorder")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -46,21 +59,23 @@ def run(args: argparse.Namespace) -> int:
             print(f"rumpl record: error: {exc}", file=sys.stderr)
             return 2
         print(f"recording {', '.join(recorder.wanted)} to {args.output}"
-              + (f" for {args.duration:g} s" if args.duration else " (Ctrl-C to stop)"))
+              + (f" for {args.duration:g} s" if args.duration else " (Ctrl-C or SIGTERM to stop)"), flush=True)
         with spinning(executor):
             end = time.monotonic() + args.duration if args.duration else None
-            while end is None or time.monotonic() < end:
-                time.sleep(0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+            while not stop.wait(POLL_S) and (end is None or time.monotonic() < end):
+                pass
     finally:
+        # (the executor is shut down and joined above; the recorder and the node go in this thread)
         if recorder is not None:
             missing = recorder.missing
             path = recorder.close()
-            print(f"wrote {path}: " + (", ".join(f"{t} {n}" for t, n in recorder.counts.items()) or "no messages"))
+            print(f"wrote {path}: " + (", ".join(f"{t} {n}" for t, n in recorder.counts.items()) or "no messages"),
+                  flush=True)
             if missing:
-                print(f"never seen: {', '.join(missing)}")
+                print(f"never seen: {', '.join(missing)}", flush=True)
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    if stop.requested:
+        print(f"stopped by {stop.signal_name}", flush=True)
     return 0
