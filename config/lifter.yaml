@@ -23,6 +23,8 @@ lifter_node:
     lifter_preprocessing: auto          # 'auto' (C kernels where built, else numpy), 'native', 'numpy'
     min_joint_confidence: 0.05
     image_margin_px: 50.0
+    max_detections_per_camera: 20       # most confident detections kept per message; the rest dropped and counted
+    max_detections_per_set: 80          # all cameras of a set together at most (bounds the association's work)
     keypoints_qos: sensor_data          # 'sensor_data' (best effort) or 'reliable'
     queue_depth: 10
     output:
@@ -32,7 +34,9 @@ lifter_node:
       marker_lifetime_s: 0.25
     diagnostics_period_s: 1.0
     multi_person:
-      enabled: false                    # true: lift everyone (cross-view association; docs/multi-person.md)
+      enabled: false                    # true: lift everyone (cross-view association; docs/multi-person.md);
+                                        # false: only the person seen by the most cameras, then the most confident
+      max_people: 20                    # people lifted per set at most; the rest counted
       max_ray_distance_m: 0.15          # gate on the median distance of corresponding joint rays, metres
       track_hint_bonus_m: 0.02          # ranking bonus for detector track ids grouped in the previous set
       ghost_check: true                 # reject two-view people of implausible size (two-view ghosts)

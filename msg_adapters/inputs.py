@@ -14,7 +14,11 @@ dataclasses, ``types.SimpleNamespace``) and has the same keyword-only options:
 
 Structural problems raise :class:`~msg_adapters.AdapterError`; bad values (NaN,
 zero or negative confidence) make that keypoint missing. People with no valid
-keypoint are left out.
+keypoint are left out. The converters return :class:`InputDetections2D`, which
+carries how many keypoints of the message were not finite (a claimed keypoint with a
+NaN/inf position, or a NaN/inf confidence) and how many confidences were outside
+[0, 1] (below: the keypoint is dropped; above: clipped to 1), so that
+``LiftingPipeline.clean`` counts them in ``/diagnostics``.
 
 The ``*_from_detections2d`` encoders build the same messages from records, for
 synthetic bags and round-trip tests.
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, NamedTuple
 
@@ -50,6 +55,7 @@ from .layout import group_by_person, read_skeleton_points, skeleton_points_messa
 __all__ = [
     "INPUT_ADAPTERS",
     "InputAdapter",
+    "InputDetections2D",
     "body_id_from_topic",
     "detections2d_to_keypoints_cloud",
     "detections2d_to_skeleton2d",
@@ -66,6 +72,37 @@ POINTCLOUD2_TYPE = "sensor_msgs/msg/PointCloud2"
 _NUM_COCO18 = len(COCO18_NAMES)
 
 
+@dataclass(frozen=True)
+class InputDetections2D(Detections2D):
+    """:class:`Detections2D` of one converted message, with the counts of invalid values it held.
+
+    ``Detections2D`` drops or clips invalid values on construction, so only the adapter sees
+    them; these counts let the pipeline report them (``LiftingPipeline.clean``).
+
+    Attributes:
+        nonfinite_keypoints: keypoints with a NaN/inf position and a positive confidence, or a
+            NaN/inf confidence (dropped).
+        confidence_out_of_range: finite confidences below 0 (dropped) or above 1 (clipped to 1).
+    """
+
+    nonfinite_keypoints: int = 0
+    confidence_out_of_range: int = 0
+
+
+def _invalid_counts(pixels: np.ndarray, confidence: np.ndarray) -> tuple[int, int]:
+    """(non-finite keypoints, confidences outside [0, 1]) of raw (P, 17, 2) pixels and (P, 17) confidences.
+
+    A NaN position with confidence 0 is a missing keypoint (what the adapters write for
+    joints a message omits), not a bad value, and is not counted.
+    """
+    finite_conf = np.isfinite(confidence)
+    with np.errstate(invalid="ignore"):
+        claimed = finite_conf & (confidence > 0)
+        out_of_range = finite_conf & ((confidence < 0) | (confidence > 1))
+    nonfinite = (claimed & ~np.all(np.isfinite(pixels), axis=-1)) | ~finite_conf
+    return int(nonfinite.sum()), int(out_of_range.sum())
+
+
 def _finish(
     stamp_ns: int,
     frame_id: str,
@@ -77,9 +114,10 @@ def _finish(
     image_size: Any,
     drop_outside: bool,
 ) -> Detections2D:
-    """Apply ``drop_outside``, drop people with no valid keypoint, build the record."""
+    """Count invalid values, apply ``drop_outside``, drop people with no valid keypoint, build the record."""
     pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, NUM_JOINTS, 2)
     confidence = np.asarray(confidence, dtype=np.float64).reshape(-1, NUM_JOINTS)
+    nonfinite, out_of_range = _invalid_counts(pixels, confidence)
     if drop_outside:
         if image_size is None:
             raise AdapterError("drop_outside=True needs image_size=(width, height)")
@@ -88,17 +126,19 @@ def _finish(
             inside = (pixels[..., 0] >= 0) & (pixels[..., 0] <= width) & (pixels[..., 1] >= 0)
             inside &= pixels[..., 1] <= height
         confidence = np.where(inside, confidence, 0.0)
-    dets = Detections2D(stamp_ns, frame_id, pixels, confidence, tuple(track_ids), camera)
+    dets = InputDetections2D(stamp_ns, frame_id, pixels, confidence, tuple(track_ids), camera, nonfinite, out_of_range)
     keep = np.any(dets.confidence > 0, axis=1)
     if np.all(keep):
         return dets
-    return Detections2D(
+    return InputDetections2D(
         dets.stamp_ns,
         dets.frame_id,
         dets.pixels[keep],
         dets.confidence[keep],
         tuple(t for t, k in zip(dets.track_ids, keep, strict=True) if k),
         camera,
+        nonfinite,
+        out_of_range,
     )
 
 
@@ -111,6 +151,66 @@ def is_person_detection(detection: Any, path: str) -> bool:
     if name:
         return name == "person"
     return as_int(get(detection, "class_id", path), f"{path}.class_id") == 0
+
+
+def _yolo_keypoints_fast(datas: list[Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Every person's ``KeyPoint2D`` list at once as ((P, 17, 2) pixels, (P, 17) confidence), or ``None``.
+
+    The same values as the checked loop (``_yolo_keypoints_checked``) when every keypoint is well formed
+    (an int id 1..17, each once per person; float coordinates and score), read with a few list
+    comprehensions and one scatter instead of formatting an error path for every field: a crowded message
+    converts several times faster. Anything else returns ``None`` and the checked loop reads the message
+    again, raising with the offending field's path.
+    """
+    try:
+        rows = [p for p, data in enumerate(datas) for _ in range(len(data))]
+        kps = [kp for data in datas for kp in data]
+        ids = [kp.id for kp in kps]
+        points = [kp.point for kp in kps]
+        xs = [pt.x for pt in points]
+        ys = [pt.y for pt in points]
+        scores = [kp.score for kp in kps]
+    except AttributeError:
+        return None
+    if not set(map(type, ids)) <= {int} or not set(map(type, xs)) | set(map(type, ys)) | set(map(type, scores)) \
+            <= {float}:
+        return None
+    joint = np.asarray(ids, dtype=np.int64) - 1
+    row = np.asarray(rows, dtype=np.int64)
+    if joint.size and (joint.min() < 0 or joint.max() >= NUM_JOINTS
+                       or np.unique(row * NUM_JOINTS + joint).size != joint.size):
+        return None
+    pixels = np.full((len(datas), NUM_JOINTS, 2), np.nan)
+    confidence = np.zeros((len(datas), NUM_JOINTS))
+    pixels[row, joint, 0] = xs
+    pixels[row, joint, 1] = ys
+    confidence[row, joint] = scores
+    return pixels, confidence
+
+
+def _yolo_keypoints_checked(data: Any, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """One detection's ``KeyPoint2D`` list as ((17, 2) pixels, (17,) confidence), every field checked.
+
+    Raises:
+        AdapterError: a missing field or wrong type, an id outside 1..17 or repeated; the message names the field.
+    """
+    px = np.full((NUM_JOINTS, 2), np.nan)
+    conf = np.zeros(NUM_JOINTS)
+    seen = np.zeros(NUM_JOINTS, dtype=bool)
+    for k, kp in enumerate(data):
+        kwhere = f"{where}.keypoints.data[{k}]"
+        kid = as_int(get(kp, "id", kwhere), f"{kwhere}.id")
+        if not 1 <= kid <= NUM_JOINTS:
+            raise AdapterError(f"{kwhere}.id: {kid} is outside 1..{NUM_JOINTS} (COCO-17 index + 1)")
+        joint = kid - 1
+        if seen[joint]:
+            raise AdapterError(f"{kwhere}.id: keypoint id {kid} appears twice in one detection")
+        seen[joint] = True
+        point = get(kp, "point", kwhere)
+        px[joint, 0] = as_float(get(point, "x", f"{kwhere}.point"), f"{kwhere}.point.x")
+        px[joint, 1] = as_float(get(point, "y", f"{kwhere}.point"), f"{kwhere}.point.y")
+        conf[joint] = as_float(get(kp, "score", kwhere), f"{kwhere}.score")
+    return px, conf
 
 
 def yolo_to_detections2d(
@@ -140,39 +240,28 @@ def yolo_to_detections2d(
     path = "DetectionArray"
     stamp_ns, frame_id = header_stamp_frame(msg, path)
     detections = as_sequence(get(msg, "detections", path), f"{path}.detections", max_len=MAX_PERSONS)
-    pixels: list[np.ndarray] = []
-    confidence: list[np.ndarray] = []
+    datas: list[Any] = []
+    wheres: list[str] = []
     track_ids: list[str] = []
     for i, det in enumerate(detections):
         where = f"{path}.detections[{i}]"
         if not is_person_detection(det, where):
             continue
         keypoints = get(det, "keypoints", where)
-        data = as_sequence(get(keypoints, "data", f"{where}.keypoints"), f"{where}.keypoints.data", max_len=NUM_JOINTS)
-        px = np.full((NUM_JOINTS, 2), np.nan)
-        conf = np.zeros(NUM_JOINTS)
-        seen = np.zeros(NUM_JOINTS, dtype=bool)
-        for k, kp in enumerate(data):
-            kwhere = f"{where}.keypoints.data[{k}]"
-            kid = as_int(get(kp, "id", kwhere), f"{kwhere}.id")
-            if not 1 <= kid <= NUM_JOINTS:
-                raise AdapterError(f"{kwhere}.id: {kid} is outside 1..{NUM_JOINTS} (COCO-17 index + 1)")
-            joint = kid - 1
-            if seen[joint]:
-                raise AdapterError(f"{kwhere}.id: keypoint id {kid} appears twice in one detection")
-            seen[joint] = True
-            point = get(kp, "point", kwhere)
-            px[joint, 0] = as_float(get(point, "x", f"{kwhere}.point"), f"{kwhere}.point.x")
-            px[joint, 1] = as_float(get(point, "y", f"{kwhere}.point"), f"{kwhere}.point.y")
-            conf[joint] = as_float(get(kp, "score", kwhere), f"{kwhere}.score")
-        pixels.append(px)
-        confidence.append(conf)
+        datas.append(as_sequence(get(keypoints, "data", f"{where}.keypoints"), f"{where}.keypoints.data",
+                                 max_len=NUM_JOINTS))
+        wheres.append(where)
         track_ids.append(as_str(get(det, "id", where), f"{where}.id"))
+    fast = _yolo_keypoints_fast(datas)
+    if fast is None:
+        checked = [_yolo_keypoints_checked(data, where) for data, where in zip(datas, wheres, strict=True)]
+        fast = (np.array([c[0] for c in checked]).reshape(-1, NUM_JOINTS, 2),
+                np.array([c[1] for c in checked]).reshape(-1, NUM_JOINTS))
     return _finish(
         stamp_ns,
         frame_id,
-        np.asarray(pixels).reshape(-1, NUM_JOINTS, 2),
-        np.asarray(confidence).reshape(-1, NUM_JOINTS),
+        fast[0],
+        fast[1],
         track_ids,
         camera=camera,
         image_size=image_size,

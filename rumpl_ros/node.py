@@ -184,6 +184,8 @@ class LifterNode(Node):
         pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
                               min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
                               multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
+                              max_detections_per_camera=s.max_detections_per_camera,
+                              max_detections_per_set=s.max_detections_per_set, max_people=s.max_people,
                               track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
                               tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
         self.session = LiftingSession(sources, lifter, SessionConfig(

@@ -68,6 +68,10 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "(the C kernels where built, else numpy), 'native' or 'numpy'"),
     ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored"),
     ParameterSpec("image_margin_px", 50.0, "keypoints further than this outside the image are dropped, pixels"),
+    ParameterSpec("max_detections_per_camera", 20, "detections kept per camera message, the most confident (mean "
+                  "keypoint confidence) first; the rest are dropped and counted (bounds the work per set; 1..10000)"),
+    ParameterSpec("max_detections_per_set", 80, "detections of all cameras of one set together at most; over it each "
+                  "camera keeps its most confident, the rest counted (bounds the association's work; 1..10000)"),
     ParameterSpec("keypoints_qos", "sensor_data", "QoS of keypoint subscriptions: 'sensor_data' (best effort) "
                   "or 'reliable'"),
     ParameterSpec("queue_depth", 10, "history depth of subscriptions and publishers"),
@@ -76,8 +80,10 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("output.yolo_topic", "", "yolo_msgs/DetectionArray with keypoints3d; '' = off (needs yolo_msgs)"),
     ParameterSpec("output.marker_lifetime_s", 0.25, "lifetime of RViz markers, seconds"),
     ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)"),
-    ParameterSpec("multi_person.enabled", False, "lift everyone: cross-view association of all 2D persons "
-                  "(false: the most confident person per view)"),
+    ParameterSpec("multi_person.enabled", False, "lift everyone the cross-view association of all 2D persons "
+                  "finds (false: only the person seen by the most cameras, then the most confident)"),
+    ParameterSpec("multi_person.max_people", 20, "people lifted per set at most, most cameras then most confident "
+                  "first; the rest are counted (bounds the work per set; 1..10000)"),
     ParameterSpec("multi_person.max_ray_distance_m", 0.15, "association gate: median distance between "
                   "corresponding joint rays of two views of one person, metres"),
     ParameterSpec("multi_person.track_hint_bonus_m", 0.02, "association ranking bonus for detector track ids "
@@ -148,6 +154,9 @@ class NodeSettings:
     marker_lifetime_s: float
     diagnostics_period_s: float
     multi_person: bool = False
+    max_detections_per_camera: int = 20
+    max_detections_per_set: int = 80
+    max_people: int = 20
     max_ray_distance_m: float = 0.15
     track_hint_bonus_m: float = 0.02
     ghost_check: GhostCheck | None = field(default_factory=GhostCheck)
@@ -231,6 +240,9 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
             problems.append(f"{key}: must be >= 1, got {g[key]}")
     if not 0 <= g["min_joint_confidence"] < 1:
         problems.append(f"min_joint_confidence: must be in [0, 1), got {g['min_joint_confidence']}")
+    for key in ("max_detections_per_camera", "max_detections_per_set", "multi_person.max_people"):
+        if not 1 <= g[key] <= 10_000:
+            problems.append(f"{key}: must be in 1..10000, got {g[key]}")
     if g["diagnostics_period_s"] < 0:
         problems.append("diagnostics_period_s: must be >= 0")
     if not g["output.skeletons_topic"]:
@@ -299,6 +311,9 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         marker_lifetime_s=g["output.marker_lifetime_s"],
         diagnostics_period_s=g["diagnostics_period_s"],
         multi_person=g["multi_person.enabled"],
+        max_detections_per_camera=g["max_detections_per_camera"],
+        max_detections_per_set=g["max_detections_per_set"],
+        max_people=g["multi_person.max_people"],
         max_ray_distance_m=g["multi_person.max_ray_distance_m"],
         track_hint_bonus_m=g["multi_person.track_hint_bonus_m"],
         ghost_check=ghost_check,

@@ -26,7 +26,9 @@ class StatusReport(NamedTuple):
 
 
 def session_report(session: LiftingSession, now_ns: int, *, node_name: str = "lifter_node") -> list[StatusReport]:
-    """Per camera: rate, age of the last message, calibration; sync: sets emitted/dropped; lifter: latency."""
+    """Per camera: rate, age of the last message, calibration, its counters; sync: sets emitted/dropped; lifter:
+    latency of the lift and of the whole set (``set_latency_*``: a slow set shows there), sets cut by the
+    work caps (``sets_limited``), people not lifted."""
     out: list[StatusReport] = []
     rates = session.camera_rates(now_ns)
     for name, state in session.cameras.items():
@@ -55,9 +57,15 @@ def session_report(session: LiftingSession, now_ns: int, *, node_name: str = "li
                             f"{st.dropped} messages dropped{jumps}", sync_values))
     lat = session.pipeline.latency
     c = session.pipeline.counters
+    set_lat = session.pipeline.set_latency
     lift_values = (("lift_latency_p50_ms", f"{lat.percentile_ms(50):.2f}"),
                    ("lift_latency_p99_ms", f"{lat.percentile_ms(99):.2f}"),
+                   ("set_latency_p99_ms", f"{set_lat.percentile_ms(99):.2f}"),
+                   ("set_latency_max_ms", f"{set_lat.percentile_ms(100):.2f}"),
                    ("sets_processed", str(c["sets_processed"])), ("sets_with_skeletons", str(c["sets_with_skeletons"])),
+                   ("sets_limited", str(c["sets_limited"])),
+                   ("persons_over_max_people", str(c["persons_over_max_people"])),
+                   ("persons_not_lifted_single_person", str(c["persons_not_lifted_single_person"])),
                    ("persons_below_min_views", str(c["persons_below_min_views"])))
     out.append(StatusReport(OK, f"{node_name}: lifter", f"p50 {lat.percentile_ms(50):.2f} ms, "
                             f"p99 {lat.percentile_ms(99):.2f} ms", lift_values))

@@ -5,14 +5,23 @@ One synchronised set (camera name -> ``Detections2D``) goes in; a
 drivers reject the same bad data with the same diagnostics:
 
 * keypoints that are NaN/inf, have non-positive confidence, or lie outside the
-  camera's image (beyond ``image_margin_px``) are dropped and counted;
+  camera's image (beyond ``image_margin_px``) are dropped and counted; so are the
+  invalid values the input adapters found (``msg_adapters.inputs.InputDetections2D``:
+  non-finite keypoints, confidences outside [0, 1]);
 * detections from a camera with no valid calibration are skipped and counted;
+* bounded work per set, whatever arrives: each view keeps its
+  ``max_detections_per_camera`` most confident detections, all views together at most
+  ``max_detections_per_set``, and at most ``max_people`` people are lifted; what is cut
+  is counted (and logged, throttled), so one message with a thousand detections costs
+  about what twenty do;
 * persons seen by fewer than ``min_views`` cameras are not lifted;
-* with ``multi_person`` every person is found by cross-view association
-  (``multi_association``), all are lifted in one batched ``Lifter`` call (the
-  keypoints of each view are undistorted once, for both: ``ViewRays``),
-  and, with ``tracking``, get stable ``person_id``s (``tracking``), optionally
-  smoothed over time (``smoothing``); see ``docs/multi-person.md``;
+* the 2D persons of all views are grouped into people by cross-view association
+  (``multi_association``; the keypoints of each view are undistorted once, for the
+  association and the lifter: ``ViewRays``). With ``multi_person`` everyone is lifted
+  in one batched ``Lifter`` call and, with ``tracking``, gets a stable ``person_id``
+  (``tracking``), optionally smoothed over time (``smoothing``); without it only the
+  best seen person is (``association.best_person``), so a skeleton is never made of
+  views of different people; see ``docs/multi-person.md``;
 * the lifter works in a gravity-aligned frame of its own: up in the world frame is
   ``world_up`` when configured, else estimated from the rig and the people seen
   (``geometry.world_up``); the world frame's axes may point any way;
@@ -38,7 +47,7 @@ from rumpl_ros.model.runtime import Lifter, PersonViews, RayArrays
 from rumpl_ros.skeleton import NUM_JOINTS
 from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 
-from .association import Association, associate_single
+from .association import Association, best_person, summed_confidence
 from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator, ViewRays, view_rays_many
 from .problems import count_problem
 from .smoothing import OneEuroConfig, SkeletonSmoother
@@ -61,8 +70,15 @@ class PipelineConfig:
         min_joint_confidence: keypoints below this confidence are ignored.
         image_margin_px: keypoints further than this outside the image are dropped.
         min_keypoints_per_view: a view's person counts only with this many keypoints.
-        multi_person: group every person across views (``MultiViewAssociator``);
-            False keeps the single-person policy (``associate_single``).
+        multi_person: lift every person the cross-view association (``MultiViewAssociator``)
+            finds; False lifts only its best seen one (``association.best_person``).
+        max_detections_per_camera: detections a view keeps per set, the most confident
+            (mean keypoint confidence over the 17 joints) first; bounds the association's work.
+        max_detections_per_set: detections of all views of a set together at most (each view then
+            keeps its most confident; ``LiftingPipeline._fit_set_budget``); bounds the association's
+            work on rigs with many cameras.
+        max_people: people lifted per set at most (most cameras, then most confident first);
+            bounds the lifter's work.
         max_ray_distance_m: multi-person association gate, metres.
         track_hint_bonus_m: multi-person ranking bonus of detector track-id hints, metres.
         ghost_check: multi-person rejection of implausible two-view people (``GhostCheck``:
@@ -85,6 +101,9 @@ class PipelineConfig:
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
     world_up: tuple[float, float, float] | None = None
+    max_detections_per_camera: int = 20
+    max_detections_per_set: int = 80
+    max_people: int = 20
 
     def __post_init__(self) -> None:
         if self.world_up is not None:
@@ -95,6 +114,9 @@ class PipelineConfig:
             raise ValueError(f"min_views must be >= 1, got {self.min_views}")
         if not 0.0 <= self.min_joint_confidence < 1.0:
             raise ValueError(f"min_joint_confidence must be in [0, 1), got {self.min_joint_confidence}")
+        if min(self.max_detections_per_camera, self.max_detections_per_set, self.max_people) < 1:
+            raise ValueError(f"max_detections_per_camera, max_detections_per_set and max_people must be >= 1, got "
+                             f"{self.max_detections_per_camera}, {self.max_detections_per_set} and {self.max_people}")
 
 
 class SetRecord(NamedTuple):
@@ -129,6 +151,14 @@ class LatencyStats:
         return float(np.percentile(np.asarray(self.samples), q) * 1000.0) if self.samples else float("nan")
 
 
+def _most_confident(det: Detections2D, count: int) -> Detections2D:
+    """The ``count`` detections of ``det`` with the highest mean keypoint confidence (over the 17 joints,
+    a missing one counting 0: a full, confident person beats a fragment), in their original order."""
+    keep = np.sort(np.argsort(-det.confidence.mean(axis=1), kind="stable")[:count])
+    return Detections2D(det.stamp_ns, det.frame_id, det.pixels[keep], det.confidence[keep],
+                        tuple(det.track_ids[i] for i in keep), det.camera)
+
+
 class LiftingPipeline:
     """Detections of one synchronised set -> 3D skeletons (ROS-free).
 
@@ -136,7 +166,8 @@ class LiftingPipeline:
         lifter: the runtime lifter.
         cameras: camera name -> calibrated ``Camera`` (may be updated with ``set_camera``).
         config: pipeline settings.
-        associate: association function (default: ``config.multi_person`` decides).
+        associate: association function; ``None``: the built-in cross-view association, lifting
+            everyone (``config.multi_person``) or the best seen person.
     """
 
     def __init__(
@@ -150,17 +181,16 @@ class LiftingPipeline:
         self.config = config or PipelineConfig()
         self.cameras: dict[str, Camera] = dict(cameras or {})
         cfg = self.config
-        #: The built-in multi-person associator (``None`` with a custom ``associate`` or single-person).
+        #: The built-in cross-view associator (``None`` with a custom ``associate``); in single-person
+        #: mode its best seen person is lifted (``association.best_person``).
         self.associator: MultiViewAssociator | None = None
-        if associate is None and cfg.multi_person:
+        if associate is None:
             associate = self.associator = MultiViewAssociator(
                 self.cameras, min_views=cfg.min_views, min_keypoints=cfg.min_keypoints_per_view,
                 min_confidence=cfg.min_joint_confidence, max_ray_distance_m=cfg.max_ray_distance_m,
                 track_hint_bonus_m=cfg.track_hint_bonus_m,
                 ghost_check=cfg.ghost_check)  # reads self.cameras, kept current by set_camera
-        self._associate = associate or (
-            lambda views: associate_single(views, min_keypoints=self.config.min_keypoints_per_view)
-        )
+        self._associate = associate
         self.tracker = Tracker(cfg.tracking) if cfg.tracking is not None else None
         self.smoother = SkeletonSmoother(cfg.smoothing) if cfg.smoothing is not None else None
         up = None if cfg.world_up is None else np.asarray(cfg.world_up, dtype=np.float64)
@@ -169,6 +199,8 @@ class LiftingPipeline:
         self.world_up.set_cameras(list(self.cameras.values()))
         self.counters: Counter[str] = Counter()
         self.latency = LatencyStats()
+        #: Time of the whole ``process`` call per set (checks, association, lift, tracking), seconds.
+        self.set_latency = LatencyStats()
         self._batches: dict[tuple[int, ...], CameraBatch] = {}
         #: Called with a ``SetRecord`` after every ``process`` (evaluation hooks in; ``None``: off).
         self.observer: Callable[[SetRecord], None] | None = None
@@ -190,7 +222,22 @@ class LiftingPipeline:
                 associator.options["ghost_check"] = dataclasses.replace(check, up=up)
 
     def clean(self, camera: Camera, det: Detections2D) -> Detections2D:
-        """Drop non-finite, low-confidence and out-of-image keypoints (counted in ``counters``)."""
+        """Drop non-finite, low-confidence and out-of-image keypoints (counted in ``counters``).
+
+        Also counts the invalid values the input adapter found in the message and dropped
+        or clipped (``msg_adapters.inputs.InputDetections2D``; a ``Detections2D`` built
+        directly has already lost them): ``keypoints_not_finite/<camera>``,
+        ``confidence_out_of_range/<camera>``.
+        """
+        for key, amount, what in (
+            ("keypoints_not_finite", getattr(det, "nonfinite_keypoints", 0), "keypoints with a NaN/inf position "
+             "or confidence dropped"),
+            ("confidence_out_of_range", getattr(det, "confidence_out_of_range", 0), "confidences outside [0, 1] "
+             "(below 0: keypoint dropped, above 1: clipped to 1)"),
+        ):
+            if amount:
+                count_problem(self.counters, f"{key}/{camera.name}", f"camera {camera.name!r}: {what}; check the "
+                              "detector's output", log, amount=int(amount))
         px, conf = det.pixels.copy(), det.confidence.copy()
         w, h = camera.image_size
         m = self.config.image_margin_px
@@ -208,6 +255,78 @@ class LiftingPipeline:
         px[drop] = np.nan
         conf[drop] = 0.0
         return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
+
+    def cap_detections(self, name: str, det: Detections2D) -> Detections2D:
+        """Keep the ``max_detections_per_camera`` most confident detections of a view (cleaned keypoints).
+
+        Ranked by mean keypoint confidence over the 17 joints (a missing joint counts 0, so a
+        full, confident person beats a fragment); kept detections stay in message order.
+        Every cut message is counted (``messages_over_detection_cap/<camera>``, logged the
+        1st, 10th, 100th, ... time) and so are the detections cut (``detections_over_cap/<camera>``).
+        """
+        cap = self.config.max_detections_per_camera
+        if det.num_persons <= cap:
+            return det
+        self.counters[f"detections_over_cap/{name}"] += det.num_persons - cap
+        count_problem(self.counters, f"messages_over_detection_cap/{name}",
+                      f"camera {name!r}: {det.num_persons} detections in one message, more than "
+                      f"max_detections_per_camera ({cap}): the {cap} most confident kept", log)
+        return _most_confident(det, cap)
+
+    def _fit_set_budget(self, views: dict[str, Detections2D]) -> bool:
+        """Cut the views to ``max_detections_per_set`` detections in all, in place; True if any was cut.
+
+        The association's work grows faster than the square of the detections of a set (20 people
+        x 8 cameras took about 0.4 s), so the per-camera cap alone does not bound it on a large rig.
+        Every view keeps its ``c`` most confident detections, ``c`` the largest count whose total fits
+        (at least 1): views under ``c`` keep all of theirs. Counted in ``detections_over_set_budget``
+        (logged the 1st, 10th, 100th, ... time).
+        """
+        budget = self.config.max_detections_per_set
+        sizes = [d.num_persons for d in views.values()]
+        total = sum(sizes)
+        if total <= budget:
+            return False
+        per_view = budget // len(sizes)
+        while sum(min(n, per_view + 1) for n in sizes) <= budget:
+            per_view += 1
+        per_view = max(per_view, 1)
+        for name, det in views.items():
+            if det.num_persons > per_view:
+                views[name] = _most_confident(det, per_view)
+        cut = total - sum(d.num_persons for d in views.values())
+        count_problem(self.counters, "detections_over_set_budget",
+                      f"{total} detections in one set, more than max_detections_per_set ({budget}): each camera's "
+                      f"{per_view} most confident kept", log, amount=cut)
+        return True
+
+    def _choose_people(self, associations: list[Association], views: Mapping[str, Detections2D]
+                       ) -> tuple[list[Association], bool]:
+        """The people to lift, and whether ``max_people`` cut any.
+
+        Single-person mode with the built-in associator: only the best seen person
+        (``association.best_person``); the others are counted in
+        ``persons_not_lifted_single_person`` (logged the 1st, 10th, 100th, ... time). Otherwise
+        at most ``max_people``, most cameras then most confident first, in the association's
+        order; the rest are counted in ``persons_over_max_people``.
+        """
+        if self.associator is not None and not self.config.multi_person:
+            chosen = best_person(associations, views)
+            if len(associations) > len(chosen):
+                count_problem(self.counters, "persons_not_lifted_single_person",
+                              f"{len(associations)} people seen in one set with multi_person.enabled false: only the "
+                              "best seen one is lifted (set multi_person.enabled true to lift everyone)", log,
+                              amount=len(associations) - len(chosen))
+            return chosen, False
+        cap = self.config.max_people
+        if len(associations) <= cap:
+            return list(associations), False
+        rank = sorted(range(len(associations)), key=lambda k: (-len(associations[k].members),
+                                                               -summed_confidence(associations[k], views), k))
+        count_problem(self.counters, "persons_over_max_people",
+                      f"{len(associations)} people in one set, more than max_people ({cap}): the {cap} best seen "
+                      "lifted", log, amount=len(associations) - cap)
+        return [associations[k] for k in sorted(rank[:cap])], True
 
     def _camera_batch(self, cams: list[Camera]) -> CameraBatch:
         """``CameraBatch`` of these camera objects, kept while they stay the same (a few rigs cached)."""
@@ -268,6 +387,8 @@ class LiftingPipeline:
         Returns:
             The frame; empty when no person has enough views.
         """
+        start = time.perf_counter()
+        limited = False
         usable: dict[str, Detections2D] = {}
         for name, det in views.items():
             cam = self.cameras.get(name)
@@ -276,7 +397,10 @@ class LiftingPipeline:
                               f"camera {name!r}: no valid calibration yet; its keypoints are ignored until "
                               "camera_info / the calibration file provides one", log)
                 continue
-            usable[name] = self.clean(cam, det)
+            cleaned = self.clean(cam, det)
+            usable[name] = self.cap_detections(name, cleaned)
+            limited |= usable[name].num_persons < cleaned.num_persons
+        limited |= self._fit_set_budget(usable)
         rays: dict[str, ViewRays] | None = None
         to_lifter = self.world_up.world_to_lifter()
         if self.associator is not None:  # undistort once, for the association and the lifter
@@ -288,6 +412,8 @@ class LiftingPipeline:
             associations = self.associator.associate(usable, rays)
         else:
             associations = self._associate(usable)
+        associations, cut = self._choose_people(associations, usable)
+        limited |= cut
         persons: list[PersonViews] = []
         groups: list[dict[str, int]] = []
         for assoc in associations:
@@ -329,6 +455,9 @@ class LiftingPipeline:
         self.counters["sets_processed"] += 1
         if skeletons:
             self.counters["sets_with_skeletons"] += 1
+        if limited:
+            self.counters["sets_limited"] += 1
         if self.observer is not None:
             self.observer(SetRecord(int(stamp_ns), usable, tuple(groups), tuple(lifted)))
+        self.set_latency.add(time.perf_counter() - start)
         return SkeletonFrame(int(stamp_ns), self.config.world_frame, tuple(skeletons), tuple(sorted(usable)))
