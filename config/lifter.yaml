@@ -9,7 +9,7 @@ lifter_node:
     world_up: auto                      # 'auto' (rig, then the people seen) or 'x,y,z' in world_frame, e.g. '0,0,1'
     # Rig calibration with intrinsics and extrinsics per camera name (native YAML,
     # Pose2Sim/anipose TOML or OpenCV YAML; see docs/geometry.md). '' if camera_info + TF give them.
-    calibration_file: config/cameras.example.yaml
+    calibration_file: cameras.example.yaml   # relative to this file, absolute, or package://rumpl_ros/config/...
     extrinsics_source: calibration      # 'calibration' or 'tf' (needs tf2_ros)
     sync:
       slop_s: 0.015                     # max header.stamp spread inside one set (keep < half the frame period)

@@ -37,6 +37,7 @@ from rumpl_ros.node_settings import (
     CAMERA_PARAMETERS,
     GLOBAL_PARAMETERS,
     NodeSettings,
+    params_file_dirs,
     settings_from_values,
 )
 from rumpl_ros.pipeline.diagnostics import session_report
@@ -244,7 +245,7 @@ class LifterNode(Node):
                 key = f"{cam}.{spec.name}"
                 values[key] = self._declare(key, spec.default, f"camera {cam}: {spec.description}")
         given = set(getattr(self, "_parameter_overrides", {}) or {})
-        return settings_from_values(values, given=given)
+        return settings_from_values(values, given=given, base_dirs=params_file_dirs(sys.argv))
 
     def _make_tf(self):
         try:

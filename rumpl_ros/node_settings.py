@@ -11,7 +11,7 @@ has the parameters in ``CAMERA_PARAMETERS`` under its name (``<camera>.<param>``
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -182,13 +182,47 @@ def _typed(values: Mapping[str, Any], spec: ParameterSpec, problems: list[str], 
     return value
 
 
-def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = None) -> NodeSettings:
+PACKAGE_URL = "package://rumpl_ros/"
+
+
+def params_file_dirs(argv: Sequence[str]) -> tuple[Path, ...]:
+    """Folders of the ``--params-file`` files named in a command line (ROS arguments)."""
+    return tuple(Path(argv[k + 1]).expanduser().resolve().parent
+                 for k, arg in enumerate(argv[:-1]) if arg == "--params-file")
+
+
+def resolve_path(text: str, base_dirs: Sequence[Path] = ()) -> Path:
+    """A path parameter as a file path.
+
+    ``package://rumpl_ros/<p>`` is ``<p>`` in the package's install (or source) share folder;
+    ``~`` is expanded; a relative path is taken relative to the current directory when it
+    exists there, else relative to the first of ``base_dirs`` (the parameter files' folders)
+    where it exists, else it stays relative to the current directory (and is reported missing).
+    """
+    if text.startswith(PACKAGE_URL):
+        from rumpl_ros.resources import share_directory
+
+        return share_directory() / text[len(PACKAGE_URL):]
+    path = Path(text).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    for base in base_dirs:
+        if (base / path).exists():
+            return base / path
+    return path
+
+
+def settings_from_values(
+    values: Mapping[str, Any], *, given: set[str] | None = None, base_dirs: Sequence[Path] = ()
+) -> NodeSettings:
     """Validate parameter values (``name -> value``) into ``NodeSettings``.
 
     Args:
         values: parameter values by full name (``sync.slop_s``, ``cam0.keypoints_topic``...).
         given: names the user actually set (from the params file / command line), to
             detect unknown parameters; ``None`` skips that check.
+        base_dirs: folders that relative file paths may also be relative to (the parameter
+            files'; ``resolve_path``).
 
     Raises:
         SettingsError: listing every problem found.
@@ -218,10 +252,12 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
         problems.append(f"extrinsics_source: {g['extrinsics_source']!r} is not 'calibration' or 'tf'")
     if g["extrinsics_source"] == "calibration" and not g["calibration_file"]:
         problems.append("extrinsics_source is 'calibration' but calibration_file is empty")
-    if g["calibration_file"] and not Path(g["calibration_file"]).expanduser().is_file():
-        problems.append(f"calibration_file: {g['calibration_file']!r} does not exist")
-    if g["model_path"] and not Path(g["model_path"]).expanduser().is_file():
-        problems.append(f"model_path: {g['model_path']!r} does not exist")
+    for key in ("calibration_file", "model_path"):
+        if g[key]:
+            g[key] = str(resolve_path(g[key], base_dirs))
+            if not Path(g[key]).is_file():
+                where = f" (nor in {', '.join(map(str, base_dirs))})" if base_dirs else ""
+                problems.append(f"{key}: {g[key]!r} does not exist{where}")
     if g["lifter_backend"] not in ("auto", "onnxruntime", "torchscript"):
         problems.append(f"lifter_backend: {g['lifter_backend']!r} is not 'auto', 'onnxruntime' or 'torchscript'")
     if g["lifter_preprocessing"] not in ("auto", "native", "numpy"):
@@ -290,7 +326,7 @@ def settings_from_values(values: Mapping[str, Any], *, given: set[str] | None = 
     return NodeSettings(
         cameras=tuple(cams),
         world_frame=g["world_frame"],
-        calibration_file=str(Path(g["calibration_file"]).expanduser()) if g["calibration_file"] else "",
+        calibration_file=g["calibration_file"],
         extrinsics_source=g["extrinsics_source"],
         slop_ns=round(g["sync.slop_s"] * 1e9),
         deadline_ns=round(g["sync.deadline_s"] * 1e9),

@@ -82,3 +82,45 @@ def test_ghost_check_parameters_reach_the_pipeline_config(tmp_path: Path) -> Non
         settings_from_values(_values(tmp_path, **{"multi_person.ghost_check": False, "multi_person.floor_check": True}))
     with pytest.raises(ValueError, match=r"multi_person\.floor_z_m: must be a finite height"):
         settings_from_values(_values(tmp_path, **{"multi_person.floor_z_m": float("nan")}))
+
+
+def test_file_paths_resolve_against_the_parameter_files_folder_and_the_package(tmp_path: Path,
+                                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    from rumpl_ros.node_settings import params_file_dirs, resolve_path
+    from rumpl_ros.resources import share_directory
+
+    folder = tmp_path / "cfg"
+    folder.mkdir()
+    (folder / "rig.yaml").write_text("x", encoding="utf-8")
+    elsewhere = tmp_path / "run"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    dirs = params_file_dirs(["lifter_node", "--ros-args", "--params-file", str(folder / "lifter.yaml")])
+    assert dirs == (folder.resolve(),)
+    assert resolve_path("rig.yaml", dirs) == folder.resolve() / "rig.yaml"
+    assert resolve_path("missing.yaml", dirs) == Path("missing.yaml")
+    assert resolve_path("package://rumpl_ros/config/lifter.yaml") == share_directory() / "config" / "lifter.yaml"
+    assert resolve_path("package://rumpl_ros/config/lifter.yaml").is_file()
+
+
+def test_shipped_parameter_file_is_valid_from_any_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """config/lifter.yaml's relative calibration_file resolves against the file's own folder."""
+    import yaml
+
+    from rumpl_ros.resources import share_directory
+
+    params_file = share_directory() / "config" / "lifter.yaml"
+    tree = yaml.safe_load(params_file.read_text(encoding="utf-8"))["lifter_node"]["ros__parameters"]
+    flat: dict = {}
+
+    def walk(prefix: str, node: dict) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(f"{prefix}{key}.", value)
+            else:
+                flat[f"{prefix}{key}"] = value
+
+    walk("", tree)
+    monkeypatch.chdir(tmp_path)
+    s = settings_from_values(flat, given=set(flat), base_dirs=(params_file.parent,))
+    assert Path(s.calibration_file) == params_file.parent / "cameras.example.yaml"
