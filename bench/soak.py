@@ -1,0 +1,208 @@
+#!/usr/bin/env python3
+"""Soak test of the live node: 8 cameras x 30 Hz x 6 people for 10 minutes, with a fault schedule.
+
+Starts ``lifter_node`` (multi-person, tracking) in its own process and plays a synthetic crowd
+(``rumpl make-bag --people 6``'s generator; its clip is repeated with stamps that keep
+counting) into it over Fast DDS in real time, with these faults at fixed fractions of the run:
+
+* ``dropout``: one camera stops publishing for 5 s, then comes back;
+* ``camera_info``: one camera publishes an invalid camera_info (``K`` all zero: rejected, the
+  previous calibration kept) for 2 s;
+* ``time_jump``: the stamps jump 10 s back and go on from there;
+* ``bad_messages``: for 2 s one camera's messages carry NaN keypoints, confidences above 1 and,
+  once, 1,000 detections.
+
+Prints sets sent and skeleton messages received, sets lost outside and inside the fault
+windows, the node's drop counters from ``/diagnostics`` at the end, the latency from publishing
+the last camera message of a set to receiving its skeletons (p50 / p99), and the node's RSS at
+start (after 30 s) and at the end. Targets: no set lost outside the faults, RSS growth under
+5%, p99 under 25 ms. ``--write-docs FILE`` fills the ``soak`` block.
+
+    python bench/soak.py [--minutes 10] [--cameras 8] [--people 6] [--fps 30] [--write-docs docs/sync.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_block import Report, stamp, write_block
+
+#: Fault name -> (start, duration) as fractions of the run.
+FAULTS = {"dropout": (0.2, None), "camera_info": (0.35, None), "time_jump": (0.5, None), "bad_messages": (0.7, None)}
+FAULT_SECONDS = {"dropout": 5.0, "camera_info": 2.0, "time_jump": 2.0, "bad_messages": 2.0}
+
+
+def _rss_kib(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def _scene(cameras: int, people: int, seed: int):
+    from rumpl_ros.bag.synthetic import SyntheticBagConfig, synthesize_scene
+
+    scene = synthesize_scene(SyntheticBagConfig(frames=600, cameras=cameras, people=people, seed=seed))
+    return scene.cameras, scene.people_pixels, scene.people_confidence  # (F, V, N, 17, 2), (F, V, N, 17)
+
+
+def _fault_at(t_s: float, total_s: float) -> str:
+    for name, (start, _) in FAULTS.items():
+        if start * total_s <= t_s < start * total_s + FAULT_SECONDS[name] + 1.0:  # + 1 s to settle
+            return name
+    return ""
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--minutes", type=float, default=10.0, help="length of the run")
+    ap.add_argument("--cameras", type=int, default=8)
+    ap.add_argument("--people", type=int, default=6)
+    ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--write-docs", nargs="+", default=[], metavar="FILE",
+                    help="fill the <!-- soak:begin --> ... <!-- soak:end --> block of these files")
+    args = ap.parse_args()
+    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from msg_adapters import RclpyTypes, detections2d_to_keypoints_cloud
+    from rumpl_ros.bag.messages import camera_info_message
+    from rumpl_ros.geometry.calibration import save_cameras_yaml
+    from rumpl_ros.types import Detections2D
+
+    cams, px, conf = _scene(args.cameras, args.people, args.seed)
+    clip = px.shape[0]
+    tmp = Path(tempfile.mkdtemp())
+    save_cameras_yaml(cams, tmp / "rig.yaml")
+    node_args = ["--ros-args", "-p", f"cameras:=[{','.join(c.name for c in cams)}]",
+                 "-p", f"calibration_file:={tmp / 'rig.yaml'}", "-p", "keypoints_qos:=reliable",
+                 "-p", "output.skeletons_topic:=/soak/skeletons", "-p", "diagnostics_period_s:=1.0",
+                 "-p", "multi_person.enabled:=true", "-p", "tracking.enabled:=true", "-p", "world_up:=0,0,1"]
+    for c in cams:
+        node_args += ["-p", f"{c.name}.keypoints_topic:=/soak/{c.name}/keypoints", "-p",
+                      f"{c.name}.format:=keypoints_cloud", "-p", f"{c.name}.camera_info_topic:=/soak/{c.name}/info"]
+    node = subprocess.Popen([sys.executable, "-m", "rumpl_ros.cli.lifter_node", *node_args], env=dict(os.environ),
+                            stdout=subprocess.DEVNULL, stderr=open(tmp / "node.log", "w"))  # noqa: SIM115
+    rclpy.init()
+    factory = RclpyTypes()
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    bench = rclpy.create_node("rumpl_soak_player")
+    cloud = factory.message_class("sensor_msgs/msg/PointCloud2")
+    pubs = [bench.create_publisher(cloud, f"/soak/{c.name}/keypoints", qos) for c in cams]
+    infos = [bench.create_publisher(factory.message_class("sensor_msgs/msg/CameraInfo"), f"/soak/{c.name}/info", qos)
+             for c in cams]
+    sent_ns: dict[int, tuple[int, str]] = {}  # stamp -> (publish time, fault window or "")
+    latencies: list[float] = []
+    received: set[int] = set()
+    diag: dict[str, str] = {}
+
+    def on_skeleton(msg) -> None:
+        s = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        if s in sent_ns and s not in received:
+            received.add(s)
+            latencies.append((time.time_ns() - sent_ns[s][0]) / 1e6)
+
+    def on_diagnostics(msg) -> None:
+        for status in msg.status:
+            for kv in status.values:
+                diag[f"{status.name.split(': ')[-1]}/{kv.key}"] = kv.value
+
+    bench.create_subscription(cloud, "/soak/skeletons", on_skeleton, qos)
+    bench.create_subscription(factory.message_class("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics",
+                              on_diagnostics, 10)
+    ex = SingleThreadedExecutor()
+    ex.add_node(bench)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs):
+        ex.spin_once(timeout_sec=0.1)
+    time.sleep(1.0)
+    total_s = args.minutes * 60.0
+    frames = int(total_s * args.fps)
+    period = 1.0 / args.fps
+    base_ns, shift_ns = time.time_ns(), 0
+    rss_start = 0
+    t0 = t_next = time.monotonic()
+    bad_sent = False
+    for f in range(frames):
+        t_s = f * period
+        fault = _fault_at(t_s, total_s)
+        if fault == "time_jump" and shift_ns == 0:  # 10 s back, off by half a frame so no stamp repeats
+            shift_ns = -10 * 10**9 + int(period * 0.5e9)
+        stamp_ns = base_ns + int(t_s * 1e9) + shift_ns
+        k = f % clip
+        if f % int(args.fps) == 0:
+            for v, (c, pub) in enumerate(zip(cams, infos, strict=True)):
+                info = camera_info_message(factory, c, stamp_ns)
+                if fault == "camera_info" and v == 1:
+                    info.k = [0.0] * 9
+                pub.publish(info)
+        for v, (c, pub) in enumerate(zip(cams, pubs, strict=True)):
+            if fault == "dropout" and v == 2 and t_s < FAULTS["dropout"][0] * total_s + FAULT_SECONDS["dropout"]:
+                continue
+            p, q = px[k, v].copy(), conf[k, v].copy()
+            if fault == "bad_messages" and v == 3:
+                p[:, :3] = np.nan
+                q[:, 3:6] = 1.5
+                if not bad_sent:
+                    bad_sent = True
+                    p = np.repeat(p[:1], 1000, axis=0) + np.random.default_rng(f).normal(0, 5, (1000, 17, 2))
+                    q = np.repeat(np.clip(q[:1], 0, 1), 1000, axis=0)
+            pub.publish(detections2d_to_keypoints_cloud(Detections2D(stamp_ns, c.frame_id, p, np.clip(q, 0, 1.5)),
+                                                        factory))
+        sent_ns[stamp_ns] = (time.time_ns(), fault)
+        if rss_start == 0 and time.monotonic() - t0 > min(30.0, total_s / 4):
+            rss_start = _rss_kib(node.pid)
+        t_next += period
+        while time.monotonic() < t_next:
+            ex.spin_once(timeout_sec=max(0.0, t_next - time.monotonic()))
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    rss_end = _rss_kib(node.pid)
+    node.terminate()
+    rc = node.wait(timeout=20)
+    bench.destroy_node()
+    rclpy.shutdown()
+
+    lost_out = sum(1 for s, (_, fault) in sent_ns.items() if not fault and s not in received)
+    lost_in = sum(1 for s, (_, fault) in sent_ns.items() if fault and s not in received)
+    lat = np.asarray(latencies) if latencies else np.array([np.nan])
+    report = Report()
+    report(stamp("python bench/soak.py " + " ".join(sys.argv[1:])))
+    report()
+    report(f"{args.cameras} cameras x {args.fps:.0f} Hz x {args.people} people for {args.minutes:g} min; faults: "
+           + ", ".join(f"{n} at {s:.0%}" for n, (s, _) in FAULTS.items()))
+    report()
+    report("| measure | value | target |\n|---|---|---|")
+    report(f"| sets sent / with skeletons received | {len(sent_ns)} / {len(received)} | |")
+    report(f"| sets lost outside the fault windows | {lost_out} | 0 |")
+    report(f"| sets lost inside the fault windows | {lost_in} | |")
+    report(f"| latency last input -> skeletons, p50 / p99 ms | {np.percentile(lat, 50):.1f} / "
+           f"{np.percentile(lat, 99):.1f} | p99 < 25 |")
+    growth = 100.0 * (rss_end - rss_start) / max(rss_start, 1)
+    report(f"| node RSS at {min(30.0, total_s / 4):.0f} s / at the end, MiB | {rss_start / 1024:.0f} / "
+           f"{rss_end / 1024:.0f} ({growth:+.1f}%) | growth < 5% |")
+    report(f"| node exit status on SIGTERM | {rc} | 0 |")
+    keys = ("synchroniser/messages_dropped", "synchroniser/dropped_stale", "synchroniser/dropped_overflow",
+            "synchroniser/time_jumps", "lifter/sets_limited", "lifter/lift_latency_p99_ms")
+    report("\nnode counters at the end (/diagnostics): " + ", ".join(f"{k} {diag.get(k, '?')}" for k in keys))
+    if args.write_docs:
+        write_block(args.write_docs, "soak", report.lines)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
