@@ -135,6 +135,7 @@ def main() -> int:
     base_ns, shift_ns = time.time_ns(), 0
     rss_start = 0
     t0 = t_next = time.monotonic()
+    t_first = time.time_ns()
     bad_sent = False
     for f in range(frames):
         t_s = f * period
@@ -177,7 +178,8 @@ def main() -> int:
     bench.destroy_node()
     rclpy.shutdown()
 
-    lost_out = sum(1 for s, (_, fault) in sent_ns.items() if not fault and s not in received)
+    lost_at = sorted((sent - t_first) / 1e9 for s, (sent, fault) in sent_ns.items() if not fault and s not in received)
+    lost_out = len(lost_at)
     lost_in = sum(1 for s, (_, fault) in sent_ns.items() if fault and s not in received)
     lat = np.asarray(latencies) if latencies else np.array([np.nan])
     report = Report()
@@ -190,6 +192,9 @@ def main() -> int:
     report(f"| sets sent / with skeletons received | {len(sent_ns)} / {len(received)} | |")
     report(f"| sets lost outside the fault windows | {lost_out} | 0 |")
     report(f"| sets lost inside the fault windows | {lost_in} | |")
+    if lost_at:
+        report(f"| when the ones outside were sent, s after the start (first 12) | "
+               f"{', '.join(f'{t:.1f}' for t in lost_at[:12])} | |")
     report(f"| latency last input -> skeletons, p50 / p99 ms | {np.percentile(lat, 50):.1f} / "
            f"{np.percentile(lat, 99):.1f} | p99 < 25 |")
     growth = 100.0 * (rss_end - rss_start) / max(rss_start, 1)
