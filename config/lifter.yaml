@@ -16,6 +16,8 @@ lifter_node:
       deadline_s: 0.1                   # wait this long (stamp time) for missing cameras, then emit a partial set
       min_views: 2                      # fewest cameras that must see a person
       max_queue: 32                     # pending messages kept per camera
+      jump_back_s: 0.5                  # a stamp this far back (bag loop, clock reset) is a time jump
+      jump_forward_s: 10.0              # a stamp this far ahead of the others is a time jump
       poll_period_s: 0.01
     model_path: ""                      # '' = shipped model (resource/models/rumpl_default.ts)
     torch_threads: 1

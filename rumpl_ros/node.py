@@ -4,6 +4,9 @@ The only module that imports rclpy. It declares the parameters of
 ``rumpl_ros.node_settings`` (described, typed), subscribes to each camera's
 keypoints and camera_info, and hands every message to a ``LiftingSession`` (the
 ROS-free core also used by bag replay); it publishes what the session returns.
+A change of a live parameter (``ParameterSpec.live``) is validated with every rule
+of ``settings_from_values`` and applied to the running session; the others are
+read-only.
 
     ros2 run rumpl_ros lifter_node --ros-args --params-file config/lifter.yaml
 """
@@ -11,13 +14,15 @@ ROS-free core also used by bag replay); it publishes what the session returns.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 from typing import Any, ClassVar
 
 import rclpy
 import rclpy.time
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -37,6 +42,8 @@ from rumpl_ros.node_settings import (
     CAMERA_PARAMETERS,
     GLOBAL_PARAMETERS,
     NodeSettings,
+    ParameterSpec,
+    SettingsError,
     params_file_dirs,
     settings_from_values,
 )
@@ -53,12 +60,44 @@ _DESCRIPTION = (
 )
 
 
+def _spec_help(p: ParameterSpec, prefix: str = "") -> str:
+    extra = f"default {p.default!r}"
+    if p.range is not None:
+        extra += f", range {p.range[0]}..{p.range[1]}"
+    extra += ", live" if p.live else ", restart"
+    return f"  {prefix}{p.name} ({extra}): {p.description}"
+
+
 def _parameter_help() -> str:
-    lines = ["parameters:"]
-    lines += [f"  {p.name} (default {p.default!r}): {p.description}" for p in GLOBAL_PARAMETERS]
+    lines = ["parameters ('live': 'ros2 param set' applies it to the running node; 'restart': read-only):"]
+    lines += [_spec_help(p) for p in GLOBAL_PARAMETERS]
     lines.append("per camera <name> listed in 'cameras':")
-    lines += [f"  <name>.{p.name} (default {p.default!r}): {p.description}" for p in CAMERA_PARAMETERS]
+    lines += [_spec_help(p, "<name>.") for p in CAMERA_PARAMETERS]
     return "\n".join(lines)
+
+
+def _descriptor(spec: ParameterSpec, description: str) -> ParameterDescriptor:
+    """The ROS descriptor of a parameter: its description, range (step 0) and read-only unless live."""
+    descriptor = ParameterDescriptor(description=description, read_only=not spec.live)
+    if spec.range is not None:
+        low, high = spec.range
+        if isinstance(spec.default, int):
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
+                                                                  step=0.0)]
+    return descriptor
+
+
+def pipeline_config(s: NodeSettings) -> PipelineConfig:
+    """The lifting pipeline's settings from the node's."""
+    return PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
+                          min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
+                          multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
+                          max_detections_per_camera=s.max_detections_per_camera,
+                          max_detections_per_set=s.max_detections_per_set, max_people=s.max_people,
+                          track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
+                          tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
 
 
 class RosLogHandler(logging.Handler):
@@ -182,16 +221,9 @@ class LifterNode(Node):
         lifter.warmup()  # the first calls are slow (allocations, TorchScript profiling); do them before messages arrive
         self.get_logger().info(f"lifter model: {lifter.path} (network on {lifter.backend}, "
                                f"preprocessing {lifter.prep.name})")
-        pipe = PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
-                              min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
-                              multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
-                              max_detections_per_camera=s.max_detections_per_camera,
-                              max_detections_per_set=s.max_detections_per_set, max_people=s.max_people,
-                              track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
-                              tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
         self.session = LiftingSession(sources, lifter, SessionConfig(
             slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views, max_queue=s.max_queue,
-            pipeline=pipe))
+            jump_back_ns=s.jump_back_ns, jump_forward_ns=s.jump_forward_ns, pipeline=pipeline_config(s)))
         self._tf = self._make_tf() if s.extrinsics_source == "tf" else None
         kp_qos = qos_profile_sensor_data if s.keypoints_qos == "sensor_data" else QoSProfile(
             depth=s.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
@@ -229,23 +261,80 @@ class LifterNode(Node):
             self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
         self.create_timer(s.poll_period_s, self._poll)
         self.published = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"publishing skeletons on {self.pub_skeletons.topic_name} in frame "
                                f"{s.world_frame!r}; min views {s.min_views}, slop {s.slop_ns / 1e6:.1f} ms")
 
     # -------------------------------------------------------------- parameters
-    def _declare(self, name: str, default: Any, description: str) -> Any:
-        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+    def _declare(self, name: str, spec: ParameterSpec, description: str) -> Any:
+        try:
+            return self.declare_parameter(name, spec.default, _descriptor(spec, description)).value
+        except InvalidParameterValueException:
+            # Out of its range: declared without one, so that settings_from_values lists this
+            # problem with all the others and the node stops with them.
+            return self.declare_parameter(name, spec.default, _descriptor(spec._replace(range=None),
+                                                                          description)).value
 
     def _read_settings(self) -> NodeSettings:
         values = {}
         for spec in GLOBAL_PARAMETERS:
-            values[spec.name] = self._declare(spec.name, spec.default, spec.description)
+            values[spec.name] = self._declare(spec.name, spec, spec.description)
         for cam in [n for n in values["cameras"] if n]:
             for spec in CAMERA_PARAMETERS:
                 key = f"{cam}.{spec.name}"
-                values[key] = self._declare(key, spec.default, f"camera {cam}: {spec.description}")
+                values[key] = self._declare(key, spec, f"camera {cam}: {spec.description}")
         given = set(getattr(self, "_parameter_overrides", {}) or {})
-        return settings_from_values(values, given=given, base_dirs=params_file_dirs(sys.argv))
+        self._values = values
+        self._base_dirs = params_file_dirs(sys.argv)
+        return settings_from_values(values, given=given, base_dirs=self._base_dirs)
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        """Validate a change of live parameters with every rule of ``settings_from_values`` and apply it.
+
+        Parameters of the schema that are not live are refused (a change needs a restart);
+        others (``use_sim_time``) pass to rclpy's own handling.
+        """
+        live = {s.name for s in GLOBAL_PARAMETERS if s.live}
+        merged = dict(self._values)
+        for p in params:
+            if p.name not in self._values:
+                continue
+            if p.name not in live:
+                return SetParametersResult(successful=False, reason=f"{p.name} is read-only: a change needs a "
+                                           f"restart (live parameters: {', '.join(sorted(live))})")
+            merged[p.name] = p.value
+        if merged == self._values:
+            return SetParametersResult(successful=True)
+        try:
+            settings = settings_from_values(merged, base_dirs=self._base_dirs)
+            self._apply_live(settings)
+        except (SettingsError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        changed = sorted(k for k in merged if merged[k] != self._values[k])
+        self._values = merged
+        self.settings = settings
+        self.get_logger().info("parameters changed: " + ", ".join(f"{k}={merged[k]!r}" for k in changed))
+        return SetParametersResult(successful=True)
+
+    def _apply_live(self, s: NodeSettings) -> None:
+        """Put the live settings of ``s`` into the synchroniser, the pipeline, tracker and smoother."""
+        session = self.session
+        pipeline = session.pipeline
+        pipe = pipeline_config(s)
+        policy = dataclasses.replace(session.sync.policy, slop_ns=s.slop_ns, deadline_ns=s.deadline_ns,
+                                     min_views=s.min_views)  # (validates, before anything changes)
+        session.sync.set_policy(policy)
+        session.config = dataclasses.replace(session.config, slop_ns=s.slop_ns, deadline_ns=s.deadline_ns,
+                                             min_views=s.min_views, pipeline=pipe)
+        pipeline.config = pipe
+        if pipeline.associator is not None:
+            pipeline.associator.options.update(min_views=pipe.min_views, min_confidence=pipe.min_joint_confidence,
+                                               max_ray_distance_m=pipe.max_ray_distance_m,
+                                               track_hint_bonus_m=pipe.track_hint_bonus_m)
+        if pipeline.tracker is not None and s.tracking is not None:
+            pipeline.tracker.config = s.tracking
+        if pipeline.smoother is not None and s.smoothing is not None:
+            pipeline.smoother.set_config(s.smoothing)
 
     def _make_tf(self):
         try:

@@ -3,6 +3,9 @@
 The node declares every parameter listed here (with its description) and builds
 a validated ``NodeSettings``; unknown or inconsistent parameters stop the node at
 start-up with a message that names them. See ``config/lifter.yaml``.
+Each numeric parameter has a range (declared in its ROS descriptor); the ``live``
+ones may be changed while the node runs (``ros2 param set``), the others are
+declared read-only.
 
 Global parameters are in ``GLOBAL_PARAMETERS``; each camera named in ``cameras``
 has the parameters in ``CAMERA_PARAMETERS`` under its name (``<camera>.<param>``).
@@ -29,6 +32,7 @@ __all__ = [
     "NodeSettings",
     "ParameterSpec",
     "SettingsError",
+    "live_parameter_names",
     "settings_from_values",
 ]
 
@@ -38,9 +42,19 @@ class SettingsError(ValueError):
 
 
 class ParameterSpec(NamedTuple):
+    """One parameter: name, default (its type is the parameter's), description, range and liveness.
+
+    ``range``: the inclusive ``(low, high)`` of a numeric parameter (declared as the ROS
+    descriptor's ``integer_range`` / ``floating_point_range``, step 0, and checked by
+    ``settings_from_values``); ``None`` for the others. ``live``: the running node applies a
+    change of it (``ros2 param set``); ``False`` declares it read-only (a change needs a restart).
+    """
+
     name: str
     default: Any
     description: str
+    range: tuple[float, float] | None = None
+    live: bool = False
 
 
 GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -54,56 +68,86 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "intrinsics and extrinsics per camera name; '' when camera_info + TF provide them"),
     ParameterSpec("extrinsics_source", "calibration", "'calibration' (poses from calibration_file) or 'tf' "
                   "(lookup world <- camera optical frame through tf2_ros; needs tf2_ros)"),
-    ParameterSpec("sync.slop_s", 0.015, "largest header.stamp difference within one synchronised set, seconds"),
+    ParameterSpec("sync.slop_s", 0.015, "largest header.stamp difference within one synchronised set, seconds",
+                  range=(0.0, 1.0), live=True),
     ParameterSpec("sync.deadline_s", 0.1, "how long (stamp time) to wait for missing cameras before emitting a "
-                  "partial set, seconds"),
-    ParameterSpec("sync.min_views", 2, "fewest cameras a set (and a person) needs to be lifted"),
-    ParameterSpec("sync.max_queue", 32, "most pending messages kept per camera (bounded memory)"),
-    ParameterSpec("sync.poll_period_s", 0.01, "period of the timer that decides sets whose deadline passed, s"),
+                  "partial set, seconds",
+                  range=(0.0, 10.0), live=True),
+    ParameterSpec("sync.min_views", 2, "fewest cameras a set (and a person) needs to be lifted",
+                  range=(1, 100), live=True),
+    ParameterSpec("sync.max_queue", 32, "most pending messages kept per camera (bounded memory)",
+                  range=(1, 10_000)),
+    ParameterSpec("sync.jump_back_s", 0.5, "a message this far behind both the stamp clock and its camera's previous "
+                  "stamp is evidence of a jump back in time (bag loop, clock reset), seconds",
+                  range=(0.001, 3600.0)),
+    ParameterSpec("sync.jump_forward_s", 10.0, "a message this far ahead of the stamp clock is evidence of a jump "
+                  "forward in time, seconds", range=(0.001, 86_400.0)),
+    ParameterSpec("sync.poll_period_s", 0.01, "period of the timer that decides sets whose deadline passed, s",
+                  range=(0.001, 1.0)),
     ParameterSpec("model_path", "", "TorchScript lifter; '' = the shipped default model"),
-    ParameterSpec("torch_threads", 1, "intra-op threads of the lifter network on ONNX Runtime / torch"),
+    ParameterSpec("torch_threads", 1, "intra-op threads of the lifter network on ONNX Runtime / torch",
+                  range=(1, 256)),
     ParameterSpec("lifter_backend", "auto", "what runs the lifter network: 'auto' (ONNX Runtime where it can, "
                   "else TorchScript), 'onnxruntime' or 'torchscript'"),
     ParameterSpec("lifter_preprocessing", "auto", "how undistortion, triangulation and ray features run: 'auto' "
                   "(the C kernels where built, else numpy), 'native' or 'numpy'"),
-    ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored"),
-    ParameterSpec("image_margin_px", 50.0, "keypoints further than this outside the image are dropped, pixels"),
+    ParameterSpec("min_joint_confidence", 0.05, "keypoints below this detector confidence are ignored",
+                  range=(0.0, 1.0), live=True),
+    ParameterSpec("image_margin_px", 50.0, "keypoints further than this outside the image are dropped, pixels",
+                  range=(0.0, 10_000.0), live=True),
     ParameterSpec("max_detections_per_camera", 20, "detections kept per camera message, the most confident (mean "
-                  "keypoint confidence) first; the rest are dropped and counted (bounds the work per set; 1..10000)"),
+                  "keypoint confidence) first; the rest are dropped and counted (bounds the work per set; 1..10000)",
+                  range=(1, 10_000), live=True),
     ParameterSpec("max_detections_per_set", 80, "detections of all cameras of one set together at most; over it each "
-                  "camera keeps its most confident, the rest counted (bounds the association's work; 1..10000)"),
+                  "camera keeps its most confident, the rest counted (bounds the association's work; 1..10000)",
+                  range=(1, 10_000), live=True),
     ParameterSpec("keypoints_qos", "sensor_data", "QoS of keypoint subscriptions: 'sensor_data' (best effort) "
                   "or 'reliable'"),
-    ParameterSpec("queue_depth", 10, "history depth of subscriptions and publishers"),
+    ParameterSpec("queue_depth", 10, "history depth of subscriptions and publishers",
+                  range=(1, 10_000)),
     ParameterSpec("output.skeletons_topic", "~/skeletons", "structured skeletons (sensor_msgs/PointCloud2)"),
     ParameterSpec("output.markers_topic", "~/markers", "RViz markers (visualization_msgs/MarkerArray); '' = off"),
     ParameterSpec("output.yolo_topic", "", "yolo_msgs/DetectionArray with keypoints3d; '' = off (needs yolo_msgs)"),
-    ParameterSpec("output.marker_lifetime_s", 0.25, "lifetime of RViz markers, seconds"),
-    ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)"),
+    ParameterSpec("output.marker_lifetime_s", 0.25, "lifetime of RViz markers, seconds",
+                  range=(0.0, 3600.0), live=True),
+    ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)",
+                  range=(0.0, 3600.0)),
     ParameterSpec("multi_person.enabled", False, "lift everyone the cross-view association of all 2D persons "
                   "finds (false: only the person seen by the most cameras, then the most confident)"),
     ParameterSpec("multi_person.max_people", 20, "people lifted per set at most, most cameras then most confident "
-                  "first; the rest are counted (bounds the work per set; 1..10000)"),
+                  "first; the rest are counted (bounds the work per set; 1..10000)",
+                  range=(1, 10_000), live=True),
     ParameterSpec("multi_person.max_ray_distance_m", 0.15, "association gate: median distance between "
-                  "corresponding joint rays of two views of one person, metres"),
+                  "corresponding joint rays of two views of one person, metres",
+                  range=(0.0, 10.0), live=True),
     ParameterSpec("multi_person.track_hint_bonus_m", 0.02, "association ranking bonus for detector track ids "
-                  "grouped together in the previous set, metres (0 = ignore track ids)"),
+                  "grouped together in the previous set, metres (0 = ignore track ids)",
+                  range=(0.0, 1.0), live=True),
     ParameterSpec("multi_person.ghost_check", True, "reject two-view people whose triangulated skeleton has an "
                   "implausible size (two-view ghosts, docs/multi-person.md)"),
     ParameterSpec("multi_person.floor_check", False, "also reject two-view people with no ankle near the floor "
                   "(needs multi_person.floor_z_m)"),
     ParameterSpec("multi_person.floor_z_m", 0.0, "height of the floor along world_up for multi_person.floor_check "
-                  "(the world z of the floor in a z-up world), metres"),
+                  "(the world z of the floor in a z-up world), metres",
+                  range=(-10_000.0, 10_000.0)),
     ParameterSpec("tracking.enabled", False, "stable person ids across sets (3D tracks)"),
-    ParameterSpec("tracking.max_distance_m", 0.3, "track gate: mean joint distance to the predicted track, metres"),
-    ParameterSpec("tracking.gate_growth_mps", 0.5, "widening of the track gate while a track is unmatched, m/s"),
-    ParameterSpec("tracking.min_hits", 3, "consecutive sets before a new track gets an id"),
-    ParameterSpec("tracking.max_misses", 30, "consecutive missed sets after which a track dies"),
-    ParameterSpec("tracking.max_coast_s", 1.0, "a track unmatched for longer than this dies, seconds"),
+    ParameterSpec("tracking.max_distance_m", 0.3, "track gate: mean joint distance to the predicted track, metres",
+                  range=(0.0, 10.0), live=True),
+    ParameterSpec("tracking.gate_growth_mps", 0.5, "widening of the track gate while a track is unmatched, m/s",
+                  range=(0.0, 10.0), live=True),
+    ParameterSpec("tracking.min_hits", 3, "consecutive sets before a new track gets an id",
+                  range=(1, 1000), live=True),
+    ParameterSpec("tracking.max_misses", 30, "consecutive missed sets after which a track dies",
+                  range=(0, 100_000), live=True),
+    ParameterSpec("tracking.max_coast_s", 1.0, "a track unmatched for longer than this dies, seconds",
+                  range=(0.0, 3600.0), live=True),
     ParameterSpec("smoothing.enabled", False, "One-Euro filter of tracked joints"),
-    ParameterSpec("smoothing.min_cutoff_hz", 1.0, "One-Euro cut-off of a still joint, Hz (lower: less jitter)"),
-    ParameterSpec("smoothing.beta", 1.5, "One-Euro cut-off increase per m/s of joint speed (higher: less lag)"),
-    ParameterSpec("smoothing.d_cutoff_hz", 1.0, "One-Euro cut-off of the speed estimate, Hz"),
+    ParameterSpec("smoothing.min_cutoff_hz", 1.0, "One-Euro cut-off of a still joint, Hz (lower: less jitter)",
+                  range=(0.0, 1000.0), live=True),
+    ParameterSpec("smoothing.beta", 1.5, "One-Euro cut-off increase per m/s of joint speed (higher: less lag)",
+                  range=(0.0, 1000.0), live=True),
+    ParameterSpec("smoothing.d_cutoff_hz", 1.0, "One-Euro cut-off of the speed estimate, Hz",
+                  range=(0.0, 1000.0), live=True),
 )
 
 CAMERA_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -163,6 +207,13 @@ class NodeSettings:
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
     world_up: tuple[float, float, float] | None = None
+    jump_back_ns: int = 500_000_000
+    jump_forward_ns: int = 10_000_000_000
+
+
+def live_parameter_names() -> frozenset[str]:
+    """Names of the parameters the running node applies when changed (``ParameterSpec.live``)."""
+    return frozenset(s.name for s in GLOBAL_PARAMETERS if s.live)
 
 
 def _typed(values: Mapping[str, Any], spec: ParameterSpec, problems: list[str], key: str | None = None) -> Any:
@@ -264,7 +315,11 @@ def settings_from_values(
         problems.append(f"lifter_preprocessing: {g['lifter_preprocessing']!r} is not 'auto', 'native' or 'numpy'")
     if g["keypoints_qos"] not in ("sensor_data", "reliable"):
         problems.append(f"keypoints_qos: {g['keypoints_qos']!r} is not 'sensor_data' or 'reliable'")
-    for key in ("sync.slop_s", "sync.deadline_s", "sync.poll_period_s", "output.marker_lifetime_s"):
+    for spec in GLOBAL_PARAMETERS:
+        if spec.range is not None and not spec.range[0] <= g[spec.name] <= spec.range[1]:
+            problems.append(f"{spec.name}: must be in [{spec.range[0]}, {spec.range[1]}], got {g[spec.name]}")
+    for key in ("sync.slop_s", "sync.deadline_s", "sync.poll_period_s", "output.marker_lifetime_s",
+                "sync.jump_back_s", "sync.jump_forward_s"):
         if g[key] <= 0:
             problems.append(f"{key}: must be > 0, got {g[key]}")
     if g["sync.deadline_s"] < g["sync.slop_s"]:
@@ -356,4 +411,6 @@ def settings_from_values(
         tracking=tracking,
         smoothing=smoothing,
         world_up=world_up,
+        jump_back_ns=max(1, round(g["sync.jump_back_s"] * 1e9)),
+        jump_forward_ns=max(1, round(g["sync.jump_forward_s"] * 1e9)),
     )

@@ -124,3 +124,16 @@ def test_shipped_parameter_file_is_valid_from_any_folder(tmp_path: Path, monkeyp
     monkeypatch.chdir(tmp_path)
     s = settings_from_values(flat, given=set(flat), base_dirs=(params_file.parent,))
     assert Path(s.calibration_file) == params_file.parent / "cameras.example.yaml"
+
+
+def test_ranges_and_time_jump_thresholds(tmp_path: Path) -> None:
+    s = settings_from_values(_values(tmp_path, **{"sync.jump_back_s": 2.0, "sync.jump_forward_s": 30}))
+    assert s.jump_back_ns == 2_000_000_000 and s.jump_forward_ns == 30_000_000_000
+    bad = _values(tmp_path, **{"sync.slop_s": 2.0, "sync.deadline_s": 3.0, "tracking.min_hits": 0,
+                               "image_margin_px": -1.0, "sync.jump_back_s": 0.0})
+    with pytest.raises(ValueError) as err:
+        settings_from_values(bad)
+    text = str(err.value)
+    for needle in ("sync.slop_s: must be in [0.0, 1.0], got 2.0", "tracking.min_hits: must be in [1, 1000]",
+                   "image_margin_px: must be in [0.0, 10000.0]", "sync.jump_back_s"):
+        assert needle in text, text

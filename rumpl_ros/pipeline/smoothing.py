@@ -147,6 +147,12 @@ class SkeletonSmoother:
         """Forget every person."""
         self._filters = {}
 
+    def set_config(self, config: OneEuroConfig) -> None:
+        """New filter parameters, for the people being smoothed and those to come (their state is kept)."""
+        self.config = config
+        for filt, _seen in self._filters.values():
+            filt.config = config
+
     def update(self, stamp_ns: int, skeletons: Sequence[Skeleton3D]) -> tuple[Skeleton3D, ...]:
         """Smooth one set's skeletons.
 

@@ -310,6 +310,22 @@ class ApproxTimeSync(Generic[T]):
     def policy(self) -> SyncPolicy:
         return self._policy
 
+    def set_policy(self, policy: SyncPolicy) -> None:
+        """Change slop, deadline, minimum views, queue bound or jump thresholds while running.
+
+        The cameras must stay the same (in the same order). Pending messages stay and are
+        decided under the new policy at the next push / poll; a lower ``max_queue`` drops
+        each camera's oldest messages over it at once (counted as overflow).
+        """
+        if policy.cameras != self._policy.cameras:
+            raise SyncPolicyError(f"set_policy cannot change the cameras ({self._policy.cameras} -> {policy.cameras})")
+        self._policy = policy
+        for queue in self._queues.values():
+            while len(queue.stamps) > policy.max_queue:
+                queue.pop_oldest()
+                queue.dropped += 1
+                self._dropped_overflow += 1
+
     @property
     def clock_ns(self) -> int | None:
         """The stamp clock: newest accepted stamp or poll time, None before any."""

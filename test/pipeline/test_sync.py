@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import random
 from collections.abc import Iterable
 
@@ -420,3 +421,23 @@ def test_sets_are_within_slop_and_messages_emitted_once(
     assert stats.sets_emitted == len(sets)
     assert len(emitted) + stats.dropped == len(pushed)
     _assert_accounted(sync)
+
+
+def test_set_policy_changes_slop_min_views_and_queue_bound_of_pending_messages() -> None:
+    sync: ApproxTimeSync[str] = ApproxTimeSync(SyncPolicy(cameras=("a", "b", "c"), slop_ns=5, min_views=2,
+                                                          deadline_ns=100))
+    assert sync.push("a", 1000, "a0") == [] and sync.push("b", 1008, "b0") == []  # 8 apart: over the slop
+    sync.set_policy(dataclasses.replace(sync.policy, slop_ns=10))
+    (partial,) = sync.poll(1100)  # deadline passed: a and b now agree under the wider slop
+    assert partial.cameras == ("a", "b") and partial.stamp_ns == 1000
+    sync.set_policy(dataclasses.replace(sync.policy, min_views=3))
+    sync.push("a", 2000, "a1")
+    sync.push("b", 2001, "b1")
+    assert sync.poll(2200) == [] and sync.stats.dropped_unmatched == 2  # two views are no longer enough
+    for k in range(5):
+        sync.push("a", 3000 + 20 * k, f"a{k}")  # apart by more than the slop, within the deadline
+    sync.set_policy(dataclasses.replace(sync.policy, max_queue=2))
+    assert sync.pending == 2 and sync.stats.dropped_overflow == 3
+    _assert_accounted(sync)
+    with pytest.raises(SyncPolicyError, match="cannot change the cameras"):
+        sync.set_policy(dataclasses.replace(sync.policy, cameras=("a", "c", "b")))
