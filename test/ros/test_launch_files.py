@@ -82,3 +82,21 @@ def test_demo_parameters_match_the_demo_bag() -> None:
         assert topics[cam.keypoints_topic].msgtype == "sensor_msgs/msg/PointCloud2"
         assert topics[cam.camera_info_topic].msgtype == "sensor_msgs/msg/CameraInfo"
     assert settings.extrinsics_source == "tf" and "/tf_static" in topics
+
+
+def _pins(path: Path) -> dict[str, str]:
+    out = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        line = line.split("#", 1)[0].strip()
+        if "==" in line:
+            name, version = line.split("==", 1)
+            out[name.split("[", 1)[0].lower()] = version
+    return out
+
+
+def test_requirements_for_ros_users_bring_no_ros_wheels_and_the_same_pins() -> None:
+    ros, plain = _pins(ROOT / "requirements-ros.txt"), _pins(ROOT / "requirements.txt")
+    assert ros and not any(name.startswith("ros-") for name in ros)
+    assert {"onnxruntime", "onnx", "mcap", "rosbags"} <= set(ros)
+    for name, version in ros.items():
+        assert plain.get(name) == version, name
