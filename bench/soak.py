@@ -106,6 +106,8 @@ def main() -> int:
              for c in cams]
     sent_ns: dict[int, tuple[int, str]] = {}  # stamp -> (publish time, fault window or "")
     latencies: list[float] = []
+    quiet: list[float] = []  # latencies of sets outside the fault windows
+    faulty: list[float] = []
     received: set[int] = set()
     diag: dict[str, str] = {}
 
@@ -114,6 +116,7 @@ def main() -> int:
         if s in sent_ns and s not in received:
             received.add(s)
             latencies.append((time.time_ns() - sent_ns[s][0]) / 1e6)
+            (quiet if not sent_ns[s][1] else faulty).append(latencies[-1])
 
     def on_diagnostics(msg) -> None:
         for status in msg.status:
@@ -181,7 +184,9 @@ def main() -> int:
     lost_at = sorted((sent - t_first) / 1e9 for s, (sent, fault) in sent_ns.items() if not fault and s not in received)
     lost_out = len(lost_at)
     lost_in = sum(1 for s, (_, fault) in sent_ns.items() if fault and s not in received)
-    lat = np.asarray(latencies) if latencies else np.array([np.nan])
+    def pct(values: list[float], q: float) -> float:
+        return float(np.percentile(values, q)) if values else float("nan")
+
     report = Report()
     report(stamp("python bench/soak.py " + " ".join(sys.argv[1:])))
     report()
@@ -195,8 +200,10 @@ def main() -> int:
     if lost_at:
         report(f"| when the ones outside were sent, s after the start (first 12) | "
                f"{', '.join(f'{t:.1f}' for t in lost_at[:12])} | |")
-    report(f"| latency last input -> skeletons, p50 / p99 ms | {np.percentile(lat, 50):.1f} / "
-           f"{np.percentile(lat, 99):.1f} | p99 < 25 |")
+    report(f"| latency last input -> skeletons outside the faults, p50 / p99 ms | {pct(quiet, 50):.1f} / "
+           f"{pct(quiet, 99):.1f} | p99 < 25 |")
+    report(f"| the same inside the fault windows (a silent camera is waited for until sync.deadline_s) | "
+           f"{pct(faulty, 50):.1f} / {pct(faulty, 99):.1f} | |")
     growth = 100.0 * (rss_end - rss_start) / max(rss_start, 1)
     report(f"| node RSS at {min(30.0, total_s / 4):.0f} s / at the end, MiB | {rss_start / 1024:.0f} / "
            f"{rss_end / 1024:.0f} ({growth:+.1f}%) | growth < 5% |")
