@@ -268,27 +268,29 @@ class WorldUpEstimator:
     @property
     def up(self) -> np.ndarray:
         """The up vector in use, world frame (unit)."""
-        return self.status().up
+        return self._in_use()[0]
+
+    def _in_use(self) -> tuple[np.ndarray, str, bool]:
+        """(up, source, settled) of the vector in use (``status`` without its statistics)."""
+        if self.config.up is not None:
+            return np.asarray(self.config.up, dtype=np.float64), "configured", True
+        if self._people is not None:
+            return self._people, "people", True
+        if self._rig is not None:
+            return self._rig, "cameras", False
+        return np.array([0.0, 0.0, 1.0]), "default", False
 
     def status(self) -> WorldUpStatus:
         cfg = self.config
         people = self._people if self._people is not None else np.full(3, np.nan)
-        if cfg.up is not None:
-            up, source, settled = cfg.up, "configured", True
-        elif self._people is not None:
-            up, source, settled = self._people, "people", True
-        elif self._rig is not None:
-            up, source, settled = self._rig, "cameras", False
-        else:
-            up, source, settled = np.array([0.0, 0.0, 1.0]), "default", False
+        up, source, settled = self._in_use()
         spread = float("nan")  # of the torso directions about the estimate
         if self._dirs and self._people is not None:
             ang = np.degrees(np.arccos(np.clip(np.asarray(self._dirs) @ self._people, -1.0, 1.0)))
             ang = ang[ang <= cfg.outlier_deg]
             spread = float(np.sqrt(np.mean(ang**2))) if ang.size else float("nan")
         disagreement = _angle_deg(up, people) if self._people is not None else float("nan")
-        return WorldUpStatus(np.asarray(up, dtype=np.float64), source, settled, len(self._dirs), spread,
-                             people, disagreement)
+        return WorldUpStatus(up, source, settled, len(self._dirs), spread, people, disagreement)
 
     def world_to_lifter(self) -> np.ndarray:
         """(3, 3) ``Q``: world frame -> the lifter's frame (``p_lifter = Q p_world``; see the module docstring).
@@ -296,11 +298,11 @@ class WorldUpEstimator:
         Renewed when the up in use moves by more than ``renew_deg``, its source changes or the rig does,
         so the lifter's frame does not wobble with every new torso direction.
         """
-        st = self.status()
+        up, source, _ = self._in_use()
         rig = tuple(id(c) for c in self._cameras)
-        if (self._q_up is None or st.source != self._q_source or rig != self._q_rig
-                or _angle_deg(self._q_up, st.up) > self.config.renew_deg):
-            self._q, self._q_up, self._q_source, self._q_rig = self._rotation(st.up), st.up, st.source, rig
+        if (self._q_up is None or source != self._q_source or rig != self._q_rig
+                or _angle_deg(self._q_up, up) > self.config.renew_deg):
+            self._q, self._q_up, self._q_source, self._q_rig = self._rotation(up), up, source, rig
         return self._q
 
     def _rotation(self, up: np.ndarray) -> np.ndarray:
@@ -313,16 +315,20 @@ class WorldUpEstimator:
 
     def _report(self) -> None:
         """Log when the estimate settles or moves by more than ``report_change_deg``; warn on a disagreement."""
-        st = self.status()
         cfg = self.config
-        moved = self._reported is None or _angle_deg(self._reported, st.up) > cfg.report_change_deg
+        up, source, _ = self._in_use()
+        moved = self._reported is None or _angle_deg(self._reported, up) > cfg.report_change_deg
+        disagrees = (cfg.up is not None and not self._warned and self._people is not None
+                     and _angle_deg(up, self._people) > cfg.disagree_warn_deg)
+        if not (moved or source != self._reported_source or disagrees):
+            return
+        st = self.status()  # the statistics, only for the log lines
         if moved or st.source != self._reported_source:
             self.log.info("world up: (%.3f, %.3f, %.3f) in the world frame, from %s%s", *st.up, st.source,
                           f" ({st.samples} torso directions, spread {st.spread_deg:.1f} deg)"
                           if st.source == "people" else "")
             self._reported, self._reported_source = st.up, st.source
-        if (cfg.up is not None and not self._warned and self._people is not None
-                and st.disagreement_deg > cfg.disagree_warn_deg):
+        if disagrees:
             self._warned = True
             self.log.warning("world_up (%.3f, %.3f, %.3f) disagrees by %.0f deg with the people seen, whose torsos "
                              "point along (%.3f, %.3f, %.3f); check world_up and the calibration's axes",
