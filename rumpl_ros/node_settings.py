@@ -242,6 +242,31 @@ def params_file_dirs(argv: Sequence[str]) -> tuple[Path, ...]:
                  for k, arg in enumerate(argv[:-1]) if arg == "--params-file")
 
 
+def params_file_values(path: str | Path, node_name: str = "lifter_node") -> dict[str, Any]:
+    """A ROS parameter file's values for ``node_name``, by full dotted name (``sync.slop_s``, ``cam0.format``).
+
+    Raises:
+        ValueError: the file has no ``<node_name>: ros__parameters:`` mapping.
+    """
+    import yaml
+
+    tree = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    params = (tree.get(node_name) or {}).get("ros__parameters") if isinstance(tree, dict) else None
+    if not isinstance(params, dict):
+        raise ValueError(f"{path}: no '{node_name}: ros__parameters:' mapping")
+    flat: dict[str, Any] = {}
+
+    def walk(prefix: str, node: Mapping[str, Any]) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(f"{prefix}{key}.", value)
+            else:
+                flat[f"{prefix}{key}"] = value
+
+    walk("", params)
+    return flat
+
+
 def resolve_path(text: str, base_dirs: Sequence[Path] = ()) -> Path:
     """A path parameter as a file path.
 

@@ -105,22 +105,11 @@ def test_file_paths_resolve_against_the_parameter_files_folder_and_the_package(t
 
 def test_shipped_parameter_file_is_valid_from_any_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """config/lifter.yaml's relative calibration_file resolves against the file's own folder."""
-    import yaml
-
+    from rumpl_ros.node_settings import params_file_values
     from rumpl_ros.resources import share_directory
 
     params_file = share_directory() / "config" / "lifter.yaml"
-    tree = yaml.safe_load(params_file.read_text(encoding="utf-8"))["lifter_node"]["ros__parameters"]
-    flat: dict = {}
-
-    def walk(prefix: str, node: dict) -> None:
-        for key, value in node.items():
-            if isinstance(value, dict):
-                walk(f"{prefix}{key}.", value)
-            else:
-                flat[f"{prefix}{key}"] = value
-
-    walk("", tree)
+    flat = params_file_values(params_file)
     monkeypatch.chdir(tmp_path)
     s = settings_from_values(flat, given=set(flat), base_dirs=(params_file.parent,))
     assert Path(s.calibration_file) == params_file.parent / "cameras.example.yaml"

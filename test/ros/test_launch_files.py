@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from rumpl_ros.bag import BagReader
-from rumpl_ros.node_settings import settings_from_values
+from rumpl_ros.node_settings import params_file_values, settings_from_values
 
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = {
@@ -64,17 +64,7 @@ def test_rviz_config_shows_skeletons_and_cameras() -> None:
 
 
 def test_demo_parameters_match_the_demo_bag() -> None:
-    params = yaml.safe_load((ROOT / "config" / "demo.yaml").read_text(encoding="utf-8"))["lifter_node"]
-    flat: dict = {}
-
-    def walk(prefix: str, tree: dict) -> None:
-        for key, value in tree.items():
-            if isinstance(value, dict):
-                walk(f"{prefix}{key}.", value)
-            else:
-                flat[f"{prefix}{key}"] = value
-
-    walk("", params["ros__parameters"])
+    flat = params_file_values(ROOT / "config" / "demo.yaml")
     settings = settings_from_values(flat, given=set(flat))
     with BagReader(ROOT / "resource" / "bags" / "demo.mcap") as reader:
         topics = reader.topics
