@@ -14,10 +14,9 @@ import os
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess
-from launch.conditions import IfCondition
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -30,21 +29,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("log_level", default_value="info", description="lifter_node's log level"),
     ]
     play = ExecuteProcess(cmd=[rumpl, "play", LaunchConfiguration("bag"), "--loop"], output="screen")
-    lifter = Node(
-        package="rumpl_ros",
-        executable="lifter_node",
-        name="lifter_node",
-        parameters=[os.path.join(share, "config", "demo.yaml")],
-        arguments=["--ros-args", "--log-level", LaunchConfiguration("log_level")],
-        output="screen",
-        emulate_tty=True,
+    lifter = IncludeLaunchDescription(  # lifter.launch.py with the demo bag's parameters
+        PythonLaunchDescriptionSource(os.path.join(share, "launch", "lifter.launch.py")),
+        launch_arguments={"params_file": os.path.join(share, "config", "demo.yaml"),
+                          "rviz": LaunchConfiguration("rviz"), "log_level": LaunchConfiguration("log_level")}.items(),
     )
-    rviz = Node(
-        package="rviz2",
-        executable="rviz2",
-        name="rviz2",
-        arguments=["-d", os.path.join(share, "rviz", "rumpl.rviz")],
-        condition=IfCondition(LaunchConfiguration("rviz")),
-        output="log",
-    )
-    return LaunchDescription([*args, lifter, play, rviz])
+    return LaunchDescription([*args, lifter, play])
