@@ -56,15 +56,25 @@ lifter_node:
       min_cutoff_hz: 1.0
       beta: 1.5
       d_cutoff_hz: 1.0
+    # Each camera's keypoints format: keypoints_cloud (sensor_msgs/PointCloud2, the node's structured 2D layout
+    # in pixels; docs/messages.md) runs with what `make install` / requirements.txt installs. yolo (yolo_ros
+    # yolo_msgs/DetectionArray) needs yolo_msgs and hri_skeleton2d (ROS4HRI hri_msgs/Skeleton2D) needs hri_msgs,
+    # both built from source (not on PyPI); a camera in a format whose messages are missing stops the node.
     cam_front:
-      keypoints_topic: /cam_front/yolo/detections
-      format: yolo                      # yolo | hri_skeleton2d | keypoints_cloud
+      keypoints_topic: /cam_front/keypoints
+      format: keypoints_cloud           # keypoints_cloud | yolo | hri_skeleton2d
       camera_info_topic: ""             # '' = intrinsics from calibration_file
       calibration_name: cam_front       # entry in calibration_file
     cam_left:
-      keypoints_topic: /cam_left/yolo/detections
-      format: yolo
+      keypoints_topic: /cam_left/keypoints
+      format: keypoints_cloud
       camera_info_topic: /cam_left/camera_info
     cam_ceiling_fisheye:
       keypoints_topic: /cam_ceiling/keypoints
       format: keypoints_cloud
+    # A yolo_ros camera instead (needs yolo_msgs): its pose detections' keypoints, e.g.
+    # cam_front:
+    #   keypoints_topic: /cam_front/yolo/detections
+    #   format: yolo
+    #   camera_info_topic: /cam_front/camera_info
+    #   calibration_name: cam_front
