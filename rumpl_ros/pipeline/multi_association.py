@@ -650,11 +650,16 @@ def _refine(
     n = label.size
     label = label.copy()
     eye = np.arange(n)
+    # Counts of vetoed and of known pairs per (detection, cluster) as one float product (BLAS; exact: the
+    # counts are whole numbers far below 2**53); an integer product has no BLAS kernel and was the slow part.
+    bad_known = np.concatenate([bad, known]).astype(np.float64)  # (2N, N)
+    gain = np.asarray(gain, dtype=np.float64)
     for _ in range(max_moves or 2 * n):
-        member = label[None, :] == eye[:, None]  # (K=N, N): cluster k holds detection i
+        member = (label[None, :] == eye[:, None]).astype(np.float64)  # (K=N, N): cluster k holds detection i
         score = gain @ member.T  # (N, K): cost change of putting detection i in cluster k
-        veto = (bad.astype(np.int64) @ member.T) > 0
-        link = (known.astype(np.int64) @ member.T) > 0
+        counts = bad_known @ member.T  # (2N, K): vetoed pairs, then known pairs, of detection i with cluster k
+        veto = counts[:n] > 0
+        link = counts[n:] > 0
         cams = np.zeros((n, int(cam_of.max()) + 1), dtype=bool)
         cams[label, cam_of] = True
         clash = cams[:, cam_of].T  # (N, K): cluster k already has a detection of i's camera
