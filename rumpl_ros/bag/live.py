@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 
 from .errors import BagError
 from .reader import BagReader
+from .salvage import Salvage, readable_messages, salvage_report
 from .writer import LATCHED, RELIABLE, StreamingBagWriter
 
 __all__ = ["BagPlayer", "BagRecorder", "PlayedTopic", "spinning"]
@@ -82,13 +83,18 @@ class BagPlayer:
         exclude: never play these.
         rate: speed factor (1 = recorded rate by log time; must be > 0).
         queue_depth: history depth of the publishers (reliable).
+        skip_damaged: go on past damaged MCAP chunks and leave out messages whose bytes do
+            not decode as their type (each message is decoded once while the bag loads);
+            :attr:`salvage` says what was lost. Without it a damaged chunk is an error.
 
     Raises:
         BagError: unreadable bag, unknown topics, or nothing playable.
+        DamagedBagError: a damaged MCAP chunk (without ``skip_damaged``).
     """
 
     def __init__(self, node: Any, path: str | Path, *, topics: Sequence[str] | None = None,
-                 exclude: Iterable[str] = (), rate: float = 1.0, queue_depth: int = 100) -> None:
+                 exclude: Iterable[str] = (), rate: float = 1.0, queue_depth: int = 100,
+                 skip_damaged: bool = False) -> None:
         from rclpy.serialization import deserialize_message
 
         from msg_adapters import MessageTypeUnavailableError, RclpyTypes
@@ -102,7 +108,10 @@ class BagPlayer:
         self.topics: list[PlayedTopic] = []
         self.skipped: dict[str, str] = {}
         self._messages: list[tuple[int, str, bytes]] = []
-        with BagReader(self.path) as reader:
+        #: With ``skip_damaged``: what was read and lost (:class:`~rumpl_ros.bag.salvage.Salvage`); else None.
+        self.salvage: Salvage | None = None
+        undecodable: list[str] = []
+        with BagReader(self.path, skip_damaged=skip_damaged) as reader:
             available = reader.topics
             if topics is not None:
                 missing = [t for t in topics if t not in available]
@@ -120,7 +129,9 @@ class BagPlayer:
                     hint = " (build it: msg_adapters.interface_build)" if package in ("yolo_msgs", "hri_msgs") else ""
                     self.skipped[name] = f"{msgtype} is not importable in rclpy{hint}"
             checked: set[str] = set()
-            for message in reader.messages(list(classes)):
+            messages = (readable_messages(reader, undecodable, topics=list(classes)) if skip_damaged
+                        else reader.messages(list(classes)))
+            for message in messages:
                 if message.topic not in checked:
                     checked.add(message.topic)
                     try:
@@ -129,6 +140,8 @@ class BagPlayer:
                         self.skipped[message.topic] = f"its messages do not decode as the rclpy type ({exc})"
                 if message.topic not in self.skipped:
                     self._messages.append((message.log_time_ns, message.topic, message.raw))
+            if skip_damaged:
+                self.salvage = salvage_report(reader, len(self._messages), undecodable)
         for name, reason in sorted(self.skipped.items()):
             log.warning("not playing %s: %s", name, reason)
         counts: dict[str, int] = {}

@@ -27,6 +27,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "eval_bag",
     "play",
     "record",
+    "bag",
     "convert",
     "reframe",
     "mhp",

@@ -7,6 +7,13 @@ tf2_msgs is not on PyPI; lifter_node then takes extrinsics from its
 calibration file, e.g. the one `rumpl make-bag` writes). SIGINT (Ctrl-C) or
 SIGTERM stops it at once, with status 0.
 
+A damaged bag (an MCAP chunk that does not decompress, fails its checksum or is
+cut short) is an error naming the file and the chunk (exit 2); --skip-damaged
+plays the rest and reports the chunks and messages lost (also messages that do
+not decode: zstd passes some corruption on). A file without its footer (a
+recording that was killed) is played from its complete chunks; `rumpl bag
+recover` writes such files as complete bags.
+
     rumpl play scene.mcap --rate 2 --topics /cam0/keypoints /cam0/camera_info
 """
 
@@ -28,6 +35,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--topics", nargs="+", default=None, help="play only these topics")
     p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
                    help="wait up to S seconds for a subscriber on each topic before starting (default 2)")
+    p.add_argument("--skip-damaged", action="store_true",
+                   help="go on past damaged MCAP chunks (a decompression error, checksum mismatch or truncated "
+                        "record) and leave out messages that do not decode, and report the messages lost; "
+                        "without it either is an error (exit 2)")
     p.set_defaults(func=run)
 
 
@@ -40,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.live import BagPlayer
+    from rumpl_ros.bag.reader import DamagedBagError
 
     if args.loops is not None and args.loops < 1:
         print(f"rumpl play: error: --loops must be >= 1, got {args.loops}", file=sys.stderr)
@@ -49,10 +61,14 @@ def run(args: argparse.Namespace) -> int:
     node = rclpy.create_node("rumpl_player")  # publishing needs no executor
     try:
         try:
-            player = BagPlayer(node, args.bag, topics=args.topics, rate=args.rate)
+            player = BagPlayer(node, args.bag, topics=args.topics, rate=args.rate, skip_damaged=args.skip_damaged)
         except BagError as exc:
-            print(f"rumpl play: error: {exc}", file=sys.stderr)
+            hint = " (--skip-damaged goes on past damaged chunks)" if isinstance(exc, DamagedBagError) else ""
+            print(f"rumpl play: error: {exc}{hint}", file=sys.stderr)
             return 2
+        if player.salvage is not None:
+            print(player.salvage.summary_line() + "".join(f"\n  {line}" for line in player.salvage.detail),
+                  flush=True)
         for t in player.topics:
             print(f"  {t.name} ({t.msgtype}): {t.count} messages")
         for name, reason in sorted(player.skipped.items()):
