@@ -54,6 +54,11 @@ class LifterConfig:
         prior_yaw: the refiner works in the person's horizontal frame (turned about world z
             so that the triangulated hips and shoulders face +x, ``network.yaw_frame``), so
             it need not learn every facing direction separately.
+        uncertainty_width: hidden width of the per-joint uncertainty head (0: none). With
+            it the network also predicts, per joint, a Gaussian covariance of the
+            triangulated start (from the ray geometry) and of its own estimate, fuses the
+            two by their information, and outputs the fused joints with their covariance
+            (``network.UncertaintyHead``; fitted after the rest, ``rumpl train-uncertainty``).
     """
 
     dim: int = 128
@@ -72,6 +77,7 @@ class LifterConfig:
     prior_max_correction_m: float = 0.0
     prior_geometry: bool = False
     prior_yaw: bool = False
+    uncertainty_width: int = 0
 
     def __post_init__(self) -> None:
         if self.dim <= 0 or self.heads <= 0 or self.dim % self.heads:
@@ -86,6 +92,8 @@ class LifterConfig:
             raise ValueError(f"prior_max_correction_m must be >= 0, got {self.prior_max_correction_m}")
         if self.prior_width < 0:
             raise ValueError(f"prior_width must be >= 0, got {self.prior_width}")
+        if self.uncertainty_width < 0:
+            raise ValueError(f"uncertainty_width must be >= 0, got {self.uncertainty_width}")
         if not self.init_input_scale > 0:
             raise ValueError(f"init_input_scale must be positive, got {self.init_input_scale}")
 

@@ -27,7 +27,7 @@ results equal the textbook formulation to float32 rounding (checked in
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar, Optional
+from typing import Any, ClassVar, NamedTuple, Optional
 
 import torch
 import torch.nn.functional as F
@@ -40,6 +40,9 @@ __all__ = [
     "Block",
     "PosePrior",
     "RumplLifter",
+    "UncertaintyHead",
+    "UncertaintyInputs",
+    "covariance_upper",
     "rotate_z",
     "triangulation_geometry",
     "upgrade_state_dict",
@@ -153,6 +156,51 @@ def _pick(x: Tensor, dim: int, indices: list[int]) -> Tensor:
     return x.index_select(dim, torch.tensor(indices, dtype=torch.long, device=x.device))
 
 
+def ray_information(
+    ray_features: Tensor,
+    confidence: Tensor,
+    token_mask: Tensor,
+    frame: Optional[Tensor] = None,  # noqa: UP045 (TorchScript)
+) -> tuple[Tensor, Tensor]:
+    """Per joint ``sum_v w_v (I - d_v d_v^T)`` (B, J, 3, 3) and ``sum_v w_v`` (B, J).
+
+    ``w`` is the confidence of each present view, ``d`` its unit ray direction
+    (``ray_features[..., 0:3]``) in the recentred input axes, or in the frame ``frame``
+    (B, 2) of ``yaw_frame`` (``rotate_z``). The matrix is the information a point gets
+    from its rays (up to each ray's lateral noise): small along the direction the views
+    leave open (depth, for two close views).
+    """
+    w = (confidence * token_mask.to(confidence.dtype)).transpose(1, 2)  # (B, J, V)
+    wsum = w.sum(-1)  # (B, J)
+    dirs = ray_features[..., 0:3].transpose(1, 2)  # (B, J, V, 3)
+    if frame is not None:
+        dirs = rotate_z(dirs, frame)
+    wd = dirs * w.unsqueeze(-1)
+    scatter = (wd.unsqueeze(-1) * dirs.unsqueeze(-2)).sum(2)  # (B, J, 3, 3): sum w d d^T
+    eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
+    return wsum.unsqueeze(-1).unsqueeze(-1) * eye - scatter, wsum
+
+
+def adjugate_sym3(a: Tensor) -> tuple[Tensor, Tensor]:
+    """Adjugate (..., 3, 3) and determinant (..., 1) of symmetric 3 x 3 matrices ``a``.
+
+    Row i of the adjugate is row i+1 x row i+2 (indices mod 3); element-wise products
+    only, so every backend computes the same.
+    """
+    d = a.dim()
+    r1, r2 = _pick(a, d - 2, [1, 2, 0]), _pick(a, d - 2, [2, 0, 1])
+    c = d - 1
+    adj = _pick(r1, c, [1, 2, 0]) * _pick(r2, c, [2, 0, 1]) - _pick(r1, c, [2, 0, 1]) * _pick(r2, c, [1, 2, 0])
+    det = (a[..., 0, :] * adj[..., 0, :]).sum(-1, keepdim=True)
+    return adj, det
+
+
+def inverse_sym3(a: Tensor) -> Tensor:
+    """Inverse of symmetric positive definite 3 x 3 matrices ``a`` (..., 3, 3) (adjugate over determinant)."""
+    adj, det = adjugate_sym3(a)
+    return adj / det.unsqueeze(-1)
+
+
 def triangulation_geometry(
     ray_features: Tensor,
     confidence: Tensor,
@@ -163,32 +211,28 @@ def triangulation_geometry(
     """(B, J, 7) per joint: the triangulation's uncertainty shape (6) and mean ray offset (1).
 
     With ``w`` the confidence of each present view and ``d`` its unit ray direction
-    (``ray_features[..., 0:3]``), ``A = sum w (I - d d^T) / sum w``; the first six values
-    are ``C = (A + ridge I)^-1`` (``ridge`` = ``GEOMETRY_RIDGE``) as ``C00, C11, C22, C01, C02, C12``
+    (``ray_features[..., 0:3]``), ``A = sum w (I - d d^T) / sum w`` (``ray_information``); the first
+    six values are ``C = (A + ridge I)^-1`` (``ridge`` = ``GEOMETRY_RIDGE``) as ``C00, C11, C22, C01, C02, C12``
     (adjugate over determinant), each ``sign(c) log1p(|c|)``: large along the direction the
     views leave uncertain (depth, for two close views). The last is the confidence-weighted
     mean of ``|ray_features[..., 9:12]|``, the compressed offset of the rays from the
     starting estimate (how far the views disagree). Recentred world axes, or the frame
     ``frame`` (B, 2) of ``yaw_frame`` turns them into (``rotate_z``); unitless.
     """
-    w = (confidence * token_mask.to(confidence.dtype)).transpose(1, 2)  # (B, J, V)
-    wsum = w.sum(-1)  # (B, J)
-    norm = wsum.clamp_min(1e-6).unsqueeze(-1).unsqueeze(-1)
-    dirs = ray_features[..., 0:3].transpose(1, 2)  # (B, J, V, 3)
-    if frame is not None:
-        dirs = rotate_z(dirs, frame)
-    wd = dirs * w.unsqueeze(-1)
-    scatter = (wd.unsqueeze(-1) * dirs.unsqueeze(-2)).sum(2)  # (B, J, 3, 3): sum w d d^T
+    info, wsum = ray_information(ray_features, confidence, token_mask, frame)
+    norm = wsum.clamp_min(1e-6).unsqueeze(-1)  # (B, J, 1)
     eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
-    a = (wsum.unsqueeze(-1).unsqueeze(-1) * eye - scatter) / norm + ridge * eye
-    # Row i of the adjugate of a symmetric matrix is row i+1 x row i+2 (indices mod 3).
-    r1, r2 = _pick(a, 2, [1, 2, 0]), _pick(a, 2, [2, 0, 1])
-    adj = _pick(r1, 3, [1, 2, 0]) * _pick(r2, 3, [2, 0, 1]) - _pick(r1, 3, [2, 0, 1]) * _pick(r2, 3, [1, 2, 0])
-    det = (a[:, :, 0] * adj[:, :, 0]).sum(-1, keepdim=True)
+    adj, det = adjugate_sym3(info / norm.unsqueeze(-1) + ridge * eye)
     inv = _pick(adj.flatten(2), 2, [0, 4, 8, 1, 2, 5]) / det  # C00, C11, C22, C01, C02, C12
     inv = torch.sign(inv) * torch.log1p(torch.abs(inv))
+    return torch.cat([inv, mean_ray_offset(ray_features, confidence, token_mask, norm)], dim=-1)
+
+
+def mean_ray_offset(ray_features: Tensor, confidence: Tensor, token_mask: Tensor, norm: Tensor) -> Tensor:
+    """(B, J, 1) confidence-weighted mean of ``|ray_features[..., 9:12]|`` (``norm``: (B, J, 1) the weight sum)."""
+    w = (confidence * token_mask.to(confidence.dtype)).transpose(1, 2)  # (B, J, V)
     offset = torch.linalg.vector_norm(ray_features[..., 9:12], dim=-1).transpose(1, 2)  # (B, J, V)
-    return torch.cat([inv, ((w * offset).sum(-1, keepdim=True)) / norm.squeeze(-1)], dim=-1)
+    return (w * offset).sum(-1, keepdim=True) / norm
 
 
 #: Shortest horizontal across-body vector (network units, 2.5 mm) that sets the refiner's
@@ -325,6 +369,156 @@ class PosePrior(nn.Module):
         return corr
 
 
+#: Length unit of the uncertainty head and of the covariance the network outputs: 1 cm.
+COVARIANCE_UNIT_M = 0.01
+#: Network position units (``POSITION_SCALE_M``) in ``COVARIANCE_UNIT_M``.
+NETWORK_TO_COVARIANCE_UNITS = POSITION_SCALE_M / COVARIANCE_UNIT_M
+#: Starting values (cm) of the head's sigmas: a ray's lateral noise at the joint, the learned
+#: estimate's isotropic and along-the-open-direction parts; the fused covariance's inflation (1).
+UNCERTAINTY_START_CM = (2.0, 2.0, 5.0, 1.0)
+#: Bounds of the head's sigmas, cm (and of the inflation factor).
+SIGMA_RANGE_CM = (0.05, 300.0)
+INFLATION_RANGE = (0.25, 4.0)
+#: Extra per-joint inputs of the uncertainty head besides its token (``UncertaintyHead.features``).
+UNCERTAINTY_EXTRA_FEATURES = 9
+#: Ridge on the ray information before it is inverted for the triangulated start's covariance.
+INFORMATION_RIDGE = 1e-3
+
+
+class UncertaintyInputs(NamedTuple):
+    """What ``UncertaintyHead`` reads besides its weights (also the cache its fit draws from).
+
+    Attributes:
+        features: (B, J, D + 9) the head's MLP input.
+        information: (B, J, 3, 3) ``ray_information`` (confidence-weighted, unitless).
+        shape: (B, J, 3, 3) unit-trace shape of the triangulation's uncertainty
+            (``(A + ridge I)^-1`` normalised; for a joint one view sees, about ``d d^T``).
+        start: (B, J, 3) the starting estimate, network units.
+        learned: (B, J, 3) the network's estimate before fusion, network units.
+        triangulated: (B, J) 1 where the start is a triangulation.
+    """
+
+    features: Tensor
+    information: Tensor
+    shape: Tensor
+    start: Tensor
+    learned: Tensor
+    triangulated: Tensor
+
+
+class UncertaintyHead(nn.Module):
+    """Per-joint uncertainty of the triangulated start and of the learned estimate, and their fusion.
+
+    Per joint an MLP (shared by the joints, with a per-joint bias) reads the joint's Pose
+    Fusion token and nine geometric values (view count, confidence sum and maximum,
+    triangulated and single-view flags, the log trace and log determinant of the ray
+    geometry, the length of the network's correction, the mean ray offset) and predicts
+    four log values (``COVARIANCE_UNIT_M``):
+
+    * ``k``: one ray's lateral noise at the joint; the triangulated start's covariance is
+      ``Sigma_t = k^2 (sum_v w_v (I - d_v d_v^T) + ridge I)^-1`` (``ray_information``);
+    * ``a``, ``b``: the learned estimate's covariance ``Sigma_n = a^2 I + b^2 S``, with ``S``
+      the unit-trace shape of the triangulation's uncertainty (along the ray for a joint one
+      view sees), so it is long where the views leave room;
+    * ``g``: an inflation of the fused covariance.
+
+    Fusion, triangulated joints: ``Sigma = (Sigma_t^-1 + Sigma_n^-1)^-1`` and
+    ``x = x_n + Sigma Sigma_t^-1 (x_t - x_n)``: well-conditioned triangulation wins, the learned
+    estimate takes over along the directions the views leave open. Other joints keep
+    ``x_n`` and ``Sigma_n``. The output covariance is ``g^2 Sigma``, in cm^2, in the input axes.
+    Every operation is rotation-equivariant in the geometry (no world axis is special).
+    """
+
+    __constants__: ClassVar[list[str]] = ["num_joints", "log_sigma_min", "log_sigma_max", "log_g_min", "log_g_max",
+                                          "to_cm", "information_ridge", "geometry_ridge"]
+
+    def __init__(self, num_joints: int, dim: int, width: int) -> None:
+        super().__init__()
+        self.num_joints = num_joints
+        self.log_sigma_min, self.log_sigma_max = math.log(SIGMA_RANGE_CM[0]), math.log(SIGMA_RANGE_CM[1])
+        self.log_g_min, self.log_g_max = math.log(INFLATION_RANGE[0]), math.log(INFLATION_RANGE[1])
+        self.to_cm = NETWORK_TO_COVARIANCE_UNITS
+        self.information_ridge = INFORMATION_RIDGE
+        self.geometry_ridge = GEOMETRY_RIDGE
+        self.fc1 = nn.Linear(dim + UNCERTAINTY_EXTRA_FEATURES, width)
+        self.fc2 = nn.Linear(width, 4)
+        nn.init.zeros_(self.fc2.weight)
+        nn.init.zeros_(self.fc2.bias)
+        start = torch.log(torch.tensor(UNCERTAINTY_START_CM))
+        self.joint_bias = nn.Parameter(start.repeat(num_joints, 1))
+
+    def inputs(
+        self,
+        tokens: Tensor,
+        ray_features: Tensor,
+        confidence: Tensor,
+        token_mask: Tensor,
+        start: Tensor,
+        learned: Tensor,
+        init_state: Tensor,
+    ) -> UncertaintyInputs:
+        """The head's inputs from the network's (see ``RumplLifter.forward``); tokens (B, J, D)."""
+        info, wsum = ray_information(ray_features, confidence, token_mask)
+        norm = wsum.clamp_min(1e-6).unsqueeze(-1)  # (B, J, 1)
+        eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
+        adj, det = adjugate_sym3(info / norm.unsqueeze(-1) + self.geometry_ridge * eye)
+        trace = adj[..., 0, 0] + adj[..., 1, 1] + adj[..., 2, 2]  # (B, J): trace(C) det
+        shape = adj / trace.unsqueeze(-1).unsqueeze(-1)
+        present = token_mask.to(confidence.dtype)
+        correction = torch.linalg.vector_norm(learned - start, dim=-1, keepdim=True) * self.to_cm
+        parts = [
+            tokens,
+            present.sum(1).unsqueeze(-1) * 0.25,
+            (confidence * present).sum(1).unsqueeze(-1) * 0.25,
+            (confidence * present).amax(1).unsqueeze(-1),
+            init_state,
+            torch.log(trace.unsqueeze(-1) / det) * 0.2,
+            torch.log(det) * 0.2,
+            torch.log1p(correction * 0.2),
+            mean_ray_offset(ray_features, confidence, token_mask, norm),
+        ]
+        feats = torch.cat(parts, dim=-1)
+        return UncertaintyInputs(feats, info, shape, start, learned, init_state[..., 0])
+
+    def log_sigmas(self, features: Tensor) -> Tensor:
+        """(B, J, 4) log ``k``, ``a``, ``b`` (cm) and log ``g``, bounded."""
+        raw = self.fc2(F.gelu(self.fc1(features))) + self.joint_bias
+        sigmas = raw[..., :3].clamp(self.log_sigma_min, self.log_sigma_max)
+        return torch.cat([sigmas, raw[..., 3:].clamp(self.log_g_min, self.log_g_max)], dim=-1)
+
+    def fuse(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Fused joints (B, J, 3, network units), fused covariance before inflation and the two parts (cm^2).
+
+        Returns ``(joints, fused, sigma_t_information, sigma_n)``: ``fused`` is
+        ``(Sigma_t^-1 + Sigma_n^-1)^-1``, ``sigma_t_information`` is ``Sigma_t^-1`` (zero where
+        the joint has no triangulated start), ``sigma_n`` the learned estimate's covariance.
+        """
+        sig = torch.exp(log_sig)
+        eye = torch.eye(3, dtype=sig.dtype, device=sig.device)
+        k2 = (sig[..., 0] * sig[..., 0]).unsqueeze(-1).unsqueeze(-1)
+        tri = inp.triangulated.unsqueeze(-1).unsqueeze(-1)
+        info_t = (inp.information + self.information_ridge * eye) / k2 * tri
+        a2 = (sig[..., 1] * sig[..., 1]).unsqueeze(-1).unsqueeze(-1)
+        b2 = (sig[..., 2] * sig[..., 2]).unsqueeze(-1).unsqueeze(-1)
+        sigma_n = a2 * eye + b2 * inp.shape
+        fused = inverse_sym3(info_t + inverse_sym3(sigma_n))
+        gap = (inp.start - inp.learned) * self.to_cm  # (B, J, 3) cm
+        step = torch.matmul(fused, torch.matmul(info_t, gap.unsqueeze(-1))).squeeze(-1)
+        return inp.learned + step / self.to_cm, fused, info_t, sigma_n
+
+    def forward(self, inp: UncertaintyInputs) -> tuple[Tensor, Tensor]:
+        """Fused joints (B, J, 3) network units and their covariance (B, J, 3, 3) cm^2."""
+        log_sig = self.log_sigmas(inp.features)
+        joints, fused, _, _ = self.fuse(inp, log_sig)
+        g = torch.exp(log_sig[..., 3]).unsqueeze(-1).unsqueeze(-1)
+        return joints, fused * g * g
+
+
+def covariance_upper(cov: Tensor) -> Tensor:
+    """(..., 6) ``xx, yy, zz, xy, xz, yz`` of symmetric (..., 3, 3) matrices."""
+    return _pick(cov.flatten(-2), cov.dim() - 2, [0, 4, 8, 1, 2, 5])
+
+
 class RumplLifter(nn.Module):
     """Multi-view ray lifter.
 
@@ -342,9 +536,12 @@ class RumplLifter(nn.Module):
         ``correction_scale_other`` (the rest). With ``split_head`` the two kinds of joint
         have their own heads (``head_tri_*`` for triangulated starts). With ``prior_width``
         > 0 the pose-prior refiner's correction is added to the triangulated joints.
+        With ``uncertainty_width`` > 0, (B, J, 9): the joints fused with the triangulated
+        start by ``UncertaintyHead`` (channels 0-2, network units) and their covariance
+        (channels 3-8: ``xx, yy, zz, xy, xz, yz``, cm^2, recentred input axes).
     """
 
-    __constants__: ClassVar[list[str]] = ["split_head", "use_prior", "num_joints", "dim"]
+    __constants__: ClassVar[list[str]] = ["split_head", "use_prior", "use_uncertainty", "num_joints", "dim"]
 
     def __init__(self, cfg: LifterConfig) -> None:
         super().__init__()
@@ -372,6 +569,9 @@ class RumplLifter(nn.Module):
         self.prior_cap = float(cfg.prior_max_correction_m) / POSITION_SCALE_M  # network units
         if self.use_prior:
             self.prior = PosePrior(cfg.num_joints, cfg.prior_width, cfg.prior_geometry, cfg.prior_yaw)
+        self.use_uncertainty = cfg.uncertainty_width > 0
+        if self.use_uncertainty:
+            self.uncertainty = UncertaintyHead(cfg.num_joints, d, cfg.uncertainty_width)
         self.scale_tri = cfg.correction_scale_tri
         self.scale_other = cfg.correction_scale_other
         self.init_scale = float(cfg.init_input_scale)
@@ -422,14 +622,15 @@ class RumplLifter(nn.Module):
             delta = triangulated * delta_tri + (1.0 - triangulated) * delta
         return delta
 
-    def forward(
+    def estimate(
         self,
         ray_features: Tensor,
         confidence: Tensor,
         token_mask: Tensor,
         init_joints: Tensor,
         init_state: Tensor,
-    ) -> Tensor:
+    ) -> tuple[Tensor, Tensor]:
+        """The learned estimate (B, J, 3, network units) and the Pose Fusion tokens (B, J, D), before fusion."""
         j = self.num_joints
         fused = self._fuse_views(self._view_tokens(ray_features, confidence), token_mask.transpose(1, 2))
         # Pose Fusion Transformer over the joints.
@@ -437,8 +638,9 @@ class RumplLifter(nn.Module):
         x = fused + self.joint_embed + self.init_embed(start)
         for blk in self.pft:
             x = blk(x, None, j)
+        tokens = self.pft_norm(x)
         triangulated = init_state[..., 0:1]
-        delta = self._heads(self.head_norm(self.pft_norm(x)), triangulated)
+        delta = self._heads(self.head_norm(tokens), triangulated)
         scale = triangulated * self.scale_tri + (1.0 - triangulated) * self.scale_other
         out = init_joints + delta * scale
         if self.use_prior:
@@ -447,6 +649,21 @@ class RumplLifter(nn.Module):
                 length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
                 corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)
             out = out + corr
+        return out, tokens
+
+    def forward(
+        self,
+        ray_features: Tensor,
+        confidence: Tensor,
+        token_mask: Tensor,
+        init_joints: Tensor,
+        init_state: Tensor,
+    ) -> Tensor:
+        out, tokens = self.estimate(ray_features, confidence, token_mask, init_joints, init_state)
+        if self.use_uncertainty:
+            inp = self.uncertainty.inputs(tokens, ray_features, confidence, token_mask, init_joints, out, init_state)
+            joints, cov = self.uncertainty(inp)
+            return torch.cat([joints, covariance_upper(cov)], dim=-1)
         return out
 
 
@@ -471,6 +688,11 @@ def upgrade_state_dict(state: dict[str, Any], source: LifterConfig, target: Lift
         if target.prior_width:  # a fresh refiner: zero output, so the outputs stay the same
             fresh = PosePrior(target.num_joints, target.prior_width, target.prior_geometry, target.prior_yaw)
             out.update({f"prior.{k}": v for k, v in fresh.state_dict().items()})
+    if target.uncertainty_width != source.uncertainty_width:
+        out = {k: v for k, v in out.items() if not k.startswith("uncertainty.")}
+        if target.uncertainty_width:  # a fresh head: its starting sigmas
+            fresh = UncertaintyHead(target.num_joints, target.dim, target.uncertainty_width)
+            out.update({f"uncertainty.{k}": v for k, v in fresh.state_dict().items()})
     if target.split_head and not source.split_head:
         out["head_tri_weight"] = out["head_weight"].clone()
         out["head_tri_bias"] = out["head_bias"].clone()

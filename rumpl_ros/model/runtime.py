@@ -25,9 +25,11 @@ from . import onnx_network
 from .errors import ModelError
 from .features import POSITION_SCALE_M, LifterInputs
 from .model_file import load_model_file
+from .network import COVARIANCE_UNIT_M
 from .preprocessing import Preprocessing, select
 
-__all__ = ["BACKENDS", "LiftResult", "Lifter", "PersonViews", "load_model_file", "views_to_arrays"]
+__all__ = ["BACKENDS", "LiftResult", "Lifter", "PersonViews", "covariance_matrices", "load_model_file",
+           "views_to_arrays"]
 
 log = logging.getLogger("rumpl.lifter")
 
@@ -55,6 +57,9 @@ class LiftResult(NamedTuple):
         valid: (P, 17) bool: seen by at least one view (never invented silently).
         triangulated_world_m: (P, 17, 3) the robust triangulation used as the start (NaN where none).
         num_views: (P, 17) views that observed each joint.
+        covariance_world_m2: (P, 17, 3, 3) covariance of each joint's error, world axes,
+            square metres (NaN where not valid); None where the model has no uncertainty
+            head (``LifterConfig.uncertainty_width``).
     """
 
     joints_world_m: np.ndarray
@@ -62,6 +67,7 @@ class LiftResult(NamedTuple):
     valid: np.ndarray
     triangulated_world_m: np.ndarray
     num_views: np.ndarray
+    covariance_world_m2: np.ndarray | None = None
 
 
 class RayArrays(NamedTuple):
@@ -343,10 +349,22 @@ class Lifter:
             )
             self.lift_inputs(self.prep.build_inputs(*arrays))
 
+    @property
+    def has_uncertainty(self) -> bool:
+        """Whether the model predicts each joint's covariance (``LiftResult.covariance_world_m2``)."""
+        return int((self.meta.get("model_config") or {}).get("uncertainty_width", 0)) > 0
+
     def lift_inputs(self, inp: LifterInputs) -> np.ndarray:
         """Network forward on prepared inputs: (B, J, 3) world metres (NaN where unobserved)."""
+        return self.network_outputs(inp)[0]
+
+    def network_outputs(self, inp: LifterInputs) -> tuple[np.ndarray, np.ndarray | None]:
+        """Network forward on prepared inputs: joints (B, J, 3) world metres and their
+        covariance (B, J, 3, 3) square metres in the input axes (None without an uncertainty
+        head); NaN where unobserved."""
         if inp.ray_features.shape[0] == 0:
-            return np.zeros((0, NUM_JOINTS, 3))
+            empty = np.zeros((0, NUM_JOINTS, 3))
+            return empty, (np.zeros((0, NUM_JOINTS, 3, 3)) if self.has_uncertainty else None)
         if self._net is not None:
             out = self._net(inp.ray_features, inp.confidence, inp.token_mask, inp.init_joints, inp.init_state)
         else:
@@ -358,8 +376,12 @@ class Lifter:
                     torch.from_numpy(inp.init_joints),
                     torch.from_numpy(inp.init_state),
                 ).numpy()
-        world = out.astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
-        return np.where(inp.observed[..., None], world, np.nan)
+        world = out[..., :3].astype(np.float64) * POSITION_SCALE_M + inp.centre_world[:, None, :]
+        seen = inp.observed[..., None]
+        cov = None
+        if out.shape[-1] >= 9:
+            cov = np.where(seen[..., None], covariance_matrices(out[..., 3:9]), np.nan)
+        return np.where(seen, world, np.nan), cov
 
     def lift_arrays(self, arrays: RayArrays, world_to_lifter: np.ndarray | None = None) -> LiftResult:
         """Lift padded ray arrays (see ``views_to_arrays``).
@@ -373,20 +395,26 @@ class Lifter:
         """
         p = arrays.ray_dirs.shape[0]
         if p == 0 or arrays.ray_dirs.shape[1] == 0:
-            return _no_lift(p)
+            return _no_lift(p, self.has_uncertainty)
         if world_to_lifter is not None:
             arrays = _turned(arrays, np.asarray(world_to_lifter, dtype=np.float64))
         inp = self.prep.build_inputs(*arrays)
-        joints = self.lift_inputs(inp)
+        joints, cov = self.network_outputs(inp)
         valid = inp.observed & np.all(np.isfinite(joints), axis=-1)
+        if cov is not None:
+            valid &= np.all(np.isfinite(cov), axis=(-2, -1))
+            cov = np.where(valid[..., None, None], cov, np.nan)
         joints = np.where(valid[..., None], joints, np.nan)
         triangulated = inp.triangulated_world
         if world_to_lifter is not None:  # back to the world frame: p_world = Q^T p_lifter
-            joints, triangulated = joints @ world_to_lifter, triangulated @ world_to_lifter
+            q = np.asarray(world_to_lifter, dtype=np.float64)
+            joints, triangulated = joints @ q, triangulated @ q
+            if cov is not None:  # Sigma_world = Q^T Sigma_lifter Q
+                cov = q.T @ cov @ q
         nviews = arrays.joint_mask.sum(axis=1)
         conf = joint_confidence(arrays.confidence, arrays.joint_mask)
         conf = np.where(valid, conf, 0.0)
-        return LiftResult(joints, conf, valid, triangulated, nviews)
+        return LiftResult(joints, conf, valid, triangulated, nviews, cov)
 
     def lift(self, persons: Sequence[PersonViews], world_to_lifter: np.ndarray | None = None) -> LiftResult:
         """Lift P persons, each with its own cameras, in one batched network call (P = 0: empty arrays).
@@ -394,7 +422,7 @@ class Lifter:
         ``world_to_lifter``: as in ``lift_arrays``.
         """
         if not persons:
-            return _no_lift(0)
+            return _no_lift(0, self.has_uncertainty)
         if any(len(x.cameras) == 0 for x in persons):
             raise ModelError("every person needs at least one view")
         return self.lift_arrays(views_to_arrays(persons, self.prep), world_to_lifter)
@@ -407,11 +435,19 @@ def _turned(arrays: RayArrays, q: np.ndarray) -> RayArrays:
     return arrays._replace(ray_dirs=arrays.ray_dirs @ q.T, cam_centres=arrays.cam_centres @ q.T, projections=proj)
 
 
-def _no_lift(p: int) -> LiftResult:
+def covariance_matrices(upper_cm2: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) square metres from the network's (..., 6) ``xx, yy, zz, xy, xz, yz`` in cm^2."""
+    u = np.asarray(upper_cm2, dtype=np.float64) * COVARIANCE_UNIT_M**2
+    rows = [[u[..., 0], u[..., 3], u[..., 4]], [u[..., 3], u[..., 1], u[..., 5]], [u[..., 4], u[..., 5], u[..., 2]]]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _no_lift(p: int, uncertainty: bool = False) -> LiftResult:
     """``LiftResult`` of ``p`` persons with nothing lifted (NaN joints, all invalid)."""
     empty = np.zeros((p, NUM_JOINTS))
     nan3 = np.full((p, NUM_JOINTS, 3), np.nan)
-    return LiftResult(nan3, empty, empty.astype(bool), nan3.copy(), empty.astype(int))
+    cov = np.full((p, NUM_JOINTS, 3, 3), np.nan) if uncertainty else None
+    return LiftResult(nan3, empty, empty.astype(bool), nan3.copy(), empty.astype(int), cov)
 
 
 def joint_confidence(confidence: np.ndarray, mask: np.ndarray) -> np.ndarray:

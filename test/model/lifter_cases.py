@@ -113,12 +113,13 @@ def cases() -> list[list[PersonViews]]:
 
 
 def lift_outputs(lifter: object, batches: list[list[PersonViews]]) -> dict[str, np.ndarray]:
-    """Every ``LiftResult`` field of every batch, keyed ``"<batch>_<field>"``."""
+    """Every ``LiftResult`` field of every batch, keyed ``"<batch>_<field>"`` (fields that are None left out)."""
     out: dict[str, np.ndarray] = {}
     for k, persons in enumerate(batches):
         res = lifter.lift(persons)  # type: ignore[attr-defined]
         for name, value in res._asdict().items():
-            out[f"{k}_{name}"] = np.asarray(value)
+            if value is not None:
+                out[f"{k}_{name}"] = np.asarray(value)
     return out
 
 
