@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import rclpy
 import rclpy.time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -110,7 +111,9 @@ class RosLogHandler(logging.Handler):
     WARN, ERROR, FATAL), so it gets the console format (severity, time, logger name) and
     reaches ``/rosout``. While installed, the ``rumpl`` logger's level is the node logger's
     effective level (``--ros-args --log-level warn`` applies to both) and its records do not
-    also go on to Python's root handlers.
+    also go on to Python's root handlers. :meth:`refresh_level` takes a later change of the
+    node logger's level over (the node calls it twice a second, so a level set at run time
+    through ``<node>/set_logger_levels`` applies to the Python loggers too).
 
     :meth:`install` puts one on the ``rumpl`` logger; :meth:`remove` takes it off and, with
     the last one gone, puts back that logger's level and propagation.
@@ -138,6 +141,15 @@ class RosLogHandler(logging.Handler):
         root.propagate = False
         root.setLevel(min(h.level for h in cls._installed))
         return handler
+
+    def refresh_level(self) -> bool:
+        """Follow the node logger's effective level now; returns whether it changed."""
+        level = int(self.ros_logger.get_effective_level())
+        if level == self.level or self not in self._installed:
+            return False
+        self.setLevel(level)
+        logging.getLogger(self.ROOT).setLevel(min(h.level for h in self._installed))
+        return True
 
     def remove(self) -> None:
         """Stop forwarding (a second call does nothing)."""
@@ -186,10 +198,17 @@ class LifterNode(Node):
 
     The project's Python loggers go to this node's ROS logger while it exists
     (:class:`RosLogHandler`, installed before anything else is built, removed by
-    :meth:`destroy_node` or when the constructor fails).
+    :meth:`destroy_node` or when the constructor fails). The node offers rclpy's logger
+    services (``~/get_logger_levels``, ``~/set_logger_levels``); a level set through them
+    reaches the Python loggers within half a second (a steady-clock timer, so also under
+    ``use_sim_time`` without ``/clock``).
     """
 
+    #: How often the Python loggers' level is matched to the node logger's, seconds (steady clock).
+    LOG_LEVEL_REFRESH_S: ClassVar[float] = 0.5
+
     def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault("enable_logger_service", True)
         super().__init__("lifter_node", **kwargs)
         self._log_handler = RosLogHandler.install(self)
         try:
@@ -260,6 +279,8 @@ class LifterNode(Node):
                 self.factory.message_class("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
             self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
         self.create_timer(s.poll_period_s, self._poll)
+        self.create_timer(self.LOG_LEVEL_REFRESH_S, self._log_handler.refresh_level,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.published = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"publishing skeletons on {self.pub_skeletons.topic_name} in frame "
