@@ -4,6 +4,13 @@ Synthetic: the held-out *test* subjects (never used in training or model
 selection), seeded rigs, 1-5 views, on exactly the same 2D inputs.
 Real (``--real``): the Pose2Sim demo recording; each 2-camera subset's lift and
 triangulation against the 4-camera triangulation as the reference.
+
+With a model that predicts each joint's covariance (an uncertainty head), the
+synthetic results add, per view count, its calibration: the share of the
+lifter's joints whose error lies inside the predicted 1-sigma and 2-sigma
+ellipsoids against the Gaussian 19.9 % and 73.9 %, per principal axis against
+68.3 % and 95.4 % (``calibration`` in results.json, a table in results.md, the
+reliability plot calibration.png; docs/model.md, Uncertainty).
 """
 
 from __future__ import annotations
@@ -40,7 +47,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from rumpl_ros.evaluation.synthetic import evaluate_synthetic, format_table, plot_results
+    from rumpl_ros.evaluation.synthetic import (
+        evaluate_synthetic,
+        format_calibration_table,
+        format_table,
+        plot_calibration,
+        plot_results,
+    )
     from rumpl_ros.model.runtime import Lifter
     from rumpl_ros.synth import motion
 
@@ -55,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = format_table(results)
+    calibration = format_calibration_table(results)
+    if calibration:
+        table += ("\n\nCalibration of the predicted per-joint covariance (% of the lifter's joints inside the "
+                  "predicted region; docs/model.md, Uncertainty):\n\n" + calibration)
     summary: dict = {"model": str(lifter.path), "noise_model": args.noise_model, "view_shift": args.view_shift,
                      "synthetic": results}
     if args.real:
@@ -70,8 +87,11 @@ def run(args: argparse.Namespace) -> int:
     (out / "results.md").write_text(table + "\n", encoding="utf-8")
     (out / "results.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
     plot_results(results, str(out / "mpjpe_vs_views.png"))
+    written = [out / "results.md", out / "results.json", out / "mpjpe_vs_views.png"]
+    if plot_calibration(results, str(out / "calibration.png")):
+        written.append(out / "calibration.png")
     print(json.dumps(summary, indent=1) if args.json else table)
-    print(f"\nwritten: {out / 'results.md'}, {out / 'results.json'}, {out / 'mpjpe_vs_views.png'}")
+    print(f"\nwritten: {', '.join(map(str, written))}")
     return 0
 
 

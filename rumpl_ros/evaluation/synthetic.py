@@ -14,9 +14,18 @@ import numpy as np
 from rumpl_ros.model import preprocessing
 from rumpl_ros.model.runtime import Lifter, RayArrays
 
+from .calibration import calibration_summary, format_calibration, plot_reliability
 from .metrics import summarize
 
-__all__ = ["batch_to_arrays", "evaluate_batch", "evaluate_synthetic", "format_table", "plot_results"]
+__all__ = [
+    "batch_to_arrays",
+    "evaluate_batch",
+    "evaluate_synthetic",
+    "format_calibration_table",
+    "format_table",
+    "plot_calibration",
+    "plot_results",
+]
 
 
 def batch_to_arrays(batch: Any) -> RayArrays:
@@ -32,28 +41,36 @@ def batch_to_arrays(batch: Any) -> RayArrays:
     )
 
 
-def evaluate_batch(lifter: Lifter, batch: Any, chunk: int = 512) -> dict[str, dict[str, float]]:
+def evaluate_batch(lifter: Lifter, batch: Any, chunk: int = 512) -> dict[str, dict[str, Any]]:
     """Metrics of the lifter and of the robust triangulation on one batch.
 
     ``lifter``: every joint the lifter reports valid; ``lifter_on_tri``: the lifter on
     exactly the joints the triangulation returns; ``triangulation``: those joints.
+    With a model that predicts each joint's covariance (``Lifter.has_uncertainty``),
+    ``calibration`` (``evaluation.calibration.calibration_summary``) says how often the
+    lifter's error falls inside its predicted 1- and 2-sigma regions, on every joint it returns.
     """
     arrays = batch_to_arrays(batch)
     build_inputs = preprocessing.select().build_inputs
-    preds, tris = [], []
+    preds, tris, covs = [], [], []
     for s in range(0, arrays.ray_dirs.shape[0], chunk):
         part = RayArrays(*(a[s : s + chunk] for a in arrays))
         inp = build_inputs(*part)
-        preds.append(lifter.lift_inputs(inp))
+        joints, cov = lifter.network_outputs(inp)  # (the batch's own axes, as the ground truth)
+        preds.append(joints)
+        covs.append(cov)
         tris.append(inp.triangulated_world)
     pred, tri = np.concatenate(preds), np.concatenate(tris)
     gt = np.asarray(batch.joints_world, dtype=np.float64)
     tri_ok = np.all(np.isfinite(tri), axis=-1)
-    return {
+    out: dict[str, dict[str, Any]] = {
         "lifter": summarize(pred, gt),
         "lifter_on_tri": summarize(pred, gt, tri_ok),
         "triangulation": summarize(tri, gt, tri_ok),
     }
+    if covs and all(c is not None for c in covs):
+        out["calibration"] = calibration_summary(pred, gt, np.concatenate(covs))
+    return out
 
 
 def evaluate_synthetic(
@@ -92,6 +109,22 @@ def format_table(results: dict[int, dict[str, dict[str, float]]]) -> str:
                         f" | {m['pck50']:.1f} | {m['pck100']:.1f} | {m['pck150']:.1f} | {m['pck150_all']:.1f}"
                         f" | {m['coverage']:.1f} |")
     return "\n".join(rows)
+
+
+def format_calibration_table(results: dict[int, dict[str, dict[str, Any]]]) -> str:
+    """Markdown table of the lifter's calibration per view count; '' when the model predicts no covariance."""
+    by_views = {v: res["calibration"] for v, res in sorted(results.items()) if res.get("calibration")}
+    return format_calibration(by_views) if by_views else ""
+
+
+def plot_calibration(results: dict[int, dict[str, dict[str, Any]]], path: str) -> bool:
+    """Reliability plot of the lifter's covariance per view count (PNG); False (nothing written) without one."""
+    by_views = {f"{v} views": res["calibration"] for v, res in sorted(results.items())
+                if res.get("calibration") and res["calibration"]["count"]}
+    if not by_views:
+        return False
+    plot_reliability(by_views, path, title="held-out synthetic test subjects: predicted covariance")
+    return True
 
 
 def plot_results(results: dict[int, dict[str, dict[str, float]]], path: str) -> None:
