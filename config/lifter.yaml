@@ -35,6 +35,10 @@ lifter_node:
       yolo_topic: ""                    # yolo_msgs/DetectionArray with keypoints3d ('' = off)
       marker_lifetime_s: 0.25
     diagnostics_period_s: 1.0
+    tf:                                 # TF output (needs tf2_msgs: ROS 2's, not on PyPI; without it a warning)
+      publish_cameras: true             # the rig on /tf_static: world_frame -> each camera's optical frame
+      publish_bodies: false             # body_<track id> on /tf per tracked person (needs tracking.enabled)
+      body_frame_prefix: body_
     multi_person:
       enabled: false                    # true: lift everyone (cross-view association; docs/multi-person.md);
                                         # false: only the person seen by the most cameras, then the most confident

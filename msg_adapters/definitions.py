@@ -16,6 +16,7 @@ from .errors import AdapterError
 
 __all__ = [
     "CUSTOM_PACKAGES",
+    "TF_PACKAGES",
     "make_typestore",
     "message_definitions",
     "msg_directory",
@@ -24,6 +25,10 @@ __all__ = [
 
 #: Interface packages whose definitions ship with this package.
 CUSTOM_PACKAGES: tuple[str, ...] = ("hri_msgs", "yolo_msgs")
+#: ROS 2 interface packages that are not on PyPI, with the subset of definitions the node uses
+#: (``msg/tf2_msgs/TFMessage.msg``): built for tests by :mod:`msg_adapters.interface_build`
+#: (``packages=TF_PACKAGES``). Not registered in typestores: rosbags knows tf2_msgs already.
+TF_PACKAGES: tuple[str, ...] = ("tf2_msgs",)
 
 
 def msg_directory() -> Path:

@@ -61,8 +61,10 @@ _STAMP = ".rumpl_interfaces_stamp"
 _DEPENDENCIES: dict[str, tuple[str, ...]] = {
     "hri_msgs": ("std_msgs",),
     "yolo_msgs": ("geometry_msgs", "std_msgs"),
+    "tf2_msgs": ("geometry_msgs",),
 }
 _DESCRIPTIONS = {
+    "tf2_msgs": "ROS 2 tf2 messages, as used by rumpl_ros (TFMessage only).",
     "hri_msgs": "ROS4HRI (REP-155) human-robot interaction messages, as used by rumpl_ros (Skeleton2D subset).",
     "yolo_msgs": "yolo_ros detection messages, as used by rumpl_ros.",
 }

@@ -26,7 +26,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
 from msg_adapters import RclpyTypes, get_input_adapter
@@ -36,6 +36,7 @@ from msg_adapters.outputs import (
     skeleton_frame_to_pointcloud2,
     skeleton_frame_to_yolo3d,
 )
+from msg_adapters.tf import TF_MESSAGE, tf_message_available, transforms_to_tf_message
 from rumpl_ros import stop_signals
 from rumpl_ros.geometry.calibration import load_cameras
 from rumpl_ros.model.runtime import Lifter
@@ -51,6 +52,7 @@ from rumpl_ros.node_settings import (
 from rumpl_ros.pipeline.diagnostics import session_report
 from rumpl_ros.pipeline.lifting import PipelineConfig
 from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
+from rumpl_ros.pipeline.tf_frames import FrameTransform, body_frame_transforms, camera_frame_transforms
 
 __all__ = ["LifterNode", "RosLogHandler", "main"]
 
@@ -273,6 +275,7 @@ class LifterNode(Node):
                                  "(build the yolo_msgs interface package or leave output.yolo_topic empty)")
             self.pub_yolo = self.create_publisher(
                 self.factory.message_class("yolo_msgs/msg/DetectionArray"), s.yolo_topic, out_qos)
+        self._make_tf_publishers(sources)
         self.pub_diag = None
         if s.diagnostics_period_s > 0:
             self.pub_diag = self.create_publisher(
@@ -357,6 +360,43 @@ class LifterNode(Node):
         if pipeline.smoother is not None and s.smoothing is not None:
             pipeline.smoother.set_config(s.smoothing)
 
+    def _make_tf_publishers(self, sources: list[CameraSource]) -> None:
+        """The rig on ``/tf_static`` (once, latched) and the publisher of body frames on ``/tf``, as configured.
+
+        tf2_msgs is not on PyPI: without it the node says so once and publishes no TF.
+        """
+        s = self.settings
+        self.pub_tf = self.pub_tf_static = None
+        self.camera_transforms: list[FrameTransform] = []
+        if not (s.publish_camera_tf or s.publish_body_tf):
+            return
+        if not tf_message_available(self.factory):
+            wanted = " and ".join(n for n, on in (("tf.publish_cameras", s.publish_camera_tf),
+                                                   ("tf.publish_bodies", s.publish_body_tf)) if on)
+            self.get_logger().warning(f"{wanted}: tf2_msgs is not importable (it is not on PyPI: install ROS 2's "
+                                      "tf2_msgs, or build it with msg_adapters.interface_build); no TF published")
+            return
+        tf_class = self.factory.message_class(TF_MESSAGE)
+        if s.publish_camera_tf and s.extrinsics_source == "tf":
+            self.get_logger().info("tf.publish_cameras: the rig comes from TF (extrinsics_source: tf); "
+                                   "not published again")
+        elif s.publish_camera_tf:
+            cameras = {src.name: src.calibration for src in sources if src.calibration is not None}
+            frame_ids = {c.name: c.optical_frame for c in s.cameras if c.optical_frame}
+            self.camera_transforms, problems = camera_frame_transforms(cameras, s.world_frame, frame_ids)
+            for line in problems:
+                self.get_logger().warning(f"tf.publish_cameras: {line}")
+            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self.pub_tf_static = self.create_publisher(tf_class, "/tf_static", latched)
+            self.pub_tf_static.publish(transforms_to_tf_message(self.camera_transforms, self._now_ns(), self.factory))
+            self.get_logger().info(f"camera frames on /tf_static: {s.world_frame} -> "
+                                   + ", ".join(t.child_frame for t in self.camera_transforms))
+        if s.publish_body_tf:
+            self.pub_tf = self.create_publisher(tf_class, "/tf", QoSProfile(
+                depth=100, reliability=ReliabilityPolicy.RELIABLE))
+            self.get_logger().info(f"body frames on /tf: {s.world_frame} -> {s.body_frame_prefix}<track id>")
+
     def _make_tf(self):
         try:
             import tf2_ros  # optional: not available from PyPI
@@ -403,6 +443,10 @@ class LifterNode(Node):
                     frame, self.factory, lifetime_ns=round(s.marker_lifetime_s * 1e9)))
             if self.pub_yolo is not None:
                 self.pub_yolo.publish(skeleton_frame_to_yolo3d(frame, self.factory))
+            if self.pub_tf is not None:
+                bodies, _missing = body_frame_transforms(frame, s.body_frame_prefix)
+                if bodies:
+                    self.pub_tf.publish(transforms_to_tf_message(bodies, frame.stamp_ns, self.factory))
             self.published += 1
 
     def _publish_diagnostics(self) -> None:

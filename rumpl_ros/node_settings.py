@@ -112,6 +112,13 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
                   range=(0.0, 3600.0), live=True),
     ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)",
                   range=(0.0, 3600.0)),
+    ParameterSpec("tf.publish_cameras", True, "publish the rig on /tf_static: one transform world_frame -> "
+                  "optical frame per camera, from calibration_file's extrinsics (needs tf2_msgs; not with "
+                  "extrinsics_source tf, whose rig is on TF already)"),
+    ParameterSpec("tf.publish_bodies", False, "publish a body frame per tracked person on /tf (<prefix><track id>, "
+                  "ROS4HRI style: origin at the hips' midpoint, z along the torso, x out of the chest; needs "
+                  "tracking.enabled and tf2_msgs)"),
+    ParameterSpec("tf.body_frame_prefix", "body_", "frame id prefix of the body frames (body_ + track id)"),
     ParameterSpec("multi_person.enabled", False, "lift everyone the cross-view association of all 2D persons "
                   "finds (false: only the person seen by the most cameras, then the most confident)"),
     ParameterSpec("multi_person.max_people", 20, "people lifted per set at most, most cameras then most confident "
@@ -209,6 +216,9 @@ class NodeSettings:
     world_up: tuple[float, float, float] | None = None
     jump_back_ns: int = 500_000_000
     jump_forward_ns: int = 10_000_000_000
+    publish_camera_tf: bool = True
+    publish_body_tf: bool = False
+    body_frame_prefix: str = "body_"
 
 
 def live_parameter_names() -> frozenset[str]:
@@ -389,6 +399,12 @@ def settings_from_values(
         problems.append(f"smoothing.*: {exc}")
     if smoothing is not None and tracking is None:
         problems.append("smoothing.enabled needs tracking.enabled (the filters are kept per track id)")
+    if g["tf.publish_bodies"] and tracking is None:
+        problems.append("tf.publish_bodies needs tracking.enabled (a body frame is named by its track id)")
+    prefix = g["tf.body_frame_prefix"]
+    if not prefix or prefix.startswith("/") or any(ch.isspace() for ch in prefix):
+        problems.append(f"tf.body_frame_prefix: {prefix!r} must be a non-empty frame id prefix without a "
+                        "leading '/' or spaces")
     if given is not None:
         known = {s.name for s in GLOBAL_PARAMETERS} | {f"{n}.{s.name}" for n in names for s in CAMERA_PARAMETERS}
         unknown = sorted(k for k in given if k not in known and not k.startswith(("use_sim_time", "qos_overrides")))
@@ -438,4 +454,7 @@ def settings_from_values(
         world_up=world_up,
         jump_back_ns=max(1, round(g["sync.jump_back_s"] * 1e9)),
         jump_forward_ns=max(1, round(g["sync.jump_forward_s"] * 1e9)),
+        publish_camera_tf=g["tf.publish_cameras"],
+        publish_body_tf=g["tf.publish_bodies"],
+        body_frame_prefix=g["tf.body_frame_prefix"],
     )

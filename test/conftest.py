@@ -95,6 +95,29 @@ def built_interface_prefix() -> Path:
         pytest.fail(f"yolo_msgs / hri_msgs build failed: {exc}")
 
 
+def built_tf_interface_prefix() -> Path:
+    """Install prefix of the built ``tf2_msgs`` (TFMessage) package; ``pytest.skip`` / ``pytest.fail``."""
+    from msg_adapters.definitions import TF_PACKAGES
+    from msg_adapters.errors import InterfaceBuildError, InterfaceBuildUnavailableError
+    from msg_adapters.interface_build import build_interface_packages, default_cache_dir
+
+    workspace = default_cache_dir().with_name(default_cache_dir().name + "_tf2")
+    try:
+        return build_interface_packages(workspace, Path(sys.prefix), packages=TF_PACKAGES)
+    except InterfaceBuildUnavailableError as exc:
+        reason = f"tf2_msgs cannot be built here: {exc}"
+        warnings.warn(reason, stacklevel=2)
+        pytest.skip(reason)
+    except InterfaceBuildError as exc:
+        pytest.fail(f"tf2_msgs build failed: {exc}")
+
+
+@pytest.fixture(scope="session")
+def tf_interface_prefix() -> Path:
+    """Install prefix holding rclpy ``tf2_msgs`` (built once, cached beside the yolo / hri build)."""
+    return built_tf_interface_prefix()
+
+
 @pytest.fixture(scope="session")
 def interface_prefix() -> Path:
     """Install prefix holding rclpy ``yolo_msgs`` and ``hri_msgs`` (built once, cached)."""

@@ -57,5 +57,7 @@ def test_shipped_example_starts_from_another_folder(tmp_path: Path) -> None:
             proc.wait()
         reader.join(timeout=5.0)
     out = "".join(lines)
-    assert "not importable" not in out and "Traceback" not in out, out
+    assert "yolo_msgs" not in out and "Traceback" not in out, out
     assert "cam_front" in out and "keypoints_cloud" in out, out
+    # tf.publish_cameras is on in the example; without tf2_msgs (not on PyPI) it is one warning, not a stop
+    assert "tf.publish_cameras: tf2_msgs is not importable" in out, out
