@@ -77,6 +77,10 @@ class Skeleton3D:
         triangulated_world_m: (17, 3) the robust triangulation of the same
             observations (NaN where it has none), kept for evaluation; ``None``
             when the producer did not compute it (e.g. skeletons read from a bag).
+        views: cameras the person was lifted from (1: one camera, depth from its
+            track or a body-size prior, ``pipeline.single_view``); 0 when unknown.
+        joint_views: (17,) cameras that saw each joint (0 where none), or ``None``
+            when unknown.
     """
 
     joints_world_m: np.ndarray
@@ -84,6 +88,8 @@ class Skeleton3D:
     valid: np.ndarray
     person_id: int = -1
     triangulated_world_m: np.ndarray | None = None
+    views: int = 0
+    joint_views: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,10 @@ drivers reject the same bad data with the same diagnostics:
   ``max_detections_per_set``, and at most ``max_people`` people are lifted; what is cut
   is counted (and logged, throttled), so one message with a thousand detections costs
   about what twenty do;
-* persons seen by fewer than ``min_views`` cameras are not lifted;
+* persons seen by fewer than ``min_views`` cameras are not lifted, except, with
+  ``single_view``, people one camera sees: associated to a 3D track by their rays, their
+  depth comes from that track or from a body-size prior (``single_view``; ``Skeleton3D.views``
+  is 1, the confidence low);
 * the 2D persons of all views are grouped into people by cross-view association
   (``multi_association``; the keypoints of each view are undistorted once, for the
   association and the lifter: ``ViewRays``). With ``multi_person`` everyone is lifted
@@ -50,8 +53,17 @@ from rumpl_ros.types import Detections2D, Skeleton3D, SkeletonFrame
 from .association import Association, best_person, summed_confidence
 from .multi_association import DEFAULT_MAX_RAY_DISTANCE_M, GhostCheck, MultiViewAssociator, ViewRays, view_rays_many
 from .problems import count_problem
+from .single_view import (
+    BONE_LENGTHS_M,
+    BONES,
+    SingleViewConfig,
+    bone_lengths,
+    place_with_prior,
+    place_with_track,
+    ray_track_distances,
+)
 from .smoothing import OneEuroConfig, SkeletonSmoother
-from .tracking import Tracker, TrackerConfig
+from .tracking import Tracker, TrackerConfig, skeleton_distances
 
 __all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig", "SetRecord"]
 
@@ -87,6 +99,8 @@ class PipelineConfig:
         smoothing: One-Euro settings for tracked people; ``None`` is off.
         world_up: the world frame's up direction (3 numbers, any length), or ``None`` to estimate
             it from the rig and the people seen (``auto``; ``geometry.world_up``).
+        single_view: lift people that one camera sees (``SingleViewConfig``; depth from their
+            track when ``tracking`` is on, else from a body-size prior); ``None`` is off.
     """
 
     world_frame: str = "world"
@@ -104,6 +118,7 @@ class PipelineConfig:
     max_detections_per_camera: int = 20
     max_detections_per_set: int = 80
     max_people: int = 20
+    single_view: SingleViewConfig | None = None
 
     def __post_init__(self) -> None:
         if self.world_up is not None:
@@ -128,7 +143,7 @@ class SetRecord(NamedTuple):
         associations: camera -> detection index of every person the association returned
             with at least ``min_views`` cameras (lifted or not).
         members: camera -> detection index of each output skeleton, in the order of the
-            frame's ``skeletons``.
+            frame's ``skeletons`` (one camera for a single-view skeleton).
     """
 
     stamp_ns: int
@@ -204,6 +219,8 @@ class LiftingPipeline:
         self._batches: dict[tuple[int, ...], CameraBatch] = {}
         #: Called with a ``SetRecord`` after every ``process`` (evaluation hooks in; ``None``: off).
         self.observer: Callable[[SetRecord], None] | None = None
+        #: person_id -> (12,) ``single_view.BONES`` lengths measured from several cameras (running mean), metres.
+        self._bones: dict[int, np.ndarray] = {}
 
     def set_camera(self, name: str, camera: Camera | None) -> None:
         """Install or remove (``None``) the calibration of a camera."""
@@ -377,6 +394,131 @@ class LiftingPipeline:
             focal_px=focal,
         )
 
+    def _single_view_candidates(self, associations: list[Association], usable: Mapping[str, Detections2D]
+                                ) -> list[tuple[str, int]]:
+        """``(camera, detection)`` of every detection no person of two or more cameras holds, with at
+        least ``single_view.min_keypoints`` keypoints (the association's one-camera people included)."""
+        cfg = self.config.single_view
+        assert cfg is not None
+        taken = {(c, i) for a in associations if len(a.members) >= 2 for c, i in a.members.items()}
+        out = []
+        for name in sorted(usable):
+            conf = usable[name].confidence
+            enough = (conf >= self.config.min_joint_confidence).sum(axis=1) >= cfg.min_keypoints
+            out += [(name, int(i)) for i in np.flatnonzero(enough) if (name, int(i)) not in taken]
+        return out
+
+    def _lift_single_views(self, stamp_ns: int, singles: list[tuple[str, int]], usable: Mapping[str, Detections2D],
+                           rays: Mapping[str, ViewRays], multi: list[Skeleton3D]
+                           ) -> list[tuple[Skeleton3D, dict[str, int], int | None]]:
+        """Skeletons of the one-camera detections ``singles`` (``single_view``; module docstring there).
+
+        A detection whose rays pass within ``single_view.max_ray_distance_m`` of a skeleton of this set
+        (lifted from several cameras, or from another camera's single view) is that person again and
+        dropped (``single_view_duplicates``). The others are associated to the confirmed tracks that no
+        multi-view skeleton of this set takes (Hungarian on the ray-to-track distance, gated), and placed
+        with their track's depth, else with the body-size prior.
+
+        Returns:
+            ``(skeleton, {camera: detection}, person_id of its track or None)``, tracked ones first,
+            then by summed keypoint confidence.
+        """
+        from scipy.optimize import linear_sum_assignment
+
+        cfg = self.config.single_view
+        assert cfg is not None
+        centres = {c: self.cameras[c].centre_world for c, _ in singles}
+        dirs = np.stack([rays[c].dirs_world[i] for c, i in singles])  # (N, 17, 3)
+        weights = np.stack([usable[c].confidence[i] for c, i in singles])  # (N, 17)
+        weights = np.where(np.all(np.isfinite(dirs), axis=-1), weights, 0.0)
+
+        def ray_costs(points: np.ndarray) -> np.ndarray:  # (T, 17, 3) -> (T, N) ray-to-skeleton distances
+            out = np.full((len(points), len(singles)), np.inf)
+            if len(points):
+                for n, (c, _i) in enumerate(singles):
+                    out[:, n] = ray_track_distances(centres[c], dirs[n:n + 1], weights[n:n + 1], points,
+                                                    min_common_joints=cfg.min_common_joints)[:, 0]
+            return out
+
+        keep = np.ones(len(singles), dtype=bool)
+        if multi:
+            joints = np.stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in multi])
+            keep &= ~(ray_costs(joints) <= cfg.max_ray_distance_m).any(axis=0)
+        tracks = self.tracker.predicted(stamp_ns) if self.tracker is not None else []
+        if tracks and multi:  # tracks a multi-view skeleton of this set will take
+            tcfg = self.tracker.config
+            pred = np.stack([t[1] for t in tracks])
+            joints = np.stack([np.asarray(s.joints_world_m) for s in multi])
+            valid = np.stack([np.asarray(s.valid) for s in multi])
+            d3 = skeleton_distances(pred, joints, valid, min_common_joints=tcfg.min_common_joints)
+            gate = tcfg.max_distance_m + tcfg.gate_growth_mps * np.array([max(t[2], 0.0) for t in tracks])
+            tracks = [t for t, near in zip(tracks, (d3 <= gate[:, None]).any(axis=1), strict=True) if not near]
+        match: dict[int, int] = {}  # candidate -> index into tracks
+        if tracks and keep.any():
+            cost = ray_costs(np.stack([t[1] for t in tracks]))
+            gate = cfg.max_ray_distance_m + cfg.gate_growth_mps * np.array([max(t[2], 0.0) for t in tracks])
+            gated = np.where((cost <= gate[:, None]) & keep[None], cost, 1e9)
+            for r, n in zip(*linear_sum_assignment(gated), strict=True):
+                if gated[r, n] < 1e9:
+                    match[int(n)] = int(r)
+        order = sorted(range(len(singles)), key=lambda n: (n not in match, -float(weights[n].sum()), n))
+        out: list[tuple[Skeleton3D, dict[str, int], int | None]] = []
+        placed: list[np.ndarray] = []
+        for n in order:
+            if not keep[n]:
+                self.counters["single_view_duplicates"] += 1
+                continue
+            cam, det = singles[n]
+            if n not in match and placed:  # the same person as a single view just placed from another camera
+                near = ray_costs(np.stack(placed))[:, n]
+                if (near <= cfg.max_ray_distance_m).any():
+                    self.counters["single_view_duplicates"] += 1
+                    continue
+            joints = None
+            if n in match:
+                pid, pred, coast_s, velocity = tracks[match[n]]
+                # along the rays, a velocity is not observed by one camera: only the bones' size corrects
+                # the range, so the prediction does not carry a velocity along the rays on (it would run away)
+                view = np.nansum(dirs[n] * weights[n][:, None], axis=0)
+                view /= max(float(np.linalg.norm(view)), 1e-9)
+                pred = pred - float(velocity @ view) * max(coast_s, 0.0) * view
+                joints = place_with_track(centres[cam], dirs[n], weights[n], pred, cfg,
+                                          self._bones.get(pid, BONE_LENGTHS_M))
+            with_track = joints is not None
+            if joints is None:
+                joints = place_with_prior(centres[cam], dirs[n], weights[n], cfg)
+            if joints is None:
+                self.counters["single_view_no_depth"] += 1
+                continue
+            valid = np.all(np.isfinite(joints), axis=-1)
+            if not valid.any():
+                self.counters["single_view_no_depth"] += 1
+                continue
+            self.counters["single_view_with_track" if with_track else "single_view_without_track"] += 1
+            placed.append(joints)
+            conf = np.where(valid, np.clip(cfg.confidence_scale * weights[n], 0.0, 1.0), 0.0)
+            sk = Skeleton3D(joints, conf, valid, -1, np.full((NUM_JOINTS, 3), np.nan), 1, valid.astype(np.int64))
+            out.append((sk, {cam: det}, tracks[match[n]][0] if with_track else None))
+        return out
+
+    def _measure_bones(self, skeletons: list[Skeleton3D]) -> None:
+        """Fold the bones that two or more cameras saw (both joints) into each tracked person's lengths."""
+        alive = {t.person_id for t in self.tracker.tracks} if self.tracker is not None else set()
+        for pid in [p for p in self._bones if p not in alive]:
+            del self._bones[pid]
+        for sk in skeletons:
+            if sk.person_id < 0 or sk.views < 2 or sk.joint_views is None:
+                continue
+            two = (np.asarray(sk.joint_views) >= 2) & np.asarray(sk.valid)
+            seen = two[BONES[:, 0]] & two[BONES[:, 1]]
+            length = np.where(seen, bone_lengths(sk.joints_world_m), np.nan)
+            old = self._bones.get(sk.person_id)
+            if old is None:
+                self._bones[sk.person_id] = length
+            else:
+                self._bones[sk.person_id] = np.where(np.isfinite(length),
+                                                     np.where(np.isfinite(old), 0.9 * old + 0.1 * length, length), old)
+
     def process(self, stamp_ns: int, views: Mapping[str, Detections2D]) -> SkeletonFrame:
         """Lift one synchronised set.
 
@@ -412,6 +554,10 @@ class LiftingPipeline:
             associations = self.associator.associate(usable, rays)
         else:
             associations = self._associate(usable)
+        singles: list[tuple[str, int]] = []  # (camera, detection) seen by no other camera
+        if self.config.single_view is not None:
+            singles = self._single_view_candidates(associations, usable)
+            associations = [a for a in associations if len(a.members) >= 2]
         associations, cut = self._choose_people(associations, usable)
         limited |= cut
         persons: list[PersonViews] = []
@@ -445,10 +591,27 @@ class LiftingPipeline:
                     continue
                 joints = np.where(valid[:, None], res.joints_world_m[k], np.nan)
                 skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, -1,
-                                            res.triangulated_world_m[k]))
+                                            res.triangulated_world_m[k], len(groups[k]),
+                                            np.where(valid, res.num_views[k], 0).astype(np.int64)))
                 lifted.append(groups[k])
+        assigned: dict[int, int] = {}
+        if singles and (self.config.multi_person or not skeletons):
+            if rays is None:
+                names = sorted({c for c, _ in singles})
+                cams = [self.cameras[n] for n in names]
+                rays = dict(zip(names, view_rays_many(cams, [usable[n] for n in names]), strict=True))
+            extra = self._lift_single_views(stamp_ns, singles, usable, rays, skeletons)
+            if not self.config.multi_person:
+                extra = extra[:1]
+            for sk, members, pid in extra:
+                if pid is not None:
+                    assigned[len(skeletons)] = pid
+                skeletons.append(sk)
+                lifted.append(members)
         if self.tracker is not None:  # every set, also empty ones: misses age the tracks
-            skeletons = list(self.tracker.update(stamp_ns, skeletons))
+            skeletons = list(self.tracker.update(stamp_ns, skeletons, assigned))
+            if self.config.single_view is not None:
+                self._measure_bones(skeletons)
             self.counters["tracks_born"] = self.tracker.counters["births"]
         if self.smoother is not None:
             skeletons = list(self.smoother.update(stamp_ns, skeletons))

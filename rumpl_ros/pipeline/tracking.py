@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections import Counter, deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -191,12 +191,26 @@ class Tracker:
         self._tracks = []
         self._last_stamp_ns = None
 
-    def update(self, stamp_ns: int, skeletons: Sequence[Skeleton3D]) -> tuple[Skeleton3D, ...]:
+    def predicted(self, stamp_ns: int) -> list[tuple[int, np.ndarray, float, np.ndarray]]:
+        """The confirmed tracks predicted to ``stamp_ns``: ``(person_id, (17, 3) joints in world metres
+        (NaN where never seen), seconds since the last hit, (3,) velocity in m/s)`` each (for
+        ``single_view``'s ray association)."""
+        if self._last_stamp_ns is not None and int(stamp_ns) < self._last_stamp_ns:
+            return []  # (``update`` drops the tracks at a jump back)
+        return [(t.person_id, t.predict(int(stamp_ns)), (int(stamp_ns) - t.last_hit_ns) * 1e-9, t.velocity.copy())
+                for t in self._tracks if t.person_id >= 0]
+
+    def update(self, stamp_ns: int, skeletons: Sequence[Skeleton3D],
+               assigned: Mapping[int, int] | None = None) -> tuple[Skeleton3D, ...]:
         """Match one set's skeletons to the tracks and advance the tracks to ``stamp_ns``.
 
         Args:
             stamp_ns: stamp of the set, integer nanoseconds.
             skeletons: the set's skeletons (``person_id`` ignored).
+            assigned: skeleton index -> ``person_id`` of a confirmed track that skeleton already
+                belongs to (a one-view skeleton associated by its rays, ``single_view``): the pair is
+                matched without the 3D gate; ids no longer alive are ignored (the skeleton is then
+                matched like the others).
 
         Returns:
             The skeletons in input order with ``person_id`` set (-1 for tentative tracks).
@@ -216,9 +230,14 @@ class Tracker:
         valid = np.stack([np.asarray(k.valid, dtype=bool) for k in skeletons]) if s else np.zeros((0, NUM_JOINTS), bool)
         valid = valid & np.all(np.isfinite(joints), axis=-1)
         match: dict[int, int] = {}  # skeleton -> track index
-        free = list(range(s))
+        by_id = {t.person_id: i for i, t in enumerate(self._tracks) if t.person_id >= 0}
+        for k, pid in (assigned or {}).items():
+            ti = by_id.get(int(pid))
+            if 0 <= int(k) < s and ti is not None and ti not in match.values() and valid[int(k)].any():
+                match[int(k)] = ti
+        free = [k for k in range(s) if k not in match]
         for stage in (True, False):  # confirmed tracks first, then tentative ones
-            cand = [i for i, t in enumerate(self._tracks) if (t.person_id >= 0) == stage]
+            cand = [i for i, t in enumerate(self._tracks) if (t.person_id >= 0) == stage and i not in match.values()]
             if not cand or not free:
                 continue
             pred = np.stack([self._tracks[i].predict(stamp_ns) for i in cand])
