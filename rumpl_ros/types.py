@@ -81,6 +81,10 @@ class Skeleton3D:
             track or a body-size prior, ``pipeline.single_view``); 0 when unknown.
         joint_views: (17,) cameras that saw each joint (0 where none), or ``None``
             when unknown.
+        covariance_world_m2: (17, 3, 3) covariance of each joint's error, world axes,
+            square metres (NaN where the joint is not valid or its covariance unknown),
+            or ``None`` when the producer predicts none (a model without an uncertainty
+            head; ``docs/model.md``, Uncertainty).
     """
 
     joints_world_m: np.ndarray
@@ -90,6 +94,7 @@ class Skeleton3D:
     triangulated_world_m: np.ndarray | None = None
     views: int = 0
     joint_views: np.ndarray | None = None
+    covariance_world_m2: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
