@@ -29,6 +29,13 @@ person the camera detects, in a shuffled order per frame, with a per-camera
 detector track id ('0'.., consistent over time within a camera, not across
 cameras); the ground truth holds one skeleton per person, ``person`` = its id.
 
+With ``out_of_view`` (``--out-of-view cam1:90-149``) a person walks out of one camera's field of
+view and back: from frame ``first`` to ``last`` that camera does not see the person (or, with
+``@P``, person ``P`` only; the others stay in view), and in the ``OUT_OF_VIEW_RAMP_FRAMES`` frames
+before and after, the body crosses the image's side edge joint by joint (the joints nearest that
+edge leave first and come back last). The camera keeps publishing; only the person's keypoints go.
+So two cameras of a rig overlap only partly over time: the scenario of people that one camera sees.
+
 Times are integer nanoseconds, lengths metres, pixels raw (distorted) image coordinates.
 """
 
@@ -53,12 +60,15 @@ from .writer import LATCHED, RELIABLE, BagWriter
 __all__ = [
     "FORMAT_TOPICS",
     "GROUND_TRUTH_TOPIC",
+    "OUT_OF_VIEW_RAMP_FRAMES",
     "Dropout",
+    "OutOfView",
     "SyntheticBagConfig",
     "SyntheticScene",
     "builtin_motion",
     "keypoints_topic",
     "parse_dropout",
+    "parse_out_of_view",
     "synthesize_scene",
     "write_scene_bag",
 ]
@@ -108,6 +118,35 @@ def parse_dropout(text: str) -> Dropout:
     return Dropout(match.group(1), first, last)
 
 
+#: Frames over which a person leaving (or entering) a camera's view crosses the image edge, joint by joint.
+OUT_OF_VIEW_RAMP_FRAMES = 8
+
+
+class OutOfView(NamedTuple):
+    """Camera ``camera`` does not see person ``person`` (-1: anyone) from frame ``first`` to ``last`` (inclusive)."""
+
+    camera: str
+    first: int
+    last: int
+    person: int = -1
+
+
+def parse_out_of_view(text: str) -> OutOfView:
+    """``'cam1:90-149'`` -> ``OutOfView('cam1', 90, 149)``; ``'cam1:90-149@2'``: person 2 only.
+
+    Raises:
+        ValueError: not ``CAMERA:FIRST-LAST[@PERSON]`` with ``FIRST <= LAST``.
+    """
+    match = re.fullmatch(r"\s*([^:\s]+)\s*:\s*(\d+)\s*-\s*(\d+)\s*(?:@\s*(\d+)\s*)?", text)
+    if match is None:
+        raise ValueError(f"out-of-view {text!r}: expected CAMERA:FIRST-LAST or CAMERA:FIRST-LAST@PERSON, "
+                         "e.g. cam1:90-149 (frames, inclusive)")
+    first, last = int(match.group(2)), int(match.group(3))
+    if first > last:
+        raise ValueError(f"out-of-view {text!r}: first frame {first} is after last frame {last}")
+    return OutOfView(match.group(1), first, last, int(match.group(4)) if match.group(4) is not None else -1)
+
+
 @dataclass(frozen=True)
 class SyntheticBagConfig:
     """What :func:`synthesize_scene` generates.
@@ -130,6 +169,7 @@ class SyntheticBagConfig:
         distortion: give the cameras mild seeded plumb_bob lens distortion.
         world_frame: frame id of the world (``/tf_static`` parent, ground truth).
         people: number of persons, 1..6 (1: the single-person scene; more: crossing paths).
+        out_of_view: spans in which a camera does not see a person (``OutOfView``; module docstring).
     """
 
     frames: int = 300
@@ -148,6 +188,7 @@ class SyntheticBagConfig:
     world_frame: str = "world"
     max_travel_m: float = field(default=1.2, repr=False)
     people: int = 1
+    out_of_view: tuple[OutOfView, ...] = ()
 
     def __post_init__(self) -> None:
         if self.frames < 1:
@@ -167,6 +208,11 @@ class SyntheticBagConfig:
         for d in self.dropouts:
             if d.camera not in names:
                 raise ValueError(f"dropout camera {d.camera!r} is not one of {sorted(names)}")
+        for o in self.out_of_view:
+            if o.camera not in names:
+                raise ValueError(f"out-of-view camera {o.camera!r} is not one of {sorted(names)}")
+            if o.person >= self.people:
+                raise ValueError(f"out-of-view person {o.person} is not in 0..{self.people - 1}")
 
 
 class SyntheticScene(NamedTuple):
@@ -329,6 +375,36 @@ def _published(cfg: SyntheticBagConfig, f_n: int, v_n: int) -> np.ndarray:
     return published
 
 
+def _apply_out_of_view(cfg: SyntheticBagConfig, cams: Sequence[Camera], px_true: np.ndarray, pixels: np.ndarray,
+                       confidence: np.ndarray) -> None:
+    """Remove, in place, the keypoints ``cfg.out_of_view`` hides (module docstring).
+
+    Args:
+        px_true: (F, V, N, 17, 2) exact pixels; pixels: (F, V, N, 17, 2) detections; confidence: (F, V, N, 17).
+    """
+    f_n = px_true.shape[0]
+    ramp = OUT_OF_VIEW_RAMP_FRAMES
+    for o in cfg.out_of_view:
+        v = int(o.camera.removeprefix("cam"))
+        width = float(cams[v].image_size[0])
+        people = range(px_true.shape[2]) if o.person < 0 else [o.person]
+        for p in people:
+            u = px_true[:, v, p, :, 0]  # (F, 17)
+            ref = min(max(o.first, 0), f_n - 1)
+            with np.errstate(invalid="ignore"):
+                right = bool(np.nanmean(u[ref]) > 0.5 * width) if np.isfinite(u[ref]).any() else True
+            # rank 0: the joint nearest the edge the person crosses, per frame
+            rank = np.argsort(np.argsort(-u if right else u, axis=1), axis=1)
+            for f in range(max(o.first - ramp, 0), min(o.last + ramp, f_n - 1) + 1):
+                if o.first <= f <= o.last:
+                    gone = np.ones(NUM_JOINTS, dtype=bool)
+                else:
+                    step = o.first - f if f < o.first else f - o.last  # 1..ramp frames from the span
+                    gone = rank[f] < round(NUM_JOINTS * (1.0 - step / (ramp + 1)))
+                pixels[f, v, p, gone] = np.nan
+                confidence[f, v, p, gone] = 0.0
+
+
 def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = None) -> SyntheticScene:
     """Generate a synthetic recording (see the module docstring).
 
@@ -380,6 +456,7 @@ def synthesize_scene(cfg: SyntheticBagConfig, motions: Sequence[Any] | None = No
     rig = _static_rig(cams, f_n)
     pixels, confidence = corrupt_keypoints(rng, px_true, depth, rig.image_wh, rig.view_mask, clip, rig,
                                            ErrorModelConfig())
+    _apply_out_of_view(cfg, cams, px_true[:, :, None], pixels[:, :, None], confidence[:, :, None])
     published = _published(cfg, f_n, v_n)
     return SyntheticScene(
         cameras=cams,
@@ -509,6 +586,7 @@ def _synthesize_crowd(cfg: SyntheticBagConfig, motions: Sequence[Any]) -> Synthe
     pixels[drop] = np.nan
     confidence[drop] = 0.0
     confidence[occluded & ~drop] *= 0.3
+    _apply_out_of_view(cfg, cams, px_true, pixels, confidence)
     track_ids = np.stack([rng.permutation(n) for _ in range(v_n)])
     order = rng.permuted(np.broadcast_to(np.arange(n), (f_n, v_n, n)).copy(), axis=-1)
     published = _published(cfg, f_n, v_n)

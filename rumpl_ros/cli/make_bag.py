@@ -10,6 +10,7 @@ calibration_file). Same arguments, same bag.
 
     rumpl make-bag -o scene.mcap --frames 300 --cameras 4 --dropout cam2:100-150
     rumpl make-bag -o crowd.mcap --frames 300 --cameras 4 --people 4
+    rumpl make-bag -o leave.mcap --cameras 2 --out-of-view cam1:90-149   # 2 s seen by cam0 only
 """
 
 from __future__ import annotations
@@ -40,6 +41,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="persons in the scene, 1..6 (default 1); 2..6 walk crossing paths and occlude each other")
     p.add_argument("--dropout", action="append", default=[], metavar="CAM:FIRST-LAST",
                    help="camera publishes no keypoints in these frames, e.g. cam2:100-150 (repeatable)")
+    p.add_argument("--out-of-view", action="append", default=[], metavar="CAM:FIRST-LAST[@PERSON]",
+                   help="the person (or person PERSON of --people) walks out of this camera's view in these frames "
+                        "and back, crossing the image edge joint by joint; the camera keeps publishing "
+                        "(repeatable), e.g. cam1:90-149")
     p.add_argument("--jitter-ms", type=float, default=3.0, help="largest stamp offset of a camera (default 3 ms)")
     p.add_argument("--no-distortion", action="store_true", help="pinhole cameras without lens distortion")
     p.add_argument("--no-calibration", action="store_true", help="do not write <output>.cameras.yaml")
@@ -68,7 +73,13 @@ def calibration_path(output: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from rumpl_ros.bag.errors import BagError
-    from rumpl_ros.bag.synthetic import SyntheticBagConfig, parse_dropout, synthesize_scene, write_scene_bag
+    from rumpl_ros.bag.synthetic import (
+        SyntheticBagConfig,
+        parse_dropout,
+        parse_out_of_view,
+        synthesize_scene,
+        write_scene_bag,
+    )
     from rumpl_ros.geometry import save_cameras_yaml
     from rumpl_ros.synth.kinematics import MotionFormatError
 
@@ -78,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
             frames=args.frames, fps=args.fps, cameras=args.cameras, seed=args.seed, motion=args.motion,
             subjects=_subjects(args.subjects),
             trial=args.trial, dropouts=tuple(parse_dropout(d) for d in args.dropout),
-            stamp_jitter_ms=args.jitter_ms, distortion=not args.no_distortion, people=args.people)
+            stamp_jitter_ms=args.jitter_ms, distortion=not args.no_distortion, people=args.people,
+            out_of_view=tuple(parse_out_of_view(o) for o in args.out_of_view))
         if out.exists() and not args.force:
             raise BagError(f"{out}: exists already (use --force to overwrite)")
         scene = synthesize_scene(cfg)
