@@ -34,13 +34,23 @@ from .inputs import (
     keypoints_cloud_to_detections2d,
     yolo_to_detections2d,
 )
-from .layout import POINT_DTYPE, POINT_FIELDS, POINT_STEP, SkeletonPoints, read_skeleton_points
+from .layout import (
+    POINT_DTYPE,
+    POINT_FIELDS,
+    POINT_STEP,
+    UNCERTAINTY_FIELDS,
+    UNCERTAINTY_POINT_DTYPE,
+    UNCERTAINTY_POINT_STEP,
+    SkeletonPoints,
+    read_skeleton_points,
+)
 from .outputs import (
     DEFAULT_MARKER_LIFETIME_NS,
     OUTPUT_ADAPTERS,
     OutputAdapter,
     delete_all_markers,
     get_output_adapter,
+    joint_covariances,
     person_color,
     pointcloud2_to_skeleton_frame,
     skeleton_frame_to_markers,
@@ -57,6 +67,9 @@ __all__ = [
     "POINT_DTYPE",
     "POINT_FIELDS",
     "POINT_STEP",
+    "UNCERTAINTY_FIELDS",
+    "UNCERTAINTY_POINT_DTYPE",
+    "UNCERTAINTY_POINT_STEP",
     "AdapterError",
     "InputAdapter",
     "InterfaceBuildError",
@@ -76,6 +89,7 @@ __all__ = [
     "get_input_adapter",
     "get_output_adapter",
     "hri_skeleton2d_to_detections2d",
+    "joint_covariances",
     "keypoints_cloud_to_detections2d",
     "make_typestore",
     "message_definitions",

@@ -19,6 +19,24 @@ joint      int32   20     COCO-17 joint index, 0..16
 are written, so no value is ever NaN. Writers put each person's points together
 in increasing joint order, and number untracked people -1, -2, ... in order.
 
+3D clouds of skeletons with a predicted uncertainty (``Skeleton3D.covariance_world_m2``)
+carry seven more float32 fields (``UNCERTAINTY_FIELDS``, ``point_step = 52``):
+
+========== ======= ====== ===========================================================
+sigma_m    float32 24     square root of the covariance's largest eigenvalue, metres
+cov_xx     float32 28     covariance of the joint's error in world axes, m^2 ...
+cov_yy     float32 32
+cov_zz     float32 36
+cov_xy     float32 40
+cov_xz     float32 44
+cov_yz     float32 48     ... upper triangle (the matrix is symmetric)
+========== ======= ====== ===========================================================
+
+A point whose covariance is unknown (a skeleton without one in a cloud where others
+have it) has ``sigma_m = 0`` and all ``cov_* = 0``; a known covariance is positive
+definite, so ``sigma_m > 0`` tells them apart. Clouds without any covariance do not
+have the fields (the 24-byte layout above).
+
 Readers (:func:`read_skeleton_points`) take the fields by name and offset, so
 extra fields, padding (larger ``point_step``), big-endian data, ``height > 1``
 and other numeric field types are accepted.
@@ -40,7 +58,11 @@ __all__ = [
     "POINT_DTYPE",
     "POINT_FIELDS",
     "POINT_STEP",
+    "UNCERTAINTY_FIELDS",
+    "UNCERTAINTY_POINT_DTYPE",
+    "UNCERTAINTY_POINT_STEP",
     "SkeletonPoints",
+    "covariance_fields",
     "group_by_person",
     "read_skeleton_points",
     "skeleton_points_message",
@@ -81,6 +103,32 @@ POINT_DTYPE = np.dtype(
     }
 )
 
+#: The optional uncertainty fields after ``joint``: ``(name, offset, datatype)``; the ``cov_*`` are the
+#: upper triangle of the joint's error covariance in the cloud's frame (m^2), ``sigma_m`` the square root
+#: of its largest eigenvalue (m); all 0 where unknown.
+UNCERTAINTY_FIELDS: tuple[tuple[str, int, int], ...] = (
+    ("sigma_m", 24, _FLOAT32),
+    ("cov_xx", 28, _FLOAT32),
+    ("cov_yy", 32, _FLOAT32),
+    ("cov_zz", 36, _FLOAT32),
+    ("cov_xy", 40, _FLOAT32),
+    ("cov_xz", 44, _FLOAT32),
+    ("cov_yz", 48, _FLOAT32),
+)
+UNCERTAINTY_POINT_STEP = 52
+#: numpy structured dtype of one point with the uncertainty fields, as written.
+UNCERTAINTY_POINT_DTYPE = np.dtype(
+    {
+        "names": [name for name, _, _ in POINT_FIELDS + UNCERTAINTY_FIELDS],
+        "formats": ["<f4", "<f4", "<f4", "<f4", "<i4", "<i4"] + ["<f4"] * len(UNCERTAINTY_FIELDS),
+        "offsets": [offset for _, offset, _ in POINT_FIELDS + UNCERTAINTY_FIELDS],
+        "itemsize": UNCERTAINTY_POINT_STEP,
+    }
+)
+#: ``cov_*`` field -> (row, column) of the covariance matrix.
+_COV_INDEX = {"cov_xx": (0, 0), "cov_yy": (1, 1), "cov_zz": (2, 2), "cov_xy": (0, 1), "cov_xz": (0, 2),
+              "cov_yz": (1, 2)}
+
 #: Upper bound on points in one message (10,000 people of 17 joints).
 MAX_POINTS = 10_000 * NUM_JOINTS
 
@@ -95,6 +143,9 @@ class SkeletonPoints(NamedTuple):
         confidence: (N,) float64.
         person: (N,) int64 track ids (negative: untracked).
         joint: (N,) int64 COCO-17 indices, checked to be in 0..16.
+        covariance: (N, 3, 3) float64 covariance of each point's error (m^2, the cloud's axes),
+            NaN where unknown (``sigma_m = 0``, all ``cov_* = 0``, or not finite or not positive
+            semi-definite), or ``None`` when the cloud has no ``cov_*`` fields.
     """
 
     stamp_ns: int
@@ -103,6 +154,25 @@ class SkeletonPoints(NamedTuple):
     confidence: np.ndarray
     person: np.ndarray
     joint: np.ndarray
+    covariance: np.ndarray | None = None
+
+
+def covariance_fields(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(sigma_m (N,), upper (N, 6) xx, yy, zz, xy, xz, yz)`` of (N, 3, 3) covariances, m^2.
+
+    A covariance that is not finite (in float32), or not positive semi-definite with a positive largest
+    eigenvalue, is *unknown*: 0 everywhere (``sigma_m = 0``). The matrix is symmetrised first (its
+    mean with its transpose); tiny negative eigenvalues (rounding, below 1e-9 of the largest) are accepted.
+    """
+    cov = np.asarray(covariance, dtype=np.float64).reshape(-1, 3, 3)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = np.all(np.isfinite(cov.astype(np.float32)), axis=(-2, -1))
+    sym = 0.5 * (np.where(ok[:, None, None], cov, 0.0) + np.swapaxes(np.where(ok[:, None, None], cov, 0.0), -1, -2))
+    lam = np.linalg.eigvalsh(sym) if len(sym) else np.zeros((0, 3))
+    ok &= (lam[:, -1] > 0) & (lam[:, 0] >= -1e-9 * np.abs(lam[:, -1]))
+    sigma = np.where(ok, np.sqrt(np.clip(lam[:, -1], 0.0, None)), 0.0)
+    upper = np.stack([sym[:, r, c] for r, c in _COV_INDEX.values()], axis=-1)
+    return sigma, np.where(ok[:, None], upper, 0.0)
 
 
 def skeleton_points_message(
@@ -114,6 +184,7 @@ def skeleton_points_message(
     confidence: np.ndarray,
     person: np.ndarray,
     joint: np.ndarray,
+    covariance: np.ndarray | None = None,
 ) -> Any:
     """A ``sensor_msgs/PointCloud2`` in the structured skeleton layout.
 
@@ -123,6 +194,9 @@ def skeleton_points_message(
         frame_id: header frame id.
         xyz: (N, 3) coordinates; must be finite in float32.
         confidence: (N,) confidence; person: (N,) int32 ids; joint: (N,) indices 0..16.
+        covariance: (N, 3, 3) covariance of each point's error, m^2 in the frame's axes (NaN rows:
+            unknown), or ``None``: with it the cloud has the ``UNCERTAINTY_FIELDS`` (unknown and
+            unusable rows written as 0, ``covariance_fields``), without it the 24-byte layout.
 
     Raises:
         AdapterError: shapes disagree, a value is non-finite or out of range.
@@ -139,7 +213,11 @@ def skeleton_points_message(
         )
     if n > MAX_POINTS:
         raise AdapterError(f"skeleton points: {n} points, more than the {MAX_POINTS} allowed")
-    points = np.zeros(n, dtype=POINT_DTYPE)
+    if covariance is not None:
+        covariance = np.asarray(covariance, dtype=np.float64)
+        if covariance.shape != (n, 3, 3):
+            raise AdapterError(f"skeleton points: covariance {covariance.shape} must be ({n}, 3, 3)")
+    points = np.zeros(n, dtype=POINT_DTYPE if covariance is None else UNCERTAINTY_POINT_DTYPE)
     with np.errstate(over="ignore", invalid="ignore"):
         for axis, name in enumerate("xyz"):
             points[name] = xyz[:, axis]
@@ -152,10 +230,17 @@ def skeleton_points_message(
         raise AdapterError(f"skeleton points: joint index outside 0..{NUM_JOINTS - 1}")
     points["person"] = person
     points["joint"] = joint
+    layout, step = POINT_FIELDS, POINT_STEP
+    if covariance is not None:
+        sigma, upper = covariance_fields(covariance)
+        points["sigma_m"] = sigma
+        for k, name in enumerate(_COV_INDEX):
+            points[name] = upper[:, k]
+        layout, step = POINT_FIELDS + UNCERTAINTY_FIELDS, UNCERTAINTY_POINT_STEP
     header = new_header(factory, stamp_ns, frame_id)
     fields = [
         factory.new("sensor_msgs/msg/PointField", name=name, offset=offset, datatype=datatype, count=1)
-        for name, offset, datatype in POINT_FIELDS
+        for name, offset, datatype in layout
     ]
     return factory.new(
         "sensor_msgs/msg/PointCloud2",
@@ -164,8 +249,8 @@ def skeleton_points_message(
         width=n,
         fields=fields,
         is_bigendian=False,
-        point_step=POINT_STEP,
-        row_step=POINT_STEP * n,
+        point_step=step,
+        row_step=step * n,
         data=factory.uint8_array(points.tobytes()),
         is_dense=True,
     )
@@ -183,7 +268,7 @@ def _field_layout(msg: Any, path: str) -> dict[str, tuple[int, int]]:
         if name in layout:
             raise AdapterError(f"{where}: field {name!r} appears twice")
         layout[name] = (offset, datatype)
-        if name in {n for n, _, _ in POINT_FIELDS} and count != 1:
+        if name in {n for n, _, _ in POINT_FIELDS + UNCERTAINTY_FIELDS} and count != 1:
             raise AdapterError(f"{where}: field {name!r} has count {count}, expected 1")
     for name, _, _ in POINT_FIELDS:
         if name not in layout:
@@ -195,6 +280,10 @@ def _field_layout(msg: Any, path: str) -> dict[str, tuple[int, int]]:
         wanted = _INT_TYPES if name in ("person", "joint") else _FLOAT_TYPES
         if datatype not in wanted:
             raise AdapterError(f"{path}: field {name!r} has PointField datatype {datatype}, expected one of {wanted}")
+    for name, _, _ in UNCERTAINTY_FIELDS:
+        if name in layout and layout[name][1] not in _FLOAT_TYPES:
+            raise AdapterError(f"{path}: field {name!r} has PointField datatype {layout[name][1]}, expected one of "
+                               f"{_FLOAT_TYPES}")
     return layout
 
 
@@ -219,7 +308,7 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
         raise AdapterError(f"{path}: {height} x {width} points, more than the {MAX_POINTS} allowed")
     for name, (offset, datatype) in layout.items():
         size = np.dtype(_POINTFIELD_NUMPY.get(datatype, "u1")).itemsize
-        if name in {f for f, _, _ in POINT_FIELDS} and offset + size > point_step:
+        if name in {f for f, _, _ in POINT_FIELDS + UNCERTAINTY_FIELDS} and offset + size > point_step:
             raise AdapterError(f"{path}: field {name!r} (offset {offset}) does not fit point_step {point_step}")
     if n and row_step < width * point_step:
         raise AdapterError(f"{path}: row_step {row_step} < width {width} * point_step {point_step}")
@@ -228,11 +317,13 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
     if n and row_step != width * point_step:
         data = data.reshape(height, row_step)[:, : width * point_step].reshape(-1)
     order = ">" if big_endian else "<"
+    with_cov = all(name in layout for name in _COV_INDEX)
+    names = [name for name, _, _ in POINT_FIELDS] + (list(_COV_INDEX) if with_cov else [])
     dtype = np.dtype(
         {
-            "names": [name for name, _, _ in POINT_FIELDS],
-            "formats": [order + _POINTFIELD_NUMPY[layout[name][1]] for name, _, _ in POINT_FIELDS],
-            "offsets": [layout[name][0] for name, _, _ in POINT_FIELDS],
+            "names": names,
+            "formats": [order + _POINTFIELD_NUMPY[layout[name][1]] for name in names],
+            "offsets": [layout[name][0] for name in names],
             "itemsize": max(point_step, 1),
         }
     )
@@ -245,6 +336,15 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
             f"0..{NUM_JOINTS - 1} (COCO-17)"
         )
     xyz = np.stack([points[a].astype(np.float64) for a in "xyz"], axis=-1).reshape(n, 3)
+    covariance = None
+    if with_cov:
+        covariance = np.zeros((n, 3, 3))
+        for name, (r, c) in _COV_INDEX.items():
+            covariance[:, r, c] = covariance[:, c, r] = points[name].astype(np.float64)
+        known = np.all(np.isfinite(covariance), axis=(-2, -1))
+        lam = np.linalg.eigvalsh(np.where(known[:, None, None], covariance, 0.0)) if n else np.zeros((0, 3))
+        known &= (lam[:, -1] > 0) & (lam[:, 0] >= -1e-6 * np.abs(lam[:, -1]))  # (float32 rounding)
+        covariance[~known] = np.nan
     return SkeletonPoints(
         stamp_ns=stamp_ns,
         frame_id=frame_id,
@@ -252,6 +352,7 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
         confidence=points["confidence"].astype(np.float64),
         person=points["person"].astype(np.int64),
         joint=joint,
+        covariance=covariance,
     )
 
 

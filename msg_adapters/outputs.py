@@ -9,6 +9,11 @@ Builders take a :class:`~msg_adapters.MessageFactory`, so the same code makes
 rclpy messages and rosbags dataclasses. A joint is written when ``valid`` is set
 and its coordinates (and confidence) are finite; invalid joints are left out,
 so no output value is ever NaN.
+
+Skeletons with a predicted uncertainty (``Skeleton3D.covariance_world_m2``, (17, 3, 3)
+m^2 in world axes) add it to every output: the cloud's ``sigma_m`` and ``cov_*`` fields,
+optional marker spheres sized by sigma, and the yolo box widened by each joint's sigma
+(``docs/messages.md``).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from ._fields import INT32_MAX, INT32_MIN, MAX_PERSONS, as_float, as_int, as_seq
 from .errors import AdapterError, UnknownAdapterError
 from .factory import MessageFactory, new_duration, new_header
 from .inputs import cloud_person_ids, is_person_detection
-from .layout import group_by_person, read_skeleton_points, skeleton_points_message
+from .layout import covariance_fields, group_by_person, read_skeleton_points, skeleton_points_message
 
 __all__ = [
     "DEFAULT_MARKER_LIFETIME_NS",
@@ -35,6 +40,7 @@ __all__ = [
     "OutputAdapter",
     "delete_all_markers",
     "get_output_adapter",
+    "joint_covariances",
     "person_color",
     "pointcloud2_to_skeleton_frame",
     "skeleton_frame_to_markers",
@@ -52,7 +58,7 @@ YOLO_TYPE = "yolo_msgs/msg/DetectionArray"
 DEFAULT_MARKER_LIFETIME_NS = 200_000_000
 
 # visualization_msgs/Marker constants.
-_LINE_LIST, _SPHERE_LIST = 5, 7
+_SPHERE, _LINE_LIST, _SPHERE_LIST = 2, 5, 7
 _ADD, _DELETEALL = 0, 3
 
 
@@ -83,6 +89,31 @@ def valid_joints(skeleton: Skeleton3D, where: str = "skeleton") -> tuple[np.ndar
     return joints, conf, ok
 
 
+def joint_covariances(skeleton: Skeleton3D, ok: np.ndarray, where: str = "skeleton"
+                      ) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(covariance (17, 3, 3) m^2, sigma_m (17,))`` of a skeleton's joints, or ``None`` when it has none.
+
+    ``ok``: the joints that are written (``valid_joints``). Where a joint is not written, or its
+    covariance is not finite or not positive semi-definite (``layout.covariance_fields``), the
+    covariance is NaN and sigma 0 (unknown).
+
+    Raises:
+        AdapterError: ``covariance_world_m2`` is not (17, 3, 3) numbers.
+    """
+    cov = getattr(skeleton, "covariance_world_m2", None)
+    if cov is None:
+        return None
+    try:
+        cov = np.asarray(cov, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise AdapterError(f"{where}.covariance_world_m2: not numeric ({exc})") from None
+    if cov.shape != (NUM_JOINTS, 3, 3):
+        raise AdapterError(f"{where}.covariance_world_m2: expected (17, 3, 3), got {cov.shape}")
+    sigma, _upper = covariance_fields(cov)
+    known = np.asarray(ok, dtype=bool) & (sigma > 0)
+    return np.where(known[:, None, None], cov, np.nan), np.where(known, sigma, 0.0)
+
+
 def _person_id(skeleton: Skeleton3D, where: str) -> int:
     pid = as_int(getattr(skeleton, "person_id", -1), f"{where}.person_id", lo=INT32_MIN, hi=INT32_MAX)
     return pid if pid >= 0 else -1
@@ -103,6 +134,8 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
 
     One point per valid joint, persons in order, joints ascending; ``person`` is
     the track id, and untracked skeletons are numbered -1, -2, ... (see ``docs/messages.md``).
+    When a skeleton of the frame has ``covariance_world_m2``, every point has the uncertainty
+    fields (``sigma_m``, ``cov_xx`` ... ``cov_yz``; 0 where unknown); otherwise the cloud has none.
 
     Raises:
         AdapterError: two skeletons share a track id >= 0, or a skeleton's arrays are malformed.
@@ -112,14 +145,19 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
         ["" if _person_id(s, f"skeletons[{i}]") < 0 else str(s.person_id) for i, s in enumerate(skeletons)],
         "person_id",
     )
-    xyz, conf, person, joint = [], [], [], []
+    xyz, conf, person, joint, covs = [], [], [], [], []
+    with_cov = False
     for i, (skeleton, pid) in enumerate(zip(skeletons, ids, strict=True)):
-        joints, confidence, ok = valid_joints(skeleton, f"SkeletonFrame.skeletons[{i}]")
+        where = f"SkeletonFrame.skeletons[{i}]"
+        joints, confidence, ok = valid_joints(skeleton, where)
         idx = np.flatnonzero(ok)
         xyz.append(joints[idx])
         conf.append(confidence[idx])
         person.append(np.full(idx.size, pid, dtype=np.int64))
         joint.append(idx)
+        cov = joint_covariances(skeleton, ok, where)
+        with_cov |= cov is not None
+        covs.append(np.full((idx.size, 3, 3), np.nan) if cov is None else cov[0][idx])
     return skeleton_points_message(
         factory,
         stamp_ns=frame.stamp_ns,
@@ -128,6 +166,7 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
         confidence=np.concatenate(conf) if conf else np.zeros(0),
         person=np.concatenate(person) if person else np.zeros(0, np.int64),
         joint=np.concatenate(joint) if joint else np.zeros(0, np.int64),
+        covariance=np.concatenate(covs) if with_cov else None,
     )
 
 
@@ -136,7 +175,9 @@ def pointcloud2_to_skeleton_frame(msg: Any, *, cameras: tuple[str, ...] = ()) ->
 
     Points with the same ``person`` form one skeleton (negative: untracked,
     ``person_id = -1``); joints not in the cloud, or with non-finite
-    coordinates, are invalid (NaN coordinates, confidence 0).
+    coordinates, are invalid (NaN coordinates, confidence 0). With the ``cov_*`` fields, a
+    person with a known covariance at some joint gets ``covariance_world_m2`` (NaN at the
+    joints without one); otherwise it is ``None``.
 
     Raises:
         AdapterError: not the skeleton layout, or a person with the same joint twice.
@@ -151,7 +192,15 @@ def pointcloud2_to_skeleton_frame(msg: Any, *, cameras: tuple[str, ...] = ()) ->
         valid = np.all(np.isfinite(joints), axis=-1)
         joints[~valid] = np.nan
         conf = np.where(valid, np.clip(np.nan_to_num(conf, nan=0.0), 0.0, 1.0), 0.0)
-        skeletons.append(Skeleton3D(joints, conf, valid, person_id=pid if pid >= 0 else -1))
+        cov = None
+        if points.covariance is not None:
+            cov = np.full((NUM_JOINTS, 3, 3), np.nan)
+            cov[points.joint[idx]] = points.covariance[idx]
+            cov[~valid] = np.nan
+            if not np.isfinite(cov).all(axis=(-2, -1)).any():
+                cov = None
+        skeletons.append(Skeleton3D(joints, conf, valid, person_id=pid if pid >= 0 else -1,
+                                    covariance_world_m2=cov))
     return SkeletonFrame(points.stamp_ns, points.frame_id, tuple(skeletons), tuple(cameras))
 
 
@@ -177,6 +226,7 @@ def _marker(
     rgba: tuple[float, float, float, float],
     lifetime: Any,
     points: np.ndarray,
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> Any:
     return factory.new(
         "visualization_msgs/msg/Marker",
@@ -187,7 +237,8 @@ def _marker(
         action=_ADD,
         pose=factory.new(
             "geometry_msgs/msg/Pose",
-            position=factory.new("geometry_msgs/msg/Point", x=0.0, y=0.0, z=0.0),
+            position=factory.new("geometry_msgs/msg/Point", x=float(position[0]), y=float(position[1]),
+                                 z=float(position[2])),
             orientation=factory.new("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=0.0, w=1.0),
         ),
         scale=factory.new("geometry_msgs/msg/Vector3", x=scale[0], y=scale[1], z=scale[2]),
@@ -230,6 +281,7 @@ def skeleton_frame_to_markers(
     bone_width_m: float = 0.03,
     joint_diameter_m: float = 0.06,
     alpha: float = 1.0,
+    size_by_sigma: float = 0.0,
 ) -> Any:
     """:class:`SkeletonFrame` -> RViz ``visualization_msgs/MarkerArray``.
 
@@ -242,6 +294,12 @@ def skeleton_frame_to_markers(
     per marker). ``lifetime_ns`` (0: forever) makes markers of people who are no
     longer published expire; ``delete_all`` puts a ``DELETEALL`` marker first.
 
+    ``size_by_sigma`` > 0 (k) adds, for every joint with a known covariance
+    (``Skeleton3D.covariance_world_m2``), a translucent ``SPHERE`` (``type = 2``, ``color.a =
+    0.35 * alpha``) of diameter ``2 k sigma_m`` (the joint's largest sigma; at least
+    ``joint_diameter_m``) at the joint, ``ns = '<ns>/joint_sigma'`` (``'<ns>/untracked_joint_sigma'``)
+    with ``id = 17 * <marker id> + joint``; 0 (default) adds none.
+
     Raises:
         AdapterError: bad sizes or options, or two skeletons with one track id.
     """
@@ -251,6 +309,9 @@ def skeleton_frame_to_markers(
     alpha = _positive(alpha, "alpha")
     if alpha > 1:
         raise AdapterError(f"alpha: expected a value in (0, 1], got {alpha}")
+    size_by_sigma = as_float(size_by_sigma, "size_by_sigma")
+    if not (np.isfinite(size_by_sigma) and size_by_sigma >= 0):
+        raise AdapterError(f"size_by_sigma: expected a finite number >= 0, got {size_by_sigma!r}")
     skeletons = _skeletons(frame)
     header = new_header(factory, frame.stamp_ns, frame.frame_id)
     lifetime = new_duration(factory, lifetime_ns)
@@ -265,9 +326,10 @@ def skeleton_frame_to_markers(
             if pid in seen:
                 raise AdapterError(f"{where}.person_id: {pid} appears for more than one skeleton")
             seen.add(pid)
-            marker_id, bones_ns, joints_ns = pid, f"{ns}/bones", f"{ns}/joints"
+            marker_id, bones_ns, joints_ns, sigma_ns = pid, f"{ns}/bones", f"{ns}/joints", f"{ns}/joint_sigma"
         else:
             marker_id, bones_ns, joints_ns = untracked, f"{ns}/untracked_bones", f"{ns}/untracked_joints"
+            sigma_ns = f"{ns}/untracked_joint_sigma"
             untracked += 1
         rgba = (*person_color(pid), alpha)
         bones = [(a, b) for a, b in COCO17_BONES if ok[a] and ok[b]]
@@ -301,13 +363,34 @@ def skeleton_frame_to_markers(
                     points=joints[ok],
                 )
             )
+        cov = joint_covariances(skeleton, ok, where) if size_by_sigma > 0 else None
+        if cov is not None:
+            sigma_rgba = (*person_color(pid), 0.35 * alpha)
+            for j in np.flatnonzero(cov[1] > 0):
+                size = max(2.0 * size_by_sigma * float(cov[1][j]), joint_diameter_m)
+                if not np.isfinite(np.float32(size)):
+                    continue
+                markers.append(
+                    _marker(
+                        factory,
+                        header,
+                        ns=sigma_ns,
+                        marker_id=NUM_JOINTS * marker_id + int(j),
+                        marker_type=_SPHERE,
+                        scale=(size,) * 3,
+                        rgba=sigma_rgba,
+                        lifetime=lifetime,
+                        points=np.zeros((0, 3)),
+                        position=tuple(joints[j]),
+                    )
+                )
     return factory.new(MARKER_ARRAY_TYPE, markers=markers)
 
 
 # --------------------------------------------------------------------------- yolo_msgs 3D
 
 
-def skeleton_frame_to_yolo3d(frame: SkeletonFrame, factory: MessageFactory) -> Any:
+def skeleton_frame_to_yolo3d(frame: SkeletonFrame, factory: MessageFactory, *, box_sigmas: float = 2.0) -> Any:
     """:class:`SkeletonFrame` -> ``yolo_msgs/DetectionArray`` with ``keypoints3d`` (world frame).
 
     One ``Detection`` per skeleton with a valid joint: ``class_id`` 0,
@@ -316,9 +399,18 @@ def skeleton_frame_to_yolo3d(frame: SkeletonFrame, factory: MessageFactory) -> A
     of the valid joints, ``keypoints3d`` = ``KeyPoint3D`` (id = COCO index + 1,
     ``score`` = confidence) with ``frame_id`` = the world frame. 2D fields stay default.
 
+    ``yolo_msgs`` has no field for a keypoint's uncertainty, so with ``covariance_world_m2``
+    the box carries it: each joint with a known covariance widens the box by ``box_sigmas``
+    times its sigma along each world axis (square root of the covariance's diagonal), so the box
+    holds every joint's ``box_sigmas``-sigma interval; 0 keeps the joints' box.
+
     Raises:
         MessageTypeUnavailableError: the factory has no ``yolo_msgs`` types.
+        AdapterError: ``box_sigmas`` is negative or not finite, or a skeleton's arrays are malformed.
     """
+    box_sigmas = as_float(box_sigmas, "box_sigmas")
+    if not (np.isfinite(box_sigmas) and box_sigmas >= 0):
+        raise AdapterError(f"box_sigmas: expected a finite number >= 0, got {box_sigmas!r}")
     if not factory.has(YOLO_TYPE):
         # new() raises the factory's own explanation (import error / unregistered type).
         factory.new(YOLO_TYPE)
@@ -332,7 +424,17 @@ def skeleton_frame_to_yolo3d(frame: SkeletonFrame, factory: MessageFactory) -> A
             continue
         pid = _person_id(skeleton, where)
         lo, hi = joints[ok].min(axis=0), joints[ok].max(axis=0)
+        cov = joint_covariances(skeleton, ok, where) if box_sigmas > 0 else None
+        if cov is not None and np.any(cov[1] > 0):
+            known = cov[1] > 0
+            axis_sigma = np.sqrt(np.clip(np.diagonal(cov[0][known], axis1=-2, axis2=-1), 0.0, None))  # (K, 3)
+            reach = box_sigmas * axis_sigma
+            lo = np.minimum(lo, (joints[known] - reach).min(axis=0))
+            hi = np.maximum(hi, (joints[known] + reach).max(axis=0))
         centre, size = (lo + hi) / 2, hi - lo
+        if not (np.all(np.isfinite(centre.astype(np.float32))) and np.all(np.isfinite(size.astype(np.float32)))):
+            lo, hi = joints[ok].min(axis=0), joints[ok].max(axis=0)
+            centre, size = (lo + hi) / 2, hi - lo
         keypoints = [
             factory.new(
                 "yolo_msgs/msg/KeyPoint3D",
@@ -434,7 +536,7 @@ OUTPUT_ADAPTERS: Mapping[str, OutputAdapter] = MappingProxyType(
             "skeleton_cloud",
             POINTCLOUD2_TYPE,
             skeleton_frame_to_pointcloud2,
-            "structured PointCloud2: x, y, z (world m), confidence, person, joint",
+            "structured PointCloud2: x, y, z (world m), confidence, person, joint (+ sigma_m, cov_* m^2)",
         ),
         "markers": OutputAdapter(
             "markers",
