@@ -28,7 +28,13 @@ drivers reject the same bad data with the same diagnostics:
 * the lifter works in a gravity-aligned frame of its own: up in the world frame is
   ``world_up`` when configured, else estimated from the rig and the people seen
   (``geometry.world_up``); the world frame's axes may point any way;
-* no NaN ever leaves: invalid joints are flagged and left out by the adapters.
+* no NaN ever leaves: invalid joints are flagged and left out by the adapters;
+* with a model that predicts each joint's covariance (``Lifter.has_uncertainty``), every
+  multi-view skeleton carries it (``Skeleton3D.covariance_world_m2``, world axes, m^2); a valid
+  joint whose covariance is not finite or not positive semi-definite gets NaN there (unknown, the
+  outputs write 0) and is counted (``unusable_covariances``). Tracking keeps it with its
+  skeleton; smoothing keeps the lifter's covariance for the smoothed joint
+  (``smoothing.SkeletonSmoother``). Single-view skeletons have none (``None``).
 """
 
 from __future__ import annotations
@@ -519,6 +525,22 @@ class LiftingPipeline:
                 self._bones[sk.person_id] = np.where(np.isfinite(length),
                                                      np.where(np.isfinite(old), 0.9 * old + 0.1 * length, length), old)
 
+    def _joint_covariance(self, cov: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """One person's (17, 3, 3) covariance, NaN where the joint is not valid or its covariance is not
+        finite and positive semi-definite (those valid joints counted, ``unusable_covariances``)."""
+        cov = np.asarray(cov, dtype=np.float64)
+        finite = np.all(np.isfinite(cov), axis=(-2, -1))
+        cov = np.where(finite[:, None, None], cov, 0.0)
+        sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+        lam = np.linalg.eigvalsh(sym)
+        usable = finite & (lam[:, -1] > 0) & (lam[:, 0] >= -1e-9 * lam[:, -1])
+        bad = int((valid & ~usable).sum())
+        if bad:
+            count_problem(self.counters, "unusable_covariances", "the model returned a covariance that is not "
+                          "finite and positive semi-definite for a valid joint; published as unknown", log,
+                          amount=bad)
+        return np.where((valid & usable)[:, None, None], sym, np.nan)
+
     def process(self, stamp_ns: int, views: Mapping[str, Detections2D]) -> SkeletonFrame:
         """Lift one synchronised set.
 
@@ -590,9 +612,13 @@ class LiftingPipeline:
                     self.counters["persons_without_valid_joints"] += 1
                     continue
                 joints = np.where(valid[:, None], res.joints_world_m[k], np.nan)
+                cov = None
+                if res.covariance_world_m2 is not None:
+                    cov = self._joint_covariance(res.covariance_world_m2[k], valid)
                 skeletons.append(Skeleton3D(joints, np.where(valid, res.confidence[k], 0.0), valid, -1,
                                             res.triangulated_world_m[k], len(groups[k]),
-                                            np.where(valid, res.num_views[k], 0).astype(np.int64)))
+                                            np.where(valid, res.num_views[k], 0).astype(np.int64),
+                                            covariance_world_m2=cov))
                 lifted.append(groups[k])
         assigned: dict[int, int] = {}
         if singles and (self.config.multi_person or not skeletons):

@@ -162,7 +162,10 @@ class SkeletonSmoother:
 
         Returns:
             The skeletons in input order, ``joints_world_m`` smoothed for tracked ones
-            (``valid``, ``confidence`` and ``triangulated_world_m`` unchanged).
+            (``valid``, ``confidence``, ``triangulated_world_m`` and ``covariance_world_m2``
+            unchanged: the smoothed joint keeps the lifter's covariance of this set, no
+            smaller for the averaging, since the filter's lag on a moving joint is an error
+            the covariance does not model).
         """
         stamp_ns = int(stamp_ns)
         limit_ns = round(self.config.reset_after_s * 1e9)

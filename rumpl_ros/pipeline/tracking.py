@@ -213,7 +213,8 @@ class Tracker:
                 matched like the others).
 
         Returns:
-            The skeletons in input order with ``person_id`` set (-1 for tentative tracks).
+            The skeletons in input order with ``person_id`` set (-1 for tentative tracks); every other
+            field (joints, covariance, views) is the skeleton's own.
         """
         stamp_ns = int(stamp_ns)
         if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
