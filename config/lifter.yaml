@@ -31,9 +31,11 @@ lifter_node:
     queue_depth: 10
     output:
       skeletons_topic: ~/skeletons      # sensor_msgs/PointCloud2: x, y, z, confidence, person, joint
+                                        # (+ sigma_m, cov_* with a model that predicts uncertainty)
       markers_topic: ~/markers          # visualization_msgs/MarkerArray for RViz ('' = off)
       yolo_topic: ""                    # yolo_msgs/DetectionArray with keypoints3d ('' = off)
       marker_lifetime_s: 0.25
+      marker_size_by_sigma: 0.0         # k > 0: a translucent sphere of diameter 2 k sigma_m per joint (0 = off)
     diagnostics_period_s: 1.0
     tf:                                 # TF output (needs tf2_msgs: ROS 2's, not on PyPI; without it a warning)
       publish_cameras: true             # the rig on /tf_static: world_frame -> each camera's optical frame

@@ -440,7 +440,8 @@ class LifterNode(Node):
             self.pub_skeletons.publish(skeleton_frame_to_pointcloud2(frame, self.factory))
             if self.pub_markers is not None:
                 self.pub_markers.publish(skeleton_frame_to_markers(
-                    frame, self.factory, lifetime_ns=round(s.marker_lifetime_s * 1e9)))
+                    frame, self.factory, lifetime_ns=round(s.marker_lifetime_s * 1e9),
+                    size_by_sigma=s.marker_size_by_sigma))
             if self.pub_yolo is not None:
                 self.pub_yolo.publish(skeleton_frame_to_yolo3d(frame, self.factory))
             if self.pub_tf is not None:

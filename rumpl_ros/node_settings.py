@@ -110,6 +110,9 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("output.yolo_topic", "", "yolo_msgs/DetectionArray with keypoints3d; '' = off (needs yolo_msgs)"),
     ParameterSpec("output.marker_lifetime_s", 0.25, "lifetime of RViz markers, seconds",
                   range=(0.0, 3600.0), live=True),
+    ParameterSpec("output.marker_size_by_sigma", 0.0, "k > 0: draw each joint's uncertainty as a translucent "
+                  "sphere of diameter 2 k sigma_m (its largest sigma) beside the joint spheres (needs a model that "
+                  "predicts it); 0 = off", range=(0.0, 10.0), live=True),
     ParameterSpec("diagnostics_period_s", 1.0, "period of /diagnostics, seconds (0 = off)",
                   range=(0.0, 3600.0)),
     ParameterSpec("tf.publish_cameras", True, "publish the rig on /tf_static: one transform world_frame -> "
@@ -219,6 +222,7 @@ class NodeSettings:
     publish_camera_tf: bool = True
     publish_body_tf: bool = False
     body_frame_prefix: str = "body_"
+    marker_size_by_sigma: float = 0.0
 
 
 def live_parameter_names() -> frozenset[str]:
@@ -441,6 +445,7 @@ def settings_from_values(
         markers_topic=g["output.markers_topic"],
         yolo_topic=g["output.yolo_topic"],
         marker_lifetime_s=g["output.marker_lifetime_s"],
+        marker_size_by_sigma=g["output.marker_size_by_sigma"],
         diagnostics_period_s=g["diagnostics_period_s"],
         multi_person=g["multi_person.enabled"],
         max_detections_per_camera=g["max_detections_per_camera"],
