@@ -28,6 +28,12 @@ coverage and error by the number of cameras per joint and per person, and the
 error of single-view persons by distance to the camera, with and without a
 multi-view track (by_views in report.json).
 
+With a model that predicts each joint's covariance, the report adds its
+calibration: the share of the lifter's joints whose error lies inside the
+predicted 1-sigma and 2-sigma ellipsoids (Gaussian: 19.9 % and 73.9 %) and per
+principal axis (68.3 % and 95.4 %), for all joints and by the number of cameras
+that saw the joint (lifter.calibration in report.json, calibration.png).
+
 A damaged bag (an MCAP chunk that does not decompress, fails its checksum or
 is cut short) is an error naming the file and the chunk (exit 2);
 --skip-damaged replays the rest and reports the chunks and messages lost
@@ -116,11 +122,13 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     from rumpl_ros.evaluation.by_views import format_by_views, score_by_views
     from rumpl_ros.evaluation.replay_report import (
         dump_json,
+        format_calibration_report,
         format_multi_report,
         format_report,
         json_safe,
         match_ground_truth,
         match_multi_person,
+        plot_calibration,
         plot_multi_person,
         plot_report,
         score,
@@ -192,6 +200,13 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         summary["by_views"] = score_by_views(result.frames, result.sets, result.ground_truth, result.calibrated,
                                              slop_ns=slop_ns, span_ns=result.keypoint_span_ns)
         text += f"\n\n## By number of cameras\n\n{format_by_views(json_safe(summary['by_views']))}"
+        calibration = scores["lifter"].get("calibration")
+        if calibration is not None:
+            text += ("\n\n## Calibration of the predicted uncertainty\n\n"
+                     "Share of the lifter's joints whose error lies inside its predicted 1-sigma and 2-sigma "
+                     "ellipsoids (Gaussian: 19.9 % and 73.9 %) and, per principal axis, within 1 and 2 sigma "
+                     "(68.3 % and 95.4 %); docs/model.md, Uncertainty.\n\n"
+                     f"{format_calibration_report(json_safe(calibration))}")
         multi_rows = None
         if many:
             multi_rows = match_multi_person(result.frames, result.sets, result.ground_truth, result.calibrated,
@@ -204,6 +219,10 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         if plots and scores["rows"]:
             for png in plot_report(rows, scores, out, title=Path(bag).name):
                 summary["outputs"][png.stem] = str(png)
+            if calibration is not None:
+                png = plot_calibration(calibration, out, title=f"{Path(bag).name}: predicted uncertainty")
+                if png is not None:
+                    summary["outputs"][png.stem] = str(png)
         if plots and multi_rows:
             png = plot_multi_person(multi_rows, summary["multi_person"], out, title=Path(bag).name)
             summary["outputs"][png.stem] = str(png)
@@ -237,8 +256,10 @@ def _world_up_line(status: dict[str, Any]) -> str:
     up = ", ".join(f"{v:.3f}" for v in status["up"])
     line = f"({up}) from the {status['source']}"
     if status["source"] == "people":
-        line += f" ({status['samples']} torso directions, spread {status['spread_deg']:.1f} deg)"
-    elif status["samples"]:
+        spread = status.get("spread_deg")
+        line += f" ({status['samples']} torso directions, spread "
+        line += "unknown)" if spread is None else f"{spread:.1f} deg)"
+    elif status["samples"] and status.get("disagreement_deg") is not None:
         line += f"; the people seen differ from it by {status['disagreement_deg']:.1f} deg"
     return line
 
@@ -269,6 +290,12 @@ def _print_summary(summary: dict[str, Any]) -> None:
             from rumpl_ros.evaluation.by_views import format_by_views
 
             print("\n" + format_by_views(summary["by_views"]))
+        calibration = (summary.get("lifter") or {}).get("calibration")
+        if calibration:
+            from rumpl_ros.evaluation.replay_report import format_calibration_report
+
+            print("\ncalibration of the predicted uncertainty (% inside the predicted regions):\n"
+                  + format_calibration_report(calibration))
     print()
     for name, path in summary["outputs"].items():
         print(f"{name}: {path}")

@@ -11,6 +11,13 @@ mm, all joints and KP*), plus per joint, plus on the joints both have
 (``mpjpe_common_mm``, KP* ``mpjpe_kpstar_common_mm``), since the lifter also outputs joints
 seen by one view: its all-joint and KP* rows include those (larger) errors, which the
 triangulation does not return, so only the common rows compare like with like.
+
+Where the lifted skeletons carry a predicted covariance (``Skeleton3D.covariance_world_m2``: a
+model with an uncertainty head), the lifter's scores add ``calibration``
+(``evaluation.calibration``): over all its joints and per number of cameras that saw the joint
+(``Skeleton3D.joint_views``), the share of joints whose error lies inside the predicted 1-sigma
+and 2-sigma ellipsoids against the Gaussian 19.9 % and 73.9 %, per principal axis against
+68.3 % and 95.4 %, with the reliability curve (``plot_calibration``: ``calibration.png``).
 """
 
 from __future__ import annotations
@@ -32,11 +39,14 @@ from .metrics import mpjpe_mm, pck, summarize
 __all__ = [
     "MatchedRows",
     "dump_json",
+    "format_calibration_report",
     "format_report",
     "json_safe",
     "match_ground_truth",
+    "plot_calibration",
     "plot_report",
     "score",
+    "score_calibration",
 ]
 
 
@@ -49,6 +59,10 @@ class MatchedRows(NamedTuple):
         lifted: (N, 17, 3) lifted joints (NaN where none / not matched).
         triangulated: (N, 17, 3) robust triangulation of the same set (NaN where none), or None.
         matched: (N,) a lifted skeleton was paired with the row.
+        covariance: (N, 17, 3, 3) the lifted joints' predicted covariance, m^2 (NaN where none), or
+            None when no lifted skeleton has one.
+        joint_views: (N, 17) cameras that saw each lifted joint (0 where unknown or none), or None
+            when no lifted skeleton says.
     """
 
     stamps_ns: np.ndarray
@@ -56,6 +70,8 @@ class MatchedRows(NamedTuple):
     lifted: np.ndarray
     triangulated: np.ndarray | None
     matched: np.ndarray
+    covariance: np.ndarray | None = None
+    joint_views: np.ndarray | None = None
 
 
 def _pair(truth: Sequence[np.ndarray], preds: Sequence[np.ndarray]) -> list[int | None]:
@@ -107,7 +123,8 @@ def match_ground_truth(
     order = np.argsort(stamps, kind="stable")
     stamps = stamps[order]
     index = [with_people[k] for k in order]
-    rows_t, rows_p, rows_tri, rows_s, rows_m = [], [], [], [], []
+    rows_t, rows_p, rows_tri, rows_s, rows_m, rows_c, rows_v = [], [], [], [], [], [], []
+    any_cov = any_views = False
     for gt in truth:
         if span_ns is not None and not span_ns[0] - slop_ns <= gt.stamp_ns <= span_ns[1] + slop_ns:
             continue
@@ -118,12 +135,19 @@ def match_ground_truth(
         true_joints = [np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in gt.skeletons]
         preds = [] if k is None else [np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in frames[k].skeletons]
         tris = () if k is None or triangulated is None else triangulated[k]
+        lifted_sk = () if k is None else frames[k].skeletons
         for t, j in zip(true_joints, _pair(true_joints, preds), strict=True):
             rows_t.append(t)
             rows_s.append(gt.stamp_ns)
             rows_m.append(j is not None)
             rows_p.append(preds[j] if j is not None else np.full((NUM_JOINTS, 3), np.nan))
             rows_tri.append(tris[j] if j is not None and j < len(tris) else np.full((NUM_JOINTS, 3), np.nan))
+            cov = None if j is None else getattr(lifted_sk[j], "covariance_world_m2", None)
+            views = None if j is None else getattr(lifted_sk[j], "joint_views", None)
+            any_cov |= cov is not None
+            any_views |= views is not None
+            rows_c.append(np.full((NUM_JOINTS, 3, 3), np.nan) if cov is None else np.asarray(cov, dtype=np.float64))
+            rows_v.append(np.zeros(NUM_JOINTS, np.int64) if views is None else np.asarray(views, dtype=np.int64))
     n = len(rows_t)
     shape = (n, NUM_JOINTS, 3)
     return MatchedRows(
@@ -132,6 +156,8 @@ def match_ground_truth(
         lifted=np.asarray(rows_p, dtype=np.float64).reshape(shape),
         triangulated=None if triangulated is None else np.asarray(rows_tri, dtype=np.float64).reshape(shape),
         matched=np.asarray(rows_m, dtype=bool),
+        covariance=np.asarray(rows_c, dtype=np.float64).reshape(n, NUM_JOINTS, 3, 3) if any_cov else None,
+        joint_views=np.asarray(rows_v, dtype=np.int64).reshape(n, NUM_JOINTS) if any_views else None,
     )
 
 
@@ -155,10 +181,31 @@ def _method(pred: np.ndarray, truth: np.ndarray, other: np.ndarray | None) -> di
     return out
 
 
+def score_calibration(rows: MatchedRows) -> dict[str, Any] | None:
+    """The lifter's calibration: ``{"all": summary, "by_views": {cameras: summary}}``
+    (``calibration.calibration_summary``; ``by_views`` by the cameras that saw each joint, joints of
+    unknown count left out), or None when the rows have no covariance."""
+    from .calibration import calibration_by_group, calibration_summary
+
+    if rows.covariance is None:
+        return None
+    has_truth = np.all(np.isfinite(rows.truth), axis=-1)
+    out: dict[str, Any] = {"all": calibration_summary(rows.lifted, rows.truth, rows.covariance, has_truth),
+                           "by_views": {}}
+    if rows.joint_views is not None:
+        views = np.where(rows.joint_views > 0, rows.joint_views, -1)
+        out["by_views"] = calibration_by_group(rows.lifted, rows.truth, rows.covariance, views, has_truth)
+    return out
+
+
 def score(rows: MatchedRows) -> dict[str, Any]:
-    """``{"rows", "matched", "lifter": {...}, "triangulation": {...}}`` (NaN where nothing counts)."""
+    """``{"rows", "matched", "lifter": {...}, "triangulation": {...}}`` (NaN where nothing counts);
+    the lifter's has ``calibration`` (``score_calibration``) when the rows have a covariance."""
     out: dict[str, Any] = {"rows": int(rows.matched.size), "matched": int(rows.matched.sum())}
     out["lifter"] = _method(rows.lifted, rows.truth, rows.triangulated)
+    calibration = score_calibration(rows)
+    if calibration is not None:
+        out["lifter"]["calibration"] = calibration
     if rows.triangulated is not None:
         out["triangulation"] = _method(rows.triangulated, rows.truth, rows.lifted)
     return out
@@ -255,6 +302,27 @@ def plot_report(rows: MatchedRows, scores: Mapping[str, Any], out_dir: str | Pat
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
     return paths
+
+
+def format_calibration_report(calibration: Mapping[str, Any]) -> str:
+    """Markdown table of ``score_calibration``: all joints, then per number of cameras."""
+    from .calibration import format_calibration
+
+    table = {"all": calibration["all"]}
+    table.update({f"{v} cameras": s for v, s in calibration.get("by_views", {}).items()})
+    return format_calibration(table, label="joints")
+
+
+def plot_calibration(calibration: Mapping[str, Any], out_dir: str | Path, title: str = "") -> Path | None:
+    """``calibration.png``: the reliability curve of all joints and per number of cameras; None when
+    no joint counted."""
+    from .calibration import plot_reliability
+
+    curves = {"all": calibration["all"]} if calibration["all"]["count"] else {}
+    curves.update({f"{v} cameras": s for v, s in calibration.get("by_views", {}).items() if s["count"]})
+    if not curves:
+        return None
+    return plot_reliability(curves, Path(out_dir) / "calibration.png", title=title or "calibration")
 
 
 def dump_json(data: Mapping[str, Any], path: str | Path) -> Path:
