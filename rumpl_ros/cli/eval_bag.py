@@ -21,6 +21,19 @@ from the ground truth projected into each camera), id switches (and per 1,000
 tracked person-frames); multi_person.png plots AP/PCP and each person's error
 over time. See docs/multi-person.md.
 
+People one camera sees (--single-view, on by default when tracking is on, i.e. in
+multi-person mode; "on" also tracks in single-person mode): lifted with the depth of
+their track or a body-size prior (docs/multi-person.md). Every report has the
+coverage and error by the number of cameras per joint and per person, and the
+error of single-view persons by distance to the camera, with and without a
+multi-view track (by_views in report.json).
+
+With a model that predicts each joint's covariance, the report adds its
+calibration: the share of the lifter's joints whose error lies inside the
+predicted 1-sigma and 2-sigma ellipsoids (Gaussian: 19.9 % and 73.9 %) and per
+principal axis (68.3 % and 95.4 %), for all joints and by the number of cameras
+that saw the joint (lifter.calibration in report.json, calibration.png).
+
 A damaged bag (an MCAP chunk that does not decompress, fails its checksum or
 is cut short) is an error naming the file and the chunk (exit 2);
 --skip-damaged replays the rest and reports the chunks and messages lost
@@ -28,6 +41,7 @@ is cut short) is an error naming the file and the chunk (exit 2);
 
     rumpl eval scene.mcap --cameras cam0,cam2 --json
     rumpl eval crowd.mcap --multi-person on
+    rumpl eval leave.mcap --single-view on
 """
 
 from __future__ import annotations
@@ -65,6 +79,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--multi-person", choices=("auto", "on", "off"), default="auto",
                    help="associate, lift and track several people and add the multi-person metrics; "
                         "auto (default): on when the ground truth has 2+ people at some instant")
+    p.add_argument("--single-view", choices=("auto", "on", "off"), default="auto",
+                   help="lift people that one camera sees (node parameter single_view.enabled); auto (default): "
+                        "on when tracking is on (multi-person mode); on: also tracks in single-person mode")
     p.add_argument("--max-ray-distance-m", type=float, default=0.15,
                    help="multi-person association gate, metres (node parameter multi_person.max_ray_distance_m)")
     p.add_argument("--floor-z-m", type=float, default=None,
@@ -84,7 +101,8 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                  min_views: int = 2, world_frame: str = "world", ground_truth_topic: str = "/ground_truth/skeletons",
                  plots: bool = True, progress: bool = False, model_note: str = "", multi_person: str = "auto",
                  max_ray_distance_m: float = 0.15, floor_z_m: float | None = None,
-                 world_up: tuple[float, float, float] | None = None, skip_damaged: bool = False) -> dict[str, Any]:
+                 world_up: tuple[float, float, float] | None = None, skip_damaged: bool = False,
+                 single_view: str = "auto") -> dict[str, Any]:
     """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary.
 
     ``multi_person``: ``"on"``, ``"off"`` or ``"auto"`` (on when the ground truth has 2+ people at an
@@ -95,16 +113,22 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     ``world_up`` says what was used. ``skip_damaged``: the readable messages of the bag are
     copied first, damaged MCAP chunks (``BagReader(skip_damaged=True)``) and messages that do
     not decode left out, and the copy is replayed; the summary's ``damaged`` says what was
-    lost (None without it).
+    lost (None without it). ``single_view``: ``"on"``, ``"off"`` or ``"auto"`` (on when tracking is,
+    i.e. in multi-person mode); on, people one camera sees are lifted (``PipelineConfig.single_view``)
+    and tracked. The summary's ``by_views`` has coverage and error by cameras per joint and per person
+    (``evaluation.by_views``).
     """
     from rumpl_ros.bag.replay import ground_truth_people, replay_bag, write_replay_bag
+    from rumpl_ros.evaluation.by_views import format_by_views, score_by_views
     from rumpl_ros.evaluation.replay_report import (
         dump_json,
+        format_calibration_report,
         format_multi_report,
         format_report,
         json_safe,
         match_ground_truth,
         match_multi_person,
+        plot_calibration,
         plot_multi_person,
         plot_report,
         score,
@@ -114,26 +138,31 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
     from rumpl_ros.pipeline.lifting import PipelineConfig
     from rumpl_ros.pipeline.multi_association import GhostCheck
     from rumpl_ros.pipeline.session import SessionConfig
+    from rumpl_ros.pipeline.single_view import SingleViewConfig
     from rumpl_ros.pipeline.tracking import TrackerConfig
 
     if multi_person not in ("auto", "on", "off"):
         raise ValueError(f"multi_person must be auto, on or off, got {multi_person!r}")
+    if single_view not in ("auto", "on", "off"):
+        raise ValueError(f"single_view must be auto, on or off, got {single_view!r}")
     source, damaged, scratch = Path(bag), None, None
     if skip_damaged:  # (the scratch folder goes when this function ends, or with its object on an error)
         scratch = tempfile.TemporaryDirectory(prefix="rumpl_eval_")
         source = Path(scratch.name) / (Path(bag).name.removesuffix(".mcap") + ".mcap")
         damaged = _readable_copy(bag, source)
     many = multi_person == "on" or (multi_person == "auto" and ground_truth_people(source, ground_truth_topic) >= 2)
-    tracker = TrackerConfig() if many else None
+    one_view = single_view == "on" or (single_view == "auto" and many)
+    tracker = TrackerConfig() if many or one_view else None
     slop_ns, deadline_ns = round(slop_ms * 1e6), round(deadline_ms * 1e6)
     config = SessionConfig(slop_ns=slop_ns, deadline_ns=deadline_ns, min_views=min_views,
                            pipeline=PipelineConfig(world_frame=world_frame, min_views=min_views, multi_person=many,
                                                    max_ray_distance_m=max_ray_distance_m, tracking=tracker,
                                                    ghost_check=GhostCheck(floor_z_m=floor_z_m),
-                                                   world_up=world_up))
+                                                   world_up=world_up,
+                                                   single_view=SingleViewConfig() if one_view else None))
     rig = load_cameras(calibration) if calibration else None
     result = replay_bag(source, lifter, cameras=cameras, config=config, calibration=rig,
-                        ground_truth_topic=ground_truth_topic, progress=progress, record_sets=many)
+                        ground_truth_topic=ground_truth_topic, progress=progress, record_sets=True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     lifted = write_replay_bag(result, out / "lifted.mcap")
@@ -150,6 +179,8 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         "lifter": None,
         "triangulation": None,
         "multi_person_mode": many,
+        "single_view": one_view,
+        "by_views": None,
         "multi_person": None,
         "counters": result.counters,
         "world_up": result.world_up,
@@ -166,6 +197,16 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         head = f"# {Path(bag).name}\n\nmodel: {result.model}" + (f" ({model_note})" if model_note else "")
         head += f"\n\nworld up: {_world_up_line(result.world_up)}"
         text = format_report(json_safe(scores))
+        summary["by_views"] = score_by_views(result.frames, result.sets, result.ground_truth, result.calibrated,
+                                             slop_ns=slop_ns, span_ns=result.keypoint_span_ns)
+        text += f"\n\n## By number of cameras\n\n{format_by_views(json_safe(summary['by_views']))}"
+        calibration = scores["lifter"].get("calibration")
+        if calibration is not None:
+            text += ("\n\n## Calibration of the predicted uncertainty\n\n"
+                     "Share of the lifter's joints whose error lies inside its predicted 1-sigma and 2-sigma "
+                     "ellipsoids (Gaussian: 19.9 % and 73.9 %) and, per principal axis, within 1 and 2 sigma "
+                     "(68.3 % and 95.4 %); docs/model.md, Uncertainty.\n\n"
+                     f"{format_calibration_report(json_safe(calibration))}")
         multi_rows = None
         if many:
             multi_rows = match_multi_person(result.frames, result.sets, result.ground_truth, result.calibrated,
@@ -178,6 +219,10 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         if plots and scores["rows"]:
             for png in plot_report(rows, scores, out, title=Path(bag).name):
                 summary["outputs"][png.stem] = str(png)
+            if calibration is not None:
+                png = plot_calibration(calibration, out, title=f"{Path(bag).name}: predicted uncertainty")
+                if png is not None:
+                    summary["outputs"][png.stem] = str(png)
         if plots and multi_rows:
             png = plot_multi_person(multi_rows, summary["multi_person"], out, title=Path(bag).name)
             summary["outputs"][png.stem] = str(png)
@@ -211,8 +256,10 @@ def _world_up_line(status: dict[str, Any]) -> str:
     up = ", ".join(f"{v:.3f}" for v in status["up"])
     line = f"({up}) from the {status['source']}"
     if status["source"] == "people":
-        line += f" ({status['samples']} torso directions, spread {status['spread_deg']:.1f} deg)"
-    elif status["samples"]:
+        spread = status.get("spread_deg")
+        line += f" ({status['samples']} torso directions, spread "
+        line += "unknown)" if spread is None else f"{spread:.1f} deg)"
+    elif status["samples"] and status.get("disagreement_deg") is not None:
         line += f"; the people seen differ from it by {status['disagreement_deg']:.1f} deg"
     return line
 
@@ -239,6 +286,16 @@ def _print_summary(summary: dict[str, Any]) -> None:
         if summary["multi_person"] is not None:
             print(format_multi_report(summary["multi_person"]) + "\n")
         print(format_report({k: summary[k] for k in ("lifter", "triangulation")}))
+        if summary.get("by_views"):
+            from rumpl_ros.evaluation.by_views import format_by_views
+
+            print("\n" + format_by_views(summary["by_views"]))
+        calibration = (summary.get("lifter") or {}).get("calibration")
+        if calibration:
+            from rumpl_ros.evaluation.replay_report import format_calibration_report
+
+            print("\ncalibration of the predicted uncertainty (% inside the predicted regions):\n"
+                  + format_calibration_report(calibration))
     print()
     for name, path in summary["outputs"].items():
         print(f"{name}: {path}")
@@ -273,7 +330,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note,
             multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m, floor_z_m=args.floor_z_m,
             world_up=None if up is None else (float(up[0]), float(up[1]), float(up[2])),
-            skip_damaged=args.skip_damaged)
+            skip_damaged=args.skip_damaged, single_view=args.single_view)
     except (BagError, CalibrationError, ModelError, ValueError) as exc:
         hint = " (--skip-damaged goes on past damaged chunks)" if isinstance(exc, DamagedBagError) else ""
         print(f"rumpl eval: error: {exc}{hint}", file=sys.stderr)
