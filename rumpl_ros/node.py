@@ -47,14 +47,15 @@ from rumpl_ros.node_settings import (
     ParameterSpec,
     SettingsError,
     params_file_dirs,
+    pipeline_config,
+    session_config,
     settings_from_values,
 )
 from rumpl_ros.pipeline.diagnostics import session_report
-from rumpl_ros.pipeline.lifting import PipelineConfig
-from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
+from rumpl_ros.pipeline.session import CameraSource, LiftingSession
 from rumpl_ros.pipeline.tf_frames import FrameTransform, body_frame_transforms, camera_frame_transforms
 
-__all__ = ["LifterNode", "RosLogHandler", "main"]
+__all__ = ["LifterNode", "RosLogHandler", "main", "pipeline_config"]
 
 _DESCRIPTION = (
     "RUMPL lifter node: per-camera 2D keypoints -> 3D skeletons in the world frame. "
@@ -90,17 +91,6 @@ def _descriptor(spec: ParameterSpec, description: str) -> ParameterDescriptor:
             descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
                                                                   step=0.0)]
     return descriptor
-
-
-def pipeline_config(s: NodeSettings) -> PipelineConfig:
-    """The lifting pipeline's settings from the node's."""
-    return PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
-                          min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
-                          multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
-                          max_detections_per_camera=s.max_detections_per_camera,
-                          max_detections_per_set=s.max_detections_per_set, max_people=s.max_people,
-                          track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
-                          tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
 
 
 class RosLogHandler(logging.Handler):
@@ -242,9 +232,7 @@ class LifterNode(Node):
         lifter.warmup()  # the first calls are slow (allocations, TorchScript profiling); do them before messages arrive
         self.get_logger().info(f"lifter model: {lifter.path} (network on {lifter.backend}, "
                                f"preprocessing {lifter.prep.name})")
-        self.session = LiftingSession(sources, lifter, SessionConfig(
-            slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views, max_queue=s.max_queue,
-            jump_back_ns=s.jump_back_ns, jump_forward_ns=s.jump_forward_ns, pipeline=pipeline_config(s)))
+        self.session = LiftingSession(sources, lifter, session_config(s))
         self._tf = self._make_tf() if s.extrinsics_source == "tf" else None
         kp_qos = qos_profile_sensor_data if s.keypoints_qos == "sensor_data" else QoSProfile(
             depth=s.queue_depth, reliability=ReliabilityPolicy.RELIABLE)

@@ -21,7 +21,9 @@ from typing import Any, NamedTuple
 
 from rumpl_ros.geometry.world_up import parse_world_up
 from rumpl_ros.pipeline.errors import PipelineError
+from rumpl_ros.pipeline.lifting import PipelineConfig
 from rumpl_ros.pipeline.multi_association import GhostCheck
+from rumpl_ros.pipeline.session import SessionConfig
 from rumpl_ros.pipeline.smoothing import OneEuroConfig
 from rumpl_ros.pipeline.tracking import TrackerConfig
 
@@ -33,6 +35,9 @@ __all__ = [
     "ParameterSpec",
     "SettingsError",
     "live_parameter_names",
+    "params_file_values",
+    "pipeline_config",
+    "session_config",
     "settings_from_values",
 ]
 
@@ -223,6 +228,24 @@ class NodeSettings:
     publish_body_tf: bool = False
     body_frame_prefix: str = "body_"
     marker_size_by_sigma: float = 0.0
+
+
+def pipeline_config(s: NodeSettings) -> PipelineConfig:
+    """The lifting pipeline's settings from the node's (the node and ``rumpl eval --params-file`` alike)."""
+    return PipelineConfig(world_frame=s.world_frame, min_views=s.min_views,
+                          min_joint_confidence=s.min_joint_confidence, image_margin_px=s.image_margin_px,
+                          multi_person=s.multi_person, max_ray_distance_m=s.max_ray_distance_m,
+                          max_detections_per_camera=s.max_detections_per_camera,
+                          max_detections_per_set=s.max_detections_per_set, max_people=s.max_people,
+                          track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
+                          tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
+
+
+def session_config(s: NodeSettings) -> SessionConfig:
+    """The ``LiftingSession``'s settings (synchroniser, time jumps, pipeline) from the node's."""
+    return SessionConfig(slop_ns=s.slop_ns, deadline_ns=s.deadline_ns, min_views=s.min_views,
+                         max_queue=s.max_queue, jump_back_ns=s.jump_back_ns, jump_forward_ns=s.jump_forward_ns,
+                         pipeline=pipeline_config(s))
 
 
 def live_parameter_names() -> frozenset[str]:
