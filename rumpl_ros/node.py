@@ -201,6 +201,7 @@ class LifterNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("enable_logger_service", True)
+        self._cli_args = list(kwargs.get("cli_args") or [])
         super().__init__("lifter_node", **kwargs)
         self._log_handler = RosLogHandler.install(self)
         try:
@@ -297,7 +298,7 @@ class LifterNode(Node):
                 values[key] = self._declare(key, spec, f"camera {cam}: {spec.description}")
         given = set(getattr(self, "_parameter_overrides", {}) or {})
         self._values = values
-        self._base_dirs = params_file_dirs(sys.argv)
+        self._base_dirs = params_file_dirs([*sys.argv, *(self._cli_args or ())])  # (process or node arguments)
         return settings_from_values(values, given=given, base_dirs=self._base_dirs)
 
     def _on_set_parameters(self, params: list) -> SetParametersResult:

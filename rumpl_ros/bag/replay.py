@@ -56,6 +56,7 @@ __all__ = [
     "BagCamera",
     "ReplayResult",
     "bag_cameras",
+    "check_cameras_in_bag",
     "discover_cameras",
     "ground_truth_people",
     "replay_bag",
@@ -80,12 +81,37 @@ class BagCamera(NamedTuple):
         format: input adapter name.
         keypoints_topics: its keypoint topic(s) (several only for per-body ``hri_skeleton2d``).
         camera_info_topic: its ``CameraInfo`` topic ('' when the bag has none).
+        optical_frame: its optical frame id when configured (the node's ``<camera>.optical_frame``);
+            '' = the ``header.frame_id`` of its messages.
     """
 
     name: str
     format: str
     keypoints_topics: tuple[str, ...]
     camera_info_topic: str
+    optical_frame: str = ""
+
+
+def check_cameras_in_bag(cameras: Sequence[BagCamera], topics: Mapping[str, BagTopic], where: str = "bag") -> None:
+    """Configured cameras (not discovered) against a bag: each topic present, with its format's type.
+
+    Raises:
+        BagError: naming every missing topic and every topic of another type.
+    """
+    problems = []
+    for cam in cameras:
+        want = INPUT_ADAPTERS[cam.format].ros_type
+        for name in cam.keypoints_topics:
+            if name not in topics:
+                problems.append(f"camera {cam.name!r}: keypoints topic {name} is not in the bag")
+            elif topics[name].msgtype != want:
+                problems.append(f"camera {cam.name!r}: {name} is {topics[name].msgtype}, not {want} "
+                                f"(format {cam.format})")
+        if cam.camera_info_topic and cam.camera_info_topic not in topics:
+            problems.append(f"camera {cam.name!r}: camera_info topic {cam.camera_info_topic} is not in the bag")
+    if problems:
+        listing = ", ".join(f"{n} ({t.msgtype})" for n, t in sorted(topics.items())) or "none"
+        raise BagError(f"{where}: " + "; ".join(problems) + f" (topics: {listing})")
 
 
 def _namespace(topic: str) -> str | None:
@@ -341,6 +367,7 @@ def replay_bag(
     typestore: Any = None,
     progress: bool = False,
     record_sets: bool = False,
+    camera_sources: Sequence[BagCamera] | None = None,
 ) -> ReplayResult:
     """Replay a bag through a ``LiftingSession`` (see the module docstring).
 
@@ -358,6 +385,8 @@ def replay_bag(
         progress: show tqdm progress bars (on stderr).
         record_sets: keep every set's detections and associations (``ReplayResult.sets``,
             one per frame; about 1 kB per camera and set) for multi-person scoring.
+        camera_sources: the cameras as configured (names, topics, formats; e.g. from the node's
+            parameter file, ``rumpl_ros.bag.node_params``) instead of found by topic names.
 
     Raises:
         BagError: unreadable bag, no usable camera, or an unknown camera in ``cameras``.
@@ -372,7 +401,12 @@ def replay_bag(
         bar = tqdm
     with BagReader(path, typestore) as reader:
         topics = reader.topics
-        found = discover_cameras(topics, calibrated=calibration or (), ignore=(ground_truth_topic,), where=str(path))
+        if camera_sources is not None:
+            check_cameras_in_bag(camera_sources, topics, str(path))
+            found = list(camera_sources)
+        else:
+            found = discover_cameras(topics, calibrated=calibration or (), ignore=(ground_truth_topic,),
+                                     where=str(path))
         if not found:
             listing = ", ".join(f"{n} ({t.msgtype})" for n, t in topics.items()) or "none"
             raise BagError(f"{path}: no camera found: expected /<cam>/camera_info (sensor_msgs/CameraInfo) and "
@@ -420,7 +454,7 @@ def replay_bag(
     sources = []
     for cam in found:
         calib = (calibration or {}).get(cam.name)
-        frame = (frames_seen[0].get(cam.name) or frames_seen[1].get(cam.name)
+        frame = (cam.optical_frame or frames_seen[0].get(cam.name) or frames_seen[1].get(cam.name)
                  or (calib.frame_id if calib is not None else ""))
         sources.append(CameraSource(cam.name, cam.format, calib, bool(cam.camera_info_topic), frame))
     session = LiftingSession(sources, lifter, config)

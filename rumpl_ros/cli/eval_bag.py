@@ -34,6 +34,12 @@ predicted 1-sigma and 2-sigma ellipsoids (Gaussian: 19.9 % and 73.9 %) and per
 principal axis (68.3 % and 95.4 %), for all joints and by the number of cameras
 that saw the joint (lifter.calibration in report.json, calibration.png).
 
+The node's own parameter file (--params-file config/lifter.yaml, the schema of
+lifter_node --help) replaces the camera discovery and the settings flags: its
+cameras with their topics and formats, calibration_file (or /tf_static with
+extrinsics_source tf), sync, bounds, association, tracking, smoothing, world frame
+and up, and model, so the replay gives what the node gives with that file.
+
 A damaged bag (an MCAP chunk that does not decompress, fails its checksum or
 is cut short) is an error naming the file and the chunk (exit 2);
 --skip-damaged replays the rest and reports the chunks and messages lost
@@ -41,6 +47,7 @@ is cut short) is an error naming the file and the chunk (exit 2);
 
     rumpl eval scene.mcap --cameras cam0,cam2 --json
     rumpl eval crowd.mcap --multi-person on
+    rumpl eval recording.mcap --params-file config/lifter.yaml
     rumpl eval leave.mcap --single-view on
 """
 
@@ -93,7 +100,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "record) and messages that do not decode, and report the messages lost; without it "
                         "either is an error (exit 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=run)
+    p.add_argument("--params-file", default=None, metavar="FILE",
+                   help="the lifter_node parameter file (same schema, e.g. config/lifter.yaml): its cameras, "
+                        "topics, calibration, sync, bounds, association, tracking, smoothing, world frame and up "
+                        "and model, so the replay gives the node's skeletons; excludes the flags it replaces")
+    p.set_defaults(func=run, eval_parser=p)
 
 
 def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: list[str] | None = None,
@@ -102,7 +113,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                  plots: bool = True, progress: bool = False, model_note: str = "", multi_person: str = "auto",
                  max_ray_distance_m: float = 0.15, floor_z_m: float | None = None,
                  world_up: tuple[float, float, float] | None = None, skip_damaged: bool = False,
-                 single_view: str = "auto") -> dict[str, Any]:
+                 single_view: str = "auto", node_params: Any = None) -> dict[str, Any]:
     """Replay ``bag``, write the outputs into ``out_dir`` and return the JSON summary.
 
     ``multi_person``: ``"on"``, ``"off"`` or ``"auto"`` (on when the ground truth has 2+ people at an
@@ -151,6 +162,8 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         source = Path(scratch.name) / (Path(bag).name.removesuffix(".mcap") + ".mcap")
         damaged = _readable_copy(bag, source)
     many = multi_person == "on" or (multi_person == "auto" and ground_truth_people(source, ground_truth_topic) >= 2)
+    if node_params is not None:  # (the node's settings: rumpl_ros.bag.node_params.ReplaySetup)
+        many, single_view = node_params.settings.multi_person, "off"
     one_view = single_view == "on" or (single_view == "auto" and many)
     tracker = TrackerConfig() if many or one_view else None
     slop_ns, deadline_ns = round(slop_ms * 1e6), round(deadline_ms * 1e6)
@@ -161,8 +174,12 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
                                                    world_up=world_up,
                                                    single_view=SingleViewConfig() if one_view else None))
     rig = load_cameras(calibration) if calibration else None
+    if node_params is not None:
+        config, rig = node_params.config, node_params.calibration
+        one_view = config.pipeline.single_view is not None
     result = replay_bag(source, lifter, cameras=cameras, config=config, calibration=rig,
-                        ground_truth_topic=ground_truth_topic, progress=progress, record_sets=True)
+                        ground_truth_topic=ground_truth_topic, progress=progress, record_sets=True,
+                        camera_sources=None if node_params is None else node_params.cameras)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     lifted = write_replay_bag(result, out / "lifted.mcap")
@@ -185,6 +202,7 @@ def evaluate_bag(bag: str | Path, lifter: Any, *, out_dir: str | Path, cameras: 
         "counters": result.counters,
         "world_up": result.world_up,
         "damaged": damaged,
+        "params_file": None if node_params is None else str(node_params.path),
         "outputs": {"lifted_bag": str(lifted)},
     }
     if result.ground_truth:
@@ -301,6 +319,30 @@ def _print_summary(summary: dict[str, Any]) -> None:
         print(f"{name}: {path}")
 
 
+#: Flags that ``--params-file`` replaces (its parameters): given together, they are refused.
+_REPLACED_BY_PARAMS_FILE = ("cameras", "calibration", "slop_ms", "deadline_ms", "min_views", "world_frame", "world_up",
+                            "multi_person", "single_view", "max_ray_distance_m", "floor_z_m")
+
+
+def _node_params(args: argparse.Namespace) -> Any:
+    """The replay set-up of ``--params-file`` (None without it); a flag it replaces is an error."""
+    if not args.params_file:
+        return None
+    from rumpl_ros.bag.errors import BagError
+    from rumpl_ros.bag.node_params import replay_setup
+
+    parser = getattr(args, "eval_parser", None)
+    given = [name for name in _REPLACED_BY_PARAMS_FILE
+             if parser is not None and getattr(args, name) != parser.get_default(name)]
+    if given:
+        flags = ", ".join("--" + name.replace("_", "-") for name in given)
+        raise BagError(f"{flags}: not with --params-file (the parameter file sets them; edit a copy of it)")
+    setup = replay_setup(args.params_file)
+    if args.model and setup.settings.model_path:
+        raise BagError(f"--model: not with --params-file, whose model_path is {setup.settings.model_path}")
+    return setup
+
+
 def run(args: argparse.Namespace) -> int:
     from rumpl_ros.bag.errors import BagError
     from rumpl_ros.bag.models import resolve_model
@@ -318,9 +360,13 @@ def run(args: argparse.Namespace) -> int:
             raise BagError("--model and --no-model exclude each other")
         up = parse_world_up(args.world_up)
         with tempfile.TemporaryDirectory(prefix="rumpl_model_") as tmp:
-            choice = resolve_model(args.model, fallback_dir=tmp if args.no_model else None,
+            setup = _node_params(args)
+            model = args.model or (setup.settings.model_path or None if setup is not None else None)
+            choice = resolve_model(model, fallback_dir=tmp if args.no_model else None,
                                    zero_correction=args.no_model)
-            lifter = Lifter(choice.path, threads=1)  # loaded into memory: the temporary file may go
+            backend = {} if setup is None else {"backend": setup.settings.lifter_backend,
+                                                "preprocessing": setup.settings.lifter_preprocessing}
+            lifter = Lifter(choice.path, threads=1, **backend)  # loaded into memory: the temporary file may go
         if not choice.trained:
             lifter.path = Path("zero-correction export (no trained model)")
         summary = evaluate_bag(
@@ -330,7 +376,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress and sys.stderr.isatty(), model_note=choice.note,
             multi_person=args.multi_person, max_ray_distance_m=args.max_ray_distance_m, floor_z_m=args.floor_z_m,
             world_up=None if up is None else (float(up[0]), float(up[1]), float(up[2])),
-            skip_damaged=args.skip_damaged, single_view=args.single_view)
+            skip_damaged=args.skip_damaged, single_view=args.single_view, node_params=setup)
     except (BagError, CalibrationError, ModelError, ValueError) as exc:
         hint = " (--skip-damaged goes on past damaged chunks)" if isinstance(exc, DamagedBagError) else ""
         print(f"rumpl eval: error: {exc}{hint}", file=sys.stderr)
