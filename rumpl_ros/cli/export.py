@@ -32,11 +32,15 @@ def run(args: argparse.Namespace) -> int:
 
     card = {} if args.checkpoint.endswith(".ts") else _provenance()
     if args.evaluation:
-        from rumpl_ros.evaluation.synthetic import format_table
+        from rumpl_ros.evaluation.synthetic import format_calibration_table, format_table
 
         results = json.loads(Path(args.evaluation).read_text(encoding="utf-8"))
         synthetic = {int(k): v for k, v in results["synthetic"].items()}
         text = "Held-out synthetic test subjects (MPJPE etc. in mm):\n\n" + format_table(synthetic)
+        calibration = format_calibration_table(synthetic)
+        if calibration:
+            text += ("\n\nCalibration of the predicted per-joint covariance on the same data (% of the lifter's "
+                     "joints inside the predicted region):\n\n" + calibration)
         if "real" in results:
             from rumpl_ros.evaluation.real import format_real_table
 
