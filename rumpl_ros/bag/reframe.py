@@ -17,8 +17,10 @@ What changes:
   only the edge at the world moves.
 * the ground truth (structured skeleton ``PointCloud2``, ``GROUND_TRUTH_TOPIC``):
   each point's ``x, y, z`` (metres) becomes ``R p + t`` in the cloud's own field
-  types and byte order; a point with a non-finite coordinate stays NaN. Every
-  other byte of the cloud (confidence, person, joint, padding) is kept.
+  types and byte order; a point with a non-finite coordinate stays NaN; the
+  covariance fields, where the cloud has them (``cov_xx`` ... ``cov_yz``), become
+  ``R C R^T``. Every other byte of the cloud (confidence, person, joint, sigma_m,
+  padding) is kept.
 
 Everything else (keypoints, camera_info, any other topic) is copied as the
 stored CDR bytes; topics, types, definitions, message order and log times are
@@ -331,6 +333,20 @@ def _reframe_cloud(msg: Any, T: np.ndarray, where: str) -> tuple[Any, int]:
     xyz_new_m[~np.all(np.isfinite(xyz_old_m), axis=-1)] = np.nan
     for axis, a in enumerate("xyz"):
         points[a] = xyz_new_m[..., axis]
+    cov_index = {"cov_xx": (0, 0), "cov_yy": (1, 1), "cov_zz": (2, 2), "cov_xy": (0, 1), "cov_xz": (0, 2),
+                 "cov_yz": (1, 2)}
+    if all(n in layout and layout[n][1] in _FLOAT_FIELD_TYPES for n in cov_index):  # R C R^T (sigma_m stays)
+        cov_dtype = np.dtype({"names": list(cov_index),
+                              "formats": [order + _FLOAT_FIELD_TYPES[layout[n][1]] for n in cov_index],
+                              "offsets": [layout[n][0] for n in cov_index], "itemsize": int(msg.point_step)})
+        cov_points = np.ndarray((height, width), dtype=cov_dtype, buffer=buffer,
+                                strides=(int(msg.row_step), int(msg.point_step)))
+        cov = np.zeros((height, width, 3, 3))
+        for n, (r, c) in cov_index.items():
+            cov[..., r, c] = cov[..., c, r] = cov_points[n].astype(np.float64)
+        turned = T[:3, :3] @ cov @ T[:3, :3].T
+        for n, (r, c) in cov_index.items():
+            cov_points[n] = turned[..., r, c]
     return dataclasses.replace(msg, data=np.frombuffer(bytes(buffer), dtype=np.uint8)), height * width
 
 

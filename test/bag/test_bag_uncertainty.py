@@ -68,3 +68,25 @@ def test_eval_without_an_uncertainty_head_has_no_calibration(small_bag: Path, mo
     with BagReader(out / "lifted.mcap") as reader:
         msg = reader.deserialize(next(iter(reader.messages([SKELETONS_TOPIC]))))
     assert msg.point_step == 24  # the plain layout
+
+
+def test_reframe_turns_the_covariance_of_a_cloud() -> None:
+    """``rumpl reframe`` moves a cloud's points by [R | t] and turns its covariance fields: R C R^T."""
+    from msg_adapters import RosbagsTypes, make_typestore, skeleton_frame_to_pointcloud2
+    from rumpl_ros.bag.reframe import _reframe_cloud, named_transform
+    from rumpl_ros.types import Skeleton3D, SkeletonFrame
+
+    rng = np.random.default_rng(4)
+    q, _ = np.linalg.qr(rng.normal(size=(17, 3, 3)))
+    cov = np.einsum("nij,nj,nkj->nik", q, rng.uniform(0.01, 0.08, (17, 3)) ** 2, q)
+    joints = rng.normal(size=(17, 3))
+    frame = SkeletonFrame(1, "world", (Skeleton3D(joints, np.ones(17), np.ones(17, bool), 0,
+                                                  covariance_world_m2=cov),))
+    msg = skeleton_frame_to_pointcloud2(frame, RosbagsTypes(make_typestore()))
+    T = named_transform("tilted")
+    moved, count = _reframe_cloud(msg, T, "/ground_truth/skeletons")
+    assert count == 17
+    (sk,) = pointcloud2_to_skeleton_frame(moved).skeletons
+    R = T[:3, :3]
+    np.testing.assert_allclose(sk.joints_world_m, joints @ R.T + T[:3, 3], atol=1e-5)
+    np.testing.assert_allclose(sk.covariance_world_m2, R @ cov @ R.T, rtol=1e-4, atol=1e-9)
