@@ -309,8 +309,8 @@ def format_calibration_report(calibration: Mapping[str, Any]) -> str:
     from .calibration import format_calibration
 
     table = {"all": calibration["all"]}
-    table.update({f"{v} cameras": s for v, s in calibration.get("by_views", {}).items()})
-    return format_calibration(table, label="joints")
+    table.update({str(v): s for v, s in calibration.get("by_views", {}).items()})
+    return format_calibration(table, label="cameras that saw the joint")
 
 
 def plot_calibration(calibration: Mapping[str, Any], out_dir: str | Path, title: str = "") -> Path | None:
@@ -319,7 +319,8 @@ def plot_calibration(calibration: Mapping[str, Any], out_dir: str | Path, title:
     from .calibration import plot_reliability
 
     curves = {"all": calibration["all"]} if calibration["all"]["count"] else {}
-    curves.update({f"{v} cameras": s for v, s in calibration.get("by_views", {}).items() if s["count"]})
+    curves.update({f"{v} camera{'' if str(v) == '1' else 's'}": s for v, s in calibration.get("by_views", {}).items()
+                   if s["count"]})
     if not curves:
         return None
     return plot_reliability(curves, Path(out_dir) / "calibration.png", title=title or "calibration")
