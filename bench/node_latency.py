@@ -14,8 +14,6 @@ in this run (``Lifter.lift`` on the same inputs), and dropped sets.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -26,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from docs_block import Report, write_block
 from docs_block import stamp as docs_stamp
+from live_node import StreamPlayer, ros_environment, start_lifter_node
 
 
 def _scene(num_cams: int, frames: int, seed: int):
@@ -57,36 +56,17 @@ def main() -> int:
     ap.add_argument("--write-docs", nargs="+", default=[], metavar="FILE",
                     help="fill the <!-- latency:begin --> ... <!-- latency:end --> block of these files")
     args = ap.parse_args()
-    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    from msg_adapters import RclpyTypes, detections2d_to_keypoints_cloud
-    from rumpl_ros.geometry.calibration import save_cameras_yaml
+    ros_environment()
+    from msg_adapters import detections2d_to_keypoints_cloud
     from rumpl_ros.model.runtime import Lifter, PersonViews
     from rumpl_ros.types import Detections2D
 
     frames = int(args.seconds * args.fps)
     cams, _joints, px, conf = _scene(args.cameras, frames, args.seed)
-    tmp = Path(tempfile.mkdtemp())
-    save_cameras_yaml(cams, tmp / "rig.yaml")
-    node_args = ["--ros-args", "-p", f"cameras:=[{','.join(c.name for c in cams)}]",
-                 "-p", f"calibration_file:={tmp / 'rig.yaml'}", "-p", "keypoints_qos:=reliable",
-                 "-p", "output.skeletons_topic:=/bench/skeletons", "-p", "diagnostics_period_s:=0.0"]
-    if args.model:
-        node_args += ["-p", f"model_path:={args.model}"]
-    for c in cams:
-        node_args += ["-p", f"{c.name}.keypoints_topic:=/bench/{c.name}/keypoints", "-p",
-                      f"{c.name}.format:=keypoints_cloud"]
-    node = subprocess.Popen([sys.executable, "-m", "rumpl_ros.cli.lifter_node", *node_args], env=dict(os.environ))
-    rclpy.init()
-    factory = RclpyTypes()
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    bench = rclpy.create_node("rumpl_bench_player")
-    pubs = [bench.create_publisher(factory.message_class("sensor_msgs/msg/PointCloud2"),
-                                   f"/bench/{c.name}/keypoints", qos) for c in cams]
+    node = start_lifter_node(cams, Path(tempfile.mkdtemp()), "/bench",
+                             params=[f"model_path:={args.model}"] if args.model else [])
+    player = StreamPlayer("rumpl_bench_player", cams, "/bench")
+    factory = player.factory
     sent_ns: dict[int, int] = {}
     latencies: list[float] = []
 
@@ -95,14 +75,8 @@ def main() -> int:
         if stamp in sent_ns:
             latencies.append((time.time_ns() - sent_ns.pop(stamp)) / 1e6)
 
-    bench.create_subscription(factory.message_class("sensor_msgs/msg/PointCloud2"), "/bench/skeletons",
-                              on_skeleton, qos)
-    ex = SingleThreadedExecutor()
-    ex.add_node(bench)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs):
-        ex.spin_once(timeout_sec=0.1)
-    time.sleep(1.0)
+    player.subscribe("/bench/skeletons", "sensor_msgs/msg/PointCloud2", on_skeleton)
+    player.wait_for_node(60.0)
     period = 1.0 / args.fps
     t_next = time.monotonic()
     base_ns = time.time_ns()
@@ -110,19 +84,15 @@ def main() -> int:
         stamp = base_ns + int(f * period * 1e9)
         msgs = [detections2d_to_keypoints_cloud(Detections2D(stamp, c.frame_id, px[f, v][None], conf[f, v][None]),
                                                 factory) for v, c in enumerate(cams)]
-        for p, m in zip(pubs, msgs, strict=True):
+        for p, m in zip(player.keypoints, msgs, strict=True):
             p.publish(m)
         sent_ns[stamp] = time.time_ns()
         t_next += period
-        while time.monotonic() < t_next:
-            ex.spin_once(timeout_sec=max(0.0, t_next - time.monotonic()))
-    end = time.monotonic() + 2.0
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
+        player.spin_until(t_next)
+    player.spin_for(2.0)
     node.terminate()
     node.wait(timeout=10)
-    bench.destroy_node()
-    rclpy.shutdown()
+    player.close()
 
     lifter = Lifter(args.model or None, threads=1)
     persons = [PersonViews(cams, px[f], conf[f]) for f in range(min(frames, 300))]

@@ -24,7 +24,6 @@ start (after 30 s) and at the end. Targets: no set lost outside the faults, RSS 
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -35,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from docs_block import Report, stamp, write_block
+from live_node import StreamPlayer, ros_environment, start_lifter_node
 
 #: Fault name -> (start, duration) as fractions of the run.
 FAULTS = {"dropout": (0.2, None), "camera_info": (0.35, None), "time_jump": (0.5, None), "bad_messages": (0.7, None)}
@@ -72,38 +72,20 @@ def main() -> int:
     ap.add_argument("--write-docs", nargs="+", default=[], metavar="FILE",
                     help="fill the <!-- soak:begin --> ... <!-- soak:end --> block of these files")
     args = ap.parse_args()
-    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    from msg_adapters import RclpyTypes, detections2d_to_keypoints_cloud
+    ros_environment()
+    from msg_adapters import detections2d_to_keypoints_cloud
     from rumpl_ros.bag.messages import camera_info_message
-    from rumpl_ros.geometry.calibration import save_cameras_yaml
     from rumpl_ros.types import Detections2D
 
     cams, px, conf = _scene(args.cameras, args.people, args.seed)
     clip = px.shape[0]
     tmp = Path(tempfile.mkdtemp())
-    save_cameras_yaml(cams, tmp / "rig.yaml")
-    node_args = ["--ros-args", "-p", f"cameras:=[{','.join(c.name for c in cams)}]",
-                 "-p", f"calibration_file:={tmp / 'rig.yaml'}", "-p", "keypoints_qos:=reliable",
-                 "-p", "output.skeletons_topic:=/soak/skeletons", "-p", "diagnostics_period_s:=1.0",
-                 "-p", "multi_person.enabled:=true", "-p", "tracking.enabled:=true", "-p", "world_up:=0,0,1"]
-    for c in cams:
-        node_args += ["-p", f"{c.name}.keypoints_topic:=/soak/{c.name}/keypoints", "-p",
-                      f"{c.name}.format:=keypoints_cloud", "-p", f"{c.name}.camera_info_topic:=/soak/{c.name}/info"]
-    node = subprocess.Popen([sys.executable, "-m", "rumpl_ros.cli.lifter_node", *node_args], env=dict(os.environ),
-                            stdout=subprocess.DEVNULL, stderr=open(tmp / "node.log", "w"))  # noqa: SIM115
-    rclpy.init()
-    factory = RclpyTypes()
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    bench = rclpy.create_node("rumpl_soak_player")
-    cloud = factory.message_class("sensor_msgs/msg/PointCloud2")
-    pubs = [bench.create_publisher(cloud, f"/soak/{c.name}/keypoints", qos) for c in cams]
-    infos = [bench.create_publisher(factory.message_class("sensor_msgs/msg/CameraInfo"), f"/soak/{c.name}/info", qos)
-             for c in cams]
+    node = start_lifter_node(cams, tmp, "/soak", camera_info=True, stdout=subprocess.DEVNULL,
+                             stderr=open(tmp / "node.log", "w"),  # noqa: SIM115
+                             params=["diagnostics_period_s:=1.0", "multi_person.enabled:=true",
+                                     "tracking.enabled:=true", "world_up:=0,0,1"])
+    player = StreamPlayer("rumpl_soak_player", cams, "/soak", camera_info=True)
+    factory, pubs, infos = player.factory, player.keypoints, player.infos
     sent_ns: dict[int, tuple[int, str]] = {}  # stamp -> (publish time, fault window or "")
     latencies: list[float] = []
     quiet: list[float] = []  # latencies of sets outside the fault windows
@@ -123,15 +105,9 @@ def main() -> int:
             for kv in status.values:
                 diag[f"{status.name.split(': ')[-1]}/{kv.key}"] = kv.value
 
-    bench.create_subscription(cloud, "/soak/skeletons", on_skeleton, qos)
-    bench.create_subscription(factory.message_class("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics",
-                              on_diagnostics, 10)
-    ex = SingleThreadedExecutor()
-    ex.add_node(bench)
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs):
-        ex.spin_once(timeout_sec=0.1)
-    time.sleep(1.0)
+    player.subscribe("/soak/skeletons", "sensor_msgs/msg/PointCloud2", on_skeleton)
+    player.subscribe("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", on_diagnostics, depth=10)
+    player.wait_for_node(90.0)
     total_s = args.minutes * 60.0
     frames = int(total_s * args.fps)
     period = 1.0 / args.fps
@@ -170,16 +146,12 @@ def main() -> int:
         if rss_start == 0 and time.monotonic() - t0 > min(30.0, total_s / 4):
             rss_start = _rss_kib(node.pid)
         t_next += period
-        while time.monotonic() < t_next:
-            ex.spin_once(timeout_sec=max(0.0, t_next - time.monotonic()))
-    end = time.monotonic() + 3.0
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
+        player.spin_until(t_next)
+    player.spin_for(3.0)
     rss_end = _rss_kib(node.pid)
     node.terminate()
     rc = node.wait(timeout=20)
-    bench.destroy_node()
-    rclpy.shutdown()
+    player.close()
 
     lost_at = sorted((sent - t_first) / 1e9 for s, (sent, fault) in sent_ns.items() if not fault and s not in received)
     lost_out = len(lost_at)
