@@ -62,10 +62,14 @@ from .problems import count_problem
 from .single_view import (
     BONE_LENGTHS_M,
     BONES,
+    TORSO,
+    BodyState,
     SingleViewConfig,
+    bone_angle,
     bone_lengths,
     place_with_prior,
     place_with_track,
+    range_from_bones,
     ray_track_distances,
 )
 from .smoothing import OneEuroConfig, SkeletonSmoother
@@ -172,6 +176,14 @@ class LatencyStats:
         return float(np.percentile(np.asarray(self.samples), q) * 1000.0) if self.samples else float("nan")
 
 
+#: Joints seen by two or more cameras a multi-view skeleton needs to anchor its track's range.
+_ANCHOR_JOINTS = 12
+#: Anchors of the last this many nanoseconds give a person's range rate when one camera takes over.
+_ANCHOR_WINDOW_NS = 500_000_000
+#: Anchors at least this much older than the last give its velocity, nanoseconds.
+_MIN_STEP_NS = 100_000_000
+
+
 def _most_confident(det: Detections2D, count: int) -> Detections2D:
     """The ``count`` detections of ``det`` with the highest mean keypoint confidence (over the 17 joints,
     a missing one counting 0: a full, confident person beats a fragment), in their original order."""
@@ -227,6 +239,14 @@ class LiftingPipeline:
         self.observer: Callable[[SetRecord], None] | None = None
         #: person_id -> (12,) ``single_view.BONES`` lengths measured from several cameras (running mean), metres.
         self._bones: dict[int, np.ndarray] = {}
+        #: person_id -> the camera of its last hit, for tracks whose last hit was a single-view skeleton.
+        self._single_camera: dict[int, str] = {}
+        #: person_id -> (camera, where its body is) while one camera sees the person.
+        self._ranges: dict[int, tuple[str, BodyState]] = {}
+        #: person_id -> recent (stamp_ns, (17, 3) joints two or more cameras saw, NaN elsewhere, world metres)
+        #: of its multi-view hits with at least ``_ANCHOR_JOINTS`` such joints.
+        self._anchors: dict[int, deque] = {}
+        self._stamp_ns = 0
 
     def set_camera(self, name: str, camera: Camera | None) -> None:
         """Install or remove (``None``) the calibration of a camera."""
@@ -414,8 +434,86 @@ class LiftingPipeline:
             out += [(name, int(i)) for i in np.flatnonzero(enough) if (name, int(i)) not in taken]
         return out
 
+    def _person_range(self, stamp_ns: int, pid: int, camera: str, centre: np.ndarray, dirs: np.ndarray,
+                      weights: np.ndarray, predicted: np.ndarray) -> float | None:
+        """The torso range of tracked person ``pid`` from ``camera`` (its ``BodyState``, started here when
+        the person has just come to one camera or changed camera), metres; None without a torso."""
+        cfg = self.config.single_view
+        assert cfg is not None
+        bones = self._bones.get(pid)
+        measured = range_from_bones(np.nan_to_num(dirs), weights > 0, BONE_LENGTHS_M if bones is None else bones)
+        view = np.sum(np.where((weights > 0)[:, None], np.nan_to_num(dirs) * weights[:, None], 0.0), axis=0)
+        view /= max(float(np.linalg.norm(view)), 1e-9)
+        state = self._ranges.get(pid)
+        if state is None or state[0] != camera:
+            anchors = [(t, a[TORSO].mean(axis=0)) for t, a in self._anchors.get(pid, ())
+                       if np.all(np.isfinite(a[TORSO]))]
+            if anchors:  # seen well by several cameras: the torso's last position and velocity
+                t_last, last = anchors[-1]
+                recent = [(t, a) for t, a in anchors if t_last - t <= _ANCHOR_WINDOW_NS]
+                # the median of the velocities from each recent hit to the last (robust to a wrong hit)
+                steps = [(last - a) / ((t_last - t) * 1e-9) for t, a in recent if t_last - t >= _MIN_STEP_NS]
+                velocity = np.median(np.stack(steps), axis=0) if len(steps) >= 2 else np.zeros(3)
+                up = np.asarray(self.world_up.up, dtype=np.float64)
+                velocity = velocity - float(velocity @ up) * up  # people walk; a torso's bob is no motion
+                speed = float(np.linalg.norm(velocity))
+                if speed > self.tracker.config.max_speed_mps:
+                    velocity *= self.tracker.config.max_speed_mps / speed
+                body = BodyState(t_last, last, velocity, 0.1)
+            else:
+                torso = predicted[TORSO].mean(axis=0)
+                if not np.all(np.isfinite(torso)):
+                    return None
+                body = BodyState(stamp_ns, torso, np.zeros(3), 0.3 * float(np.linalg.norm(torso - centre)))
+            state = self._ranges[pid] = (camera, body)
+        angle = bone_angle(np.nan_to_num(dirs), weights > 0)
+        focal = 0.5 * float(self.cameras[camera].K[0, 0] + self.cameras[camera].K[1, 1])
+        return state[1].update(stamp_ns, centre, view, measured, None if angle is None else angle * focal, cfg)
+
+    def _reacquire(self, stamp_ns: int, multi: list[Skeleton3D]) -> dict[int, int]:
+        """Multi-view skeletons that continue a track last seen by one camera: skeleton index -> person_id.
+
+        A single-view track's depth is a guess, so a person seen again by several cameras may be further
+        from the track than the tracker's 3D gate although the same camera sees it in the same place. A
+        skeleton no track matches within that gate is compared with each such track by the weighted
+        median distance of its joints to the rays from that camera through the track's predicted joints
+        (gate ``single_view.max_ray_distance_m``, growing while the track coasts); pairs are chosen by
+        the Hungarian method and given to the tracker as ``assigned``, so the id is kept.
+        """
+        from scipy.optimize import linear_sum_assignment
+
+        cfg, tcfg = self.config.single_view, self.tracker.config
+        tracks = self.tracker.predicted(stamp_ns)
+        waiting = [t for t in tracks if t[0] in self._single_camera and self._single_camera[t[0]] in self.cameras]
+        if not waiting:
+            return {}
+        joints = np.stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in multi])
+        valid = np.all(np.isfinite(joints), axis=-1)
+        pred = np.stack([t[1] for t in tracks])
+        d3 = skeleton_distances(pred, joints, valid, min_common_joints=tcfg.min_common_joints)
+        gate3 = tcfg.max_distance_m + tcfg.gate_growth_mps * np.array([max(t[2], 0.0) for t in tracks])
+        free = np.flatnonzero(~(d3 <= gate3[:, None]).any(axis=0))
+        if not free.size:
+            return {}
+        cost = np.full((len(waiting), free.size), np.inf)
+        for r, (pid, p, _coast, _v) in enumerate(waiting):
+            centre = self.cameras[self._single_camera[pid]].centre_world
+            with np.errstate(invalid="ignore"):
+                dirs = (p - centre) / np.linalg.norm(p - centre, axis=-1, keepdims=True)
+            weight = np.all(np.isfinite(dirs), axis=-1).astype(np.float64)
+            cost[r] = ray_track_distances(centre, dirs[None], weight[None], joints[free],
+                                          min_common_joints=cfg.min_common_joints)[:, 0]
+        gate = cfg.max_ray_distance_m + cfg.gate_growth_mps * np.array([max(t[2], 0.0) for t in waiting])
+        gated = np.where(cost <= gate[:, None], cost, 1e9)
+        out: dict[int, int] = {}
+        for r, c in zip(*linear_sum_assignment(gated), strict=True):
+            if gated[r, c] < 1e9:
+                out[int(free[c])] = waiting[r][0]
+                self.counters["single_view_reacquired"] += 1
+        return out
+
     def _lift_single_views(self, stamp_ns: int, singles: list[tuple[str, int]], usable: Mapping[str, Detections2D],
-                           rays: Mapping[str, ViewRays], multi: list[Skeleton3D]
+                           rays: Mapping[str, ViewRays], multi: list[Skeleton3D], taken: set[int]
                            ) -> list[tuple[Skeleton3D, dict[str, int], int | None]]:
         """Skeletons of the one-camera detections ``singles`` (``single_view``; module docstring there).
 
@@ -450,7 +548,7 @@ class LiftingPipeline:
         if multi:
             joints = np.stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in multi])
             keep &= ~(ray_costs(joints) <= cfg.max_ray_distance_m).any(axis=0)
-        tracks = self.tracker.predicted(stamp_ns) if self.tracker is not None else []
+        tracks = [t for t in self.tracker.predicted(stamp_ns) if t[0] not in taken] if self.tracker is not None else []
         if tracks and multi:  # tracks a multi-view skeleton of this set will take
             tcfg = self.tracker.config
             pred = np.stack([t[1] for t in tracks])
@@ -482,14 +580,9 @@ class LiftingPipeline:
                     continue
             joints = None
             if n in match:
-                pid, pred, coast_s, velocity = tracks[match[n]]
-                # along the rays, a velocity is not observed by one camera: only the bones' size corrects
-                # the range, so the prediction does not carry a velocity along the rays on (it would run away)
-                view = np.nansum(dirs[n] * weights[n][:, None], axis=0)
-                view /= max(float(np.linalg.norm(view)), 1e-9)
-                pred = pred - float(velocity @ view) * max(coast_s, 0.0) * view
-                joints = place_with_track(centres[cam], dirs[n], weights[n], pred, cfg,
-                                          self._bones.get(pid, BONE_LENGTHS_M))
+                pid, pred, _coast_s, _velocity = tracks[match[n]]
+                person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred)
+                joints = place_with_track(centres[cam], dirs[n], weights[n], pred, cfg, person)
             with_track = joints is not None
             if joints is None:
                 joints = place_with_prior(centres[cam], dirs[n], weights[n], cfg)
@@ -512,10 +605,19 @@ class LiftingPipeline:
         alive = {t.person_id for t in self.tracker.tracks} if self.tracker is not None else set()
         for pid in [p for p in self._bones if p not in alive]:
             del self._bones[pid]
+        for pid in [p for p in self._single_camera if p not in alive]:
+            del self._single_camera[pid]
+        for pid in [p for p in self._ranges if p not in alive]:
+            del self._ranges[pid]
+        for pid in [p for p in self._anchors if p not in alive]:
+            del self._anchors[pid]
         for sk in skeletons:
             if sk.person_id < 0 or sk.views < 2 or sk.joint_views is None:
                 continue
             two = (np.asarray(sk.joint_views) >= 2) & np.asarray(sk.valid)
+            if int(two.sum()) >= _ANCHOR_JOINTS:
+                anchors = self._anchors.setdefault(sk.person_id, deque(maxlen=32))
+                anchors.append((self._stamp_ns, np.where(two[:, None], np.asarray(sk.joints_world_m), np.nan)))
             seen = two[BONES[:, 0]] & two[BONES[:, 1]]
             length = np.where(seen, bone_lengths(sk.joints_world_m), np.nan)
             old = self._bones.get(sk.person_id)
@@ -552,6 +654,7 @@ class LiftingPipeline:
             The frame; empty when no person has enough views.
         """
         start = time.perf_counter()
+        self._stamp_ns = int(stamp_ns)
         limited = False
         usable: dict[str, Detections2D] = {}
         for name, det in views.items():
@@ -621,12 +724,14 @@ class LiftingPipeline:
                                             covariance_world_m2=cov))
                 lifted.append(groups[k])
         assigned: dict[int, int] = {}
+        if self.config.single_view is not None and self.tracker is not None and skeletons:
+            assigned = self._reacquire(stamp_ns, skeletons)
         if singles and (self.config.multi_person or not skeletons):
             if rays is None:
                 names = sorted({c for c, _ in singles})
                 cams = [self.cameras[n] for n in names]
                 rays = dict(zip(names, view_rays_many(cams, [usable[n] for n in names]), strict=True))
-            extra = self._lift_single_views(stamp_ns, singles, usable, rays, skeletons)
+            extra = self._lift_single_views(stamp_ns, singles, usable, rays, skeletons, set(assigned.values()))
             if not self.config.multi_person:
                 extra = extra[:1]
             for sk, members, pid in extra:
@@ -638,6 +743,12 @@ class LiftingPipeline:
             skeletons = list(self.tracker.update(stamp_ns, skeletons, assigned))
             if self.config.single_view is not None:
                 self._measure_bones(skeletons)
+                for sk, members in zip(skeletons, lifted, strict=True):
+                    if sk.person_id >= 0 and sk.views == 1:
+                        self._single_camera[sk.person_id] = next(iter(members))
+                    elif sk.person_id >= 0:
+                        self._single_camera.pop(sk.person_id, None)
+                        self._ranges.pop(sk.person_id, None)
             self.counters["tracks_born"] = self.tracker.counters["births"]
         if self.smoother is not None:
             skeletons = list(self.smoother.update(stamp_ns, skeletons))

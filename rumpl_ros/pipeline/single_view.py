@@ -8,9 +8,11 @@ directions of its joints from one camera centre, not their depth. This module su
   confidence-weighted median, over the joints both have, of the distance from each predicted joint
   to the joint's ray; ``ray_track_distances``), within a gate that grows while the track coasts.
   The track's predicted skeleton (its last shape moved on by its velocity) gives every seen joint a
-  range along its own ray; the person's range is pulled towards the range at which its bones, of the
-  lengths measured while several cameras saw it, subtend the observed angles (``place_with_track``),
-  so depth and size cannot drift together. The output reprojects onto the detection.
+  range along its own ray relative to the person's (``place_with_track``). The person's torso centre
+  moves on at the velocity it had while several cameras saw it (``BodyState``), on the detection's
+  rays, its range pulled slowly towards the range at which the person's bones, of the lengths
+  measured while several cameras saw it, subtend the observed angles (``range_from_bones``), so
+  depth and size cannot drift together. The output reprojects onto the detection.
 * **Without a track**: the bones of a 1.75 m adult (``BONE_LENGTHS_M``) give the range at which
   they subtend the angles between the detection's rays (``place_with_prior``; a low quantile over
   the bones, the least foreshortened), and every seen joint is put at that range on its ray.
@@ -35,12 +37,17 @@ __all__ = [
     "BONES",
     "BONE_LENGTHS_M",
     "RANGE_QUANTILE",
+    "TORSO",
+    "BodyState",
     "SingleViewConfig",
+    "bone_angle",
     "bone_lengths",
     "place_with_prior",
     "place_with_track",
+    "range_from_bones",
     "ray_point_distances",
     "ray_track_distances",
+    "track_range",
 ]
 
 #: Bones (joint pairs) and their lengths for a 1.75 m adult, metres: upper arms, forearms, thighs, shins,
@@ -48,6 +55,8 @@ __all__ = [
 BONES = np.array([(5, 7), (6, 8), (7, 9), (8, 10), (11, 13), (12, 14), (13, 15), (14, 16), (5, 6), (11, 12),
                    (5, 11), (6, 12)])
 BONE_LENGTHS_M = np.array([0.29, 0.29, 0.26, 0.26, 0.43, 0.43, 0.43, 0.43, 0.37, 0.22, 0.50, 0.50])
+#: Shoulders and hips: their mean is a person's torso centre.
+TORSO = np.array([5, 6, 11, 12])
 #: Percentile over the seen bones of the range each one's angle gives (``_range_from_bones``).
 RANGE_QUANTILE = 10.0
 
@@ -66,9 +75,11 @@ class SingleViewConfig:
         min_common_joints: joints a detection and a track must share to be compared.
         confidence_scale: output joint confidence = this times the keypoint's detector confidence
             (one view: the depth is guessed, not measured).
-        size_weight: share (0..1) of the range measured from the person's bone lengths in each
-            single-view skeleton's range, the rest from the track's prediction (larger: less drift,
-            more jitter).
+        range_drift_mps: growth of the uncertainty of a single-view person's range, metres per
+            second (``BodyState``; larger: the bones' range is trusted sooner).
+        keypoint_noise_px: keypoint error assumed for the bones' range, pixels: its relative error
+            is this over the bones' median image length (``BodyState``).
+        min_range_noise: smallest relative error of the bones' range (their lengths and pose vary).
         min_range_m: smallest range of a joint along its ray, metres (the joint is in front of the camera).
         max_range_m: largest range of a joint along its ray, metres.
     """
@@ -78,7 +89,9 @@ class SingleViewConfig:
     min_keypoints: int = 5
     min_common_joints: int = 3
     confidence_scale: float = 0.3
-    size_weight: float = 0.2
+    range_drift_mps: float = 0.3
+    keypoint_noise_px: float = 4.0
+    min_range_noise: float = 0.1
     min_range_m: float = 0.3
     max_range_m: float = 30.0
 
@@ -94,8 +107,9 @@ class SingleViewConfig:
             problems.append(f"min_common_joints must be in 1..{NUM_JOINTS}, got {self.min_common_joints}")
         if not 0 < self.confidence_scale <= 1:
             problems.append(f"confidence_scale must be in (0, 1], got {self.confidence_scale}")
-        if not 0 <= self.size_weight <= 1:
-            problems.append(f"size_weight must be in [0, 1], got {self.size_weight}")
+        if not (self.range_drift_mps >= 0 and self.keypoint_noise_px > 0 and self.min_range_noise > 0):
+            problems.append(f"range_drift_mps must be >= 0, keypoint_noise_px and min_range_noise > 0, got "
+                            f"{self.range_drift_mps}, {self.keypoint_noise_px}, {self.min_range_noise}")
         if not 0 < self.min_range_m < self.max_range_m:
             problems.append(f"expected 0 < min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}")
         if problems:
@@ -164,7 +178,16 @@ def _on_rays(centre_m: np.ndarray, dirs: np.ndarray, seen: np.ndarray, ranges_m:
     return np.where(seen[:, None], pts, np.nan)
 
 
-def _range_from_bones(dirs: np.ndarray, seen: np.ndarray, lengths_m: np.ndarray) -> float | None:
+def bone_angle(dirs: np.ndarray, seen: np.ndarray) -> float | None:
+    """Median angle (radians) between the rays of the seen bones' two joints (None without a bone)."""
+    a, b = BONES[:, 0], BONES[:, 1]
+    ok = seen[a] & seen[b]
+    if not ok.any():
+        return None
+    return float(np.median(np.arccos(np.clip(np.sum(dirs[a[ok]] * dirs[b[ok]], axis=-1), -1.0, 1.0))))
+
+
+def range_from_bones(dirs: np.ndarray, seen: np.ndarray, lengths_m: np.ndarray) -> float | None:
     """Range (metres) from the angles the seen bones of known lengths subtend (None: under 3 bones).
 
     A bone of length ``L`` at range ``r`` subtends at most ``2 atan(L / 2r)``, less when it points
@@ -184,26 +207,22 @@ def _range_from_bones(dirs: np.ndarray, seen: np.ndarray, lengths_m: np.ndarray)
 
 
 def place_with_track(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray, predicted_m: np.ndarray,
-                     cfg: SingleViewConfig, bone_lengths_m: np.ndarray | None = None) -> np.ndarray | None:
+                     cfg: SingleViewConfig, person_range_m: float | None = None) -> np.ndarray | None:
     """Joints of a one-view detection with the depth of its track (see the module docstring).
 
     The prediction gives each joint a range along its ray (``d_j . (P_j - c)``, ``P`` the prediction,
-    ``c`` the camera centre) and the person a range (their median). One view cannot tell a person
-    from a larger one further away, so a track fed only with single-view skeletons would drift in
-    depth and size together: the person's range is therefore pulled towards the range at which the
-    person's bones (``bone_lengths_m``: measured from several cameras, or the reference adult's)
-    subtend the angles between the detection's rays (``_range_from_bones``), by
-    ``cfg.size_weight``. The joints keep their ranges relative to the person's; seen joints the
-    prediction lacks get the person's range.
+    ``c`` the camera centre) and the person a range (its torso centre's along the detection's mean
+    ray; the median of the joints' without a torso). With ``person_range_m`` (from ``BodyState``)
+    the joints are shifted together to it, keeping their ranges
+    relative to the person's; seen joints the prediction lacks get the person's range.
 
     Args:
         centre_m: (3,) camera centre, world metres.
         dirs: (17, 3) unit ray directions (NaN where missing).
         weights: (17,) keypoint weights, 0 where missing.
         predicted_m: (17, 3) the track's joints predicted to the detection's stamp (NaN where unknown).
-        cfg: ranges and the weight of the size measurement.
-        bone_lengths_m: (12,) the person's ``BONES`` lengths, metres (NaN where unknown); None: the
-            prediction's range is kept.
+        cfg: ranges.
+        person_range_m: the person's range along the rays, metres; None: the prediction's.
 
     Returns:
         (17, 3) joints (NaN where the detection has no keypoint), or None when fewer than
@@ -220,13 +239,73 @@ def place_with_track(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray
     ranges = np.full(NUM_JOINTS, np.nan)
     ranges[both] = np.sum((p[both] - c) * d[both], axis=-1)
     person = float(np.median(ranges[both]))
-    measured = None if bone_lengths_m is None else _range_from_bones(
-        np.nan_to_num(d), seen, np.asarray(bone_lengths_m, dtype=np.float64))
-    if measured is not None and cfg.min_range_m <= measured <= cfg.max_range_m:
-        ranges += cfg.size_weight * (measured - person)
-        person += cfg.size_weight * (measured - person)
+    torso = p[TORSO].mean(axis=0)
+    if np.all(np.isfinite(torso)):  # the person's range is its torso centre's, along the mean ray
+        view = np.sum(np.where(seen[:, None], np.nan_to_num(d) * w[:, None], 0.0), axis=0)
+        view /= max(float(np.linalg.norm(view)), 1e-9)
+        person = float(view @ (torso - c))
+    if person_range_m is not None and np.isfinite(person_range_m):
+        ranges += float(person_range_m) - person
+        person = float(person_range_m)
     ranges[seen & ~both] = person
     return _on_rays(c, d, seen, ranges, cfg)
+
+
+def track_range(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray, predicted_m: np.ndarray) -> float | None:
+    """The person's range along the rays of a detection by its track's prediction: the median over the
+    joints of ``d_j . (P_j - c)``, metres (None without a common joint)."""
+    d = np.asarray(dirs, dtype=np.float64)
+    p = np.asarray(predicted_m, dtype=np.float64)
+    both = (np.asarray(weights) > 0) & np.all(np.isfinite(d), axis=-1) & np.all(np.isfinite(p), axis=-1)
+    if not both.any():
+        return None
+    return float(np.median(np.sum((p[both] - np.asarray(centre_m, dtype=np.float64)) * d[both], axis=-1)))
+
+
+class BodyState:
+    """Where a person is while only one camera sees it: its torso centre, moving at a constant velocity.
+
+    Started from the track: the torso centre (mean of shoulders and hips) of its last hit seen by several
+    cameras and the velocity of that centre over its recent such hits (or, for a person never seen by
+    several cameras, its single-view prediction and no velocity). Each single-view set moves the centre
+    on with the velocity, puts it on the detection's mean ray (the camera measures directions well) at
+    the predicted range, and folds in the range the person's bones give (``range_from_bones``) as a
+    scalar Kalman update: the range's variance grows by ``(cfg.range_drift_mps dt)^2`` per step, the
+    bones' range has a relative standard deviation of ``cfg.keypoint_noise_px`` over the bones' median
+    image length (at least ``cfg.min_range_noise``). So the velocity carries the track through a short
+    gap, and the bones stop a drift in depth and size, more firmly the larger the person is in the image.
+
+    Args:
+        stamp_ns: stamp of the centre, nanoseconds.
+        centre_m: (3,) torso centre, world metres.
+        velocity_mps: (3,) its velocity, metres per second.
+        range_sd_m: standard deviation of its range from the camera, metres.
+    """
+
+    def __init__(self, stamp_ns: int, centre_m: np.ndarray, velocity_mps: np.ndarray, range_sd_m: float) -> None:
+        self.stamp_ns = int(stamp_ns)
+        self.centre_m = np.asarray(centre_m, dtype=np.float64).copy()
+        self.velocity_mps = np.asarray(velocity_mps, dtype=np.float64).copy()
+        self.range_var_m2 = float(range_sd_m) ** 2
+
+    def update(self, stamp_ns: int, camera_m: np.ndarray, view: np.ndarray, measured_m: float | None,
+               bone_px: float | None, cfg: SingleViewConfig) -> float:
+        """Move to ``stamp_ns``, onto the unit ``view`` ray from ``camera_m``, fold in ``measured_m`` (the
+        bones' range, metres, their median image length ``bone_px``); returns the torso's range, metres."""
+        dt = max((int(stamp_ns) - self.stamp_ns) * 1e-9, 0.0)
+        self.stamp_ns = int(stamp_ns)
+        predicted = self.centre_m + self.velocity_mps * dt
+        r = float(view @ (predicted - camera_m))
+        self.range_var_m2 += (cfg.range_drift_mps * dt) ** 2
+        if measured_m is not None and np.isfinite(measured_m) and bone_px is not None and bone_px > 0:
+            rel = max(cfg.min_range_noise, cfg.keypoint_noise_px / bone_px)
+            noise = (rel * float(measured_m)) ** 2
+            gain = self.range_var_m2 / (self.range_var_m2 + noise)
+            r += gain * (float(measured_m) - r)
+            self.range_var_m2 *= 1.0 - gain
+        r = float(np.clip(r, cfg.min_range_m, cfg.max_range_m))
+        self.centre_m = np.asarray(camera_m, dtype=np.float64) + r * view
+        return r
 
 
 def place_with_prior(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray, cfg: SingleViewConfig
@@ -246,7 +325,7 @@ def place_with_prior(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray
     c = np.asarray(centre_m, dtype=np.float64)
     d = np.asarray(dirs, dtype=np.float64)
     w = np.where(np.all(np.isfinite(d), axis=-1), np.asarray(weights, dtype=np.float64), 0.0)
-    r = _range_from_bones(np.nan_to_num(d), w > 0, BONE_LENGTHS_M)
+    r = range_from_bones(np.nan_to_num(d), w > 0, BONE_LENGTHS_M)
     if r is None or not cfg.min_range_m <= r <= cfg.max_range_m:
         return None
     return _on_rays(c, d, w > 0, np.full(NUM_JOINTS, r), cfg)
