@@ -57,6 +57,11 @@ lifter_node:
       min_hits: 3                       # consecutive sets before a new track gets an id
       max_misses: 30                    # consecutive missed sets before a track dies
       max_coast_s: 1.0                  # unmatched longer than this: the track dies, seconds
+    single_view:                        # people only one camera sees (with tracking.enabled; docs/multi-person.md)
+      enabled: true                     # lift them: depth from their track, else a body-size prior; views = 1
+      max_ray_distance_m: 0.3           # gate: median distance of a track's joints to the detection's rays, m
+      min_keypoints: 5                  # keypoints a one-camera detection needs
+      confidence_scale: 0.3             # their joint confidence: this times the detector's
     smoothing:
       enabled: false                    # One-Euro filter of tracked joints
       min_cutoff_hz: 1.0

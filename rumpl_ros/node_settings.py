@@ -24,6 +24,7 @@ from rumpl_ros.pipeline.errors import PipelineError
 from rumpl_ros.pipeline.lifting import PipelineConfig
 from rumpl_ros.pipeline.multi_association import GhostCheck
 from rumpl_ros.pipeline.session import SessionConfig
+from rumpl_ros.pipeline.single_view import SingleViewConfig
 from rumpl_ros.pipeline.smoothing import OneEuroConfig
 from rumpl_ros.pipeline.tracking import TrackerConfig
 
@@ -156,6 +157,16 @@ GLOBAL_PARAMETERS: tuple[ParameterSpec, ...] = (
                   range=(0, 100_000), live=True),
     ParameterSpec("tracking.max_coast_s", 1.0, "a track unmatched for longer than this dies, seconds",
                   range=(0.0, 3600.0), live=True),
+    ParameterSpec("single_view.enabled", True, "with tracking.enabled, lift people that only one camera sees "
+                  "(depth from their track, without one from a body-size prior; flagged views = 1, low "
+                  "confidence; docs/multi-person.md); no effect without tracking"),
+    ParameterSpec("single_view.max_ray_distance_m", 0.3, "gate of a one-camera detection to a 3D track: median "
+                  "distance of the track's predicted joints to the detection's rays, metres",
+                  range=(0.01, 10.0)),
+    ParameterSpec("single_view.min_keypoints", 5, "keypoints a one-camera detection needs to be lifted",
+                  range=(1, 17)),
+    ParameterSpec("single_view.confidence_scale", 0.3, "joint confidence of a single-view person: this times "
+                  "the keypoint's detector confidence", range=(0.01, 1.0)),
     ParameterSpec("smoothing.enabled", False, "One-Euro filter of tracked joints"),
     ParameterSpec("smoothing.min_cutoff_hz", 1.0, "One-Euro cut-off of a still joint, Hz (lower: less jitter)",
                   range=(0.0, 1000.0), live=True),
@@ -221,6 +232,7 @@ class NodeSettings:
     ghost_check: GhostCheck | None = field(default_factory=GhostCheck)
     tracking: TrackerConfig | None = None
     smoothing: OneEuroConfig | None = None
+    single_view: SingleViewConfig | None = None
     world_up: tuple[float, float, float] | None = None
     jump_back_ns: int = 500_000_000
     jump_forward_ns: int = 10_000_000_000
@@ -238,7 +250,8 @@ def pipeline_config(s: NodeSettings) -> PipelineConfig:
                           max_detections_per_camera=s.max_detections_per_camera,
                           max_detections_per_set=s.max_detections_per_set, max_people=s.max_people,
                           track_hint_bonus_m=s.track_hint_bonus_m, ghost_check=s.ghost_check,
-                          tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up)
+                          tracking=s.tracking, smoothing=s.smoothing, world_up=s.world_up,
+                          single_view=s.single_view)
 
 
 def session_config(s: NodeSettings) -> SessionConfig:
@@ -426,6 +439,14 @@ def settings_from_values(
         problems.append(f"smoothing.*: {exc}")
     if smoothing is not None and tracking is None:
         problems.append("smoothing.enabled needs tracking.enabled (the filters are kept per track id)")
+    single_view = None
+    try:  # on with tracking only: without a track a one-camera person has no depth but a body-size guess
+        single_view = SingleViewConfig(
+            max_ray_distance_m=g["single_view.max_ray_distance_m"], min_keypoints=g["single_view.min_keypoints"],
+            confidence_scale=g["single_view.confidence_scale"],
+        ) if g["single_view.enabled"] and tracking is not None else None
+    except PipelineError as exc:
+        problems.append(f"single_view.*: {exc}")
     if g["tf.publish_bodies"] and tracking is None:
         problems.append("tf.publish_bodies needs tracking.enabled (a body frame is named by its track id)")
     prefix = g["tf.body_frame_prefix"]
@@ -479,6 +500,7 @@ def settings_from_values(
         ghost_check=ghost_check,
         tracking=tracking,
         smoothing=smoothing,
+        single_view=single_view,
         world_up=world_up,
         jump_back_ns=max(1, round(g["sync.jump_back_s"] * 1e9)),
         jump_forward_ns=max(1, round(g["sync.jump_forward_s"] * 1e9)),
