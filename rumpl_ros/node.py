@@ -419,9 +419,10 @@ class LifterNode(Node):
         self.session.on_transform(self.settings.world_frame, frame, (tr.x, tr.y, tr.z), (q.x, q.y, q.z, q.w))
 
     def _poll(self) -> None:
-        offset = self.session.stamp_clock_offset_ns()
+        now = self._now_ns()
+        offset = self.session.stamp_clock_offset_ns(now)
         if offset is not None:
-            self._publish(self.session.poll(self._now_ns() - offset))
+            self._publish(self.session.poll(now - offset))
 
     def _publish(self, frames: list) -> None:
         s = self.settings

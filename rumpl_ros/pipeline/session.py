@@ -29,6 +29,7 @@ from rumpl_ros.types import Detections2D, SkeletonFrame
 
 from .lifting import LiftingPipeline, PipelineConfig
 from .problems import count_problem
+from .stamp_clock import StampClock
 from .sync import ApproxTimeSync, SyncPolicy
 
 __all__ = ["CameraSource", "CameraState", "LiftingSession", "SessionConfig"]
@@ -104,7 +105,7 @@ class LiftingSession:
             jump_back_ns=self.config.jump_back_ns, jump_forward_ns=self.config.jump_forward_ns))
         self._epoch = 0  # the synchroniser's time jumps the tracker and smoother have followed
         #: receive - stamp of recent messages on the synchroniser's timeline (restarted at a time jump).
-        self._stamp_offsets_ns: deque[int] = deque(maxlen=300 * max(len(names), 1))
+        self._stamp_clock = StampClock()
         self.pipeline = LiftingPipeline(lifter, {}, self.config.pipeline)
         self.cameras: dict[str, CameraState] = {}
         for s in sources:
@@ -229,10 +230,10 @@ class LiftingSession:
         sets = self.sync.push(name, det.stamp_ns, det)
         if receive_ns is not None:
             if self.sync.time_jumps != jumps:  # the receive clock maps onto the new timeline differently
-                self._stamp_offsets_ns.clear()
+                self._stamp_clock.clear()
             clock_ns = self.sync.clock_ns
             if clock_ns is not None and det.stamp_ns <= clock_ns:  # not held as a jump ahead, not a leftover
-                self._stamp_offsets_ns.append(receive_ns - det.stamp_ns)
+                self._stamp_clock.add(receive_ns, det.stamp_ns)
         return self._lift_sets(sets)
 
     def poll(self, now_ns: int) -> list[SkeletonFrame]:
@@ -256,13 +257,14 @@ class LiftingSession:
             frames.append(self.pipeline.process(s.stamp_ns, views))
         return frames
 
-    def stamp_clock_offset_ns(self) -> int | None:
-        """Smallest (receive - stamp) over recent messages: maps the receive clock onto stamp time.
+    def stamp_clock_offset_ns(self, receive_now_ns: int | None = None) -> int | None:
+        """``receive - stamp`` at receive time ``receive_now_ns``: maps the receive clock onto stamp time.
 
-        Only messages on the synchroniser's timeline count, and only since its last time jump.
+        The lower envelope of recent messages' offsets with its drift (:class:`~.stamp_clock.StampClock`),
+        so stamps that run slower or faster than the receive clock (a bag played at another rate) are
+        followed. Only messages on the synchroniser's timeline count, and only since its last time jump.
         """
-        offsets = self._stamp_offsets_ns
-        return min(offsets) if offsets else None
+        return self._stamp_clock.offset_ns(receive_now_ns)
 
     def camera_rates(self, now_ns: int) -> Mapping[str, tuple[float, float]]:
         """Per camera: (message rate over the last 2 s in Hz, age of the last message in s; inf if none)."""
