@@ -34,7 +34,7 @@ def test_camera_transforms_are_the_optical_frames_in_the_world() -> None:
     rng = np.random.default_rng(1)
     cams = {}
     for i in range(3):
-        eye = rng.uniform(-4, 4, 3) + [0, 0, 3]
+        eye = rng.uniform(-4, 4, 3) + np.array([0.0, 0.0, 3.0])
         R = look_at_rotation(eye, np.array([0.0, 0.0, 1.0]))
         cams[f"cam{i}"] = Camera(f"cam{i}", np.eye(3), np.zeros(5), (640, 480), R=R, t=-R @ eye,
                                  frame_id=f"cam{i}_optical_frame" if i else "")
@@ -94,8 +94,8 @@ def test_no_body_frame_without_hips_and_shoulders_or_a_track_id() -> None:
 
 
 def test_tf_message_holds_every_transform() -> None:
-    transforms, _ = body_frame_transforms(SkeletonFrame(0, "world", (_skeleton(STANDING_M, 1),
-                                                                     _skeleton(STANDING_M + [1, 0, 0], 2))))
+    shifted = STANDING_M + np.array([1.0, 0.0, 0.0])
+    transforms, _ = body_frame_transforms(SkeletonFrame(0, "world", (_skeleton(STANDING_M, 1), _skeleton(shifted, 2))))
     msg = transforms_to_tf_message(transforms, 12_000_000_345, RosbagsTypes(make_typestore()))
     assert [m.child_frame_id for m in msg.transforms] == ["body_1", "body_2"]
     assert msg.transforms[1].header.frame_id == "world"
