@@ -61,6 +61,7 @@ __all__ = [
     "UNCERTAINTY_FIELDS",
     "UNCERTAINTY_POINT_DTYPE",
     "UNCERTAINTY_POINT_STEP",
+    "VIEWS_FIELD",
     "SkeletonPoints",
     "covariance_fields",
     "group_by_person",
@@ -125,6 +126,10 @@ UNCERTAINTY_POINT_DTYPE = np.dtype(
         "itemsize": UNCERTAINTY_POINT_STEP,
     }
 )
+#: The optional person-level field after the others (after ``joint``, or after ``cov_yz``): int32, the cameras
+#: the point's person was lifted from (1: a single-view person, its depth from its track or a body-size prior).
+VIEWS_FIELD = "views"
+
 #: ``cov_*`` field -> (row, column) of the covariance matrix.
 _COV_INDEX = {"cov_xx": (0, 0), "cov_yy": (1, 1), "cov_zz": (2, 2), "cov_xy": (0, 1), "cov_xz": (0, 2),
               "cov_yz": (1, 2)}
@@ -146,6 +151,8 @@ class SkeletonPoints(NamedTuple):
         covariance: (N, 3, 3) float64 covariance of each point's error (m^2, the cloud's axes),
             NaN where unknown (``sigma_m = 0``, all ``cov_* = 0``, or not finite or not positive
             semi-definite), or ``None`` when the cloud has no ``cov_*`` fields.
+        views: (N,) int64 cameras each point's person was lifted from (``VIEWS_FIELD``), or ``None``
+            when the cloud has no such field.
     """
 
     stamp_ns: int
@@ -155,6 +162,7 @@ class SkeletonPoints(NamedTuple):
     person: np.ndarray
     joint: np.ndarray
     covariance: np.ndarray | None = None
+    views: np.ndarray | None = None
 
 
 def covariance_fields(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -185,6 +193,7 @@ def skeleton_points_message(
     person: np.ndarray,
     joint: np.ndarray,
     covariance: np.ndarray | None = None,
+    views: np.ndarray | None = None,
 ) -> Any:
     """A ``sensor_msgs/PointCloud2`` in the structured skeleton layout.
 
@@ -197,6 +206,8 @@ def skeleton_points_message(
         covariance: (N, 3, 3) covariance of each point's error, m^2 in the frame's axes (NaN rows:
             unknown), or ``None``: with it the cloud has the ``UNCERTAINTY_FIELDS`` (unknown and
             unusable rows written as 0, ``covariance_fields``), without it the 24-byte layout.
+        views: (N,) cameras each point's person was lifted from (0..int32), or ``None``: with it the
+            cloud ends with the int32 ``VIEWS_FIELD`` (4 more bytes per point).
 
     Raises:
         AdapterError: shapes disagree, a value is non-finite or out of range.
@@ -217,7 +228,16 @@ def skeleton_points_message(
         covariance = np.asarray(covariance, dtype=np.float64)
         if covariance.shape != (n, 3, 3):
             raise AdapterError(f"skeleton points: covariance {covariance.shape} must be ({n}, 3, 3)")
-    points = np.zeros(n, dtype=POINT_DTYPE if covariance is None else UNCERTAINTY_POINT_DTYPE)
+    base = POINT_DTYPE if covariance is None else UNCERTAINTY_POINT_DTYPE
+    if views is not None:
+        views = np.asarray(views, dtype=np.int64).reshape(-1)
+        if views.shape != (n,) or (n and (views.min() < 0 or views.max() > 2**31 - 1)):
+            raise AdapterError(f"skeleton points: views {views.shape} must be ({n},) counts in 0..2^31-1")
+        base = np.dtype({"names": [*base.names, VIEWS_FIELD],
+                         "formats": [base.fields[f][0] for f in base.names] + ["<i4"],
+                         "offsets": [base.fields[f][1] for f in base.names] + [base.itemsize],
+                         "itemsize": base.itemsize + 4})
+    points = np.zeros(n, dtype=base)
     with np.errstate(over="ignore", invalid="ignore"):
         for axis, name in enumerate("xyz"):
             points[name] = xyz[:, axis]
@@ -237,6 +257,9 @@ def skeleton_points_message(
         for k, name in enumerate(_COV_INDEX):
             points[name] = upper[:, k]
         layout, step = POINT_FIELDS + UNCERTAINTY_FIELDS, UNCERTAINTY_POINT_STEP
+    if views is not None:
+        points[VIEWS_FIELD] = views
+        layout, step = (*layout, (VIEWS_FIELD, step, _INT32)), step + 4
     header = new_header(factory, stamp_ns, frame_id)
     fields = [
         factory.new("sensor_msgs/msg/PointField", name=name, offset=offset, datatype=datatype, count=1)
@@ -280,6 +303,9 @@ def _field_layout(msg: Any, path: str) -> dict[str, tuple[int, int]]:
         wanted = _INT_TYPES if name in ("person", "joint") else _FLOAT_TYPES
         if datatype not in wanted:
             raise AdapterError(f"{path}: field {name!r} has PointField datatype {datatype}, expected one of {wanted}")
+    if VIEWS_FIELD in layout and layout[VIEWS_FIELD][1] not in _INT_TYPES:
+        raise AdapterError(f"{path}: field {VIEWS_FIELD!r} has PointField datatype {layout[VIEWS_FIELD][1]}, "
+                           f"expected one of {_INT_TYPES}")
     for name, _, _ in UNCERTAINTY_FIELDS:
         if name in layout and layout[name][1] not in _FLOAT_TYPES:
             raise AdapterError(f"{path}: field {name!r} has PointField datatype {layout[name][1]}, expected one of "
@@ -308,7 +334,7 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
         raise AdapterError(f"{path}: {height} x {width} points, more than the {MAX_POINTS} allowed")
     for name, (offset, datatype) in layout.items():
         size = np.dtype(_POINTFIELD_NUMPY.get(datatype, "u1")).itemsize
-        if name in {f for f, _, _ in POINT_FIELDS + UNCERTAINTY_FIELDS} and offset + size > point_step:
+        if name in {f for f, _, _ in POINT_FIELDS + UNCERTAINTY_FIELDS} | {VIEWS_FIELD} and offset + size > point_step:
             raise AdapterError(f"{path}: field {name!r} (offset {offset}) does not fit point_step {point_step}")
     if n and row_step < width * point_step:
         raise AdapterError(f"{path}: row_step {row_step} < width {width} * point_step {point_step}")
@@ -318,7 +344,8 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
         data = data.reshape(height, row_step)[:, : width * point_step].reshape(-1)
     order = ">" if big_endian else "<"
     with_cov = all(name in layout for name in _COV_INDEX)
-    names = [name for name, _, _ in POINT_FIELDS] + (list(_COV_INDEX) if with_cov else [])
+    names = [name for name, _, _ in POINT_FIELDS] + (list(_COV_INDEX) if with_cov else []) + (
+        [VIEWS_FIELD] if VIEWS_FIELD in layout else [])
     dtype = np.dtype(
         {
             "names": names,
@@ -353,6 +380,7 @@ def read_skeleton_points(msg: Any, path: str = "PointCloud2") -> SkeletonPoints:
         person=points["person"].astype(np.int64),
         joint=joint,
         covariance=covariance,
+        views=points[VIEWS_FIELD].astype(np.int64) if VIEWS_FIELD in layout else None,
     )
 
 

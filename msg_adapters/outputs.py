@@ -136,6 +136,8 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
     the track id, and untracked skeletons are numbered -1, -2, ... (see ``docs/messages.md``).
     When a skeleton of the frame has ``covariance_world_m2``, every point has the uncertainty
     fields (``sigma_m``, ``cov_xx`` ... ``cov_yz``; 0 where unknown); otherwise the cloud has none.
+    When a skeleton has ``views`` (> 0: the lifter's skeletons), every point has the int32 ``views``
+    field last (its person's camera count, 0 where unknown); otherwise the cloud has none.
 
     Raises:
         AdapterError: two skeletons share a track id >= 0, or a skeleton's arrays are malformed.
@@ -145,7 +147,7 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
         ["" if _person_id(s, f"skeletons[{i}]") < 0 else str(s.person_id) for i, s in enumerate(skeletons)],
         "person_id",
     )
-    xyz, conf, person, joint, covs = [], [], [], [], []
+    xyz, conf, person, joint, covs, views = [], [], [], [], [], []
     with_cov = False
     for i, (skeleton, pid) in enumerate(zip(skeletons, ids, strict=True)):
         where = f"SkeletonFrame.skeletons[{i}]"
@@ -158,6 +160,7 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
         cov = joint_covariances(skeleton, ok, where)
         with_cov |= cov is not None
         covs.append(np.full((idx.size, 3, 3), np.nan) if cov is None else cov[0][idx])
+        views.append(np.full(idx.size, as_int(getattr(skeleton, "views", 0), f"{where}.views", lo=0, hi=INT32_MAX)))
     return skeleton_points_message(
         factory,
         stamp_ns=frame.stamp_ns,
@@ -167,6 +170,7 @@ def skeleton_frame_to_pointcloud2(frame: SkeletonFrame, factory: MessageFactory)
         person=np.concatenate(person) if person else np.zeros(0, np.int64),
         joint=np.concatenate(joint) if joint else np.zeros(0, np.int64),
         covariance=np.concatenate(covs) if with_cov else None,
+        views=np.concatenate(views) if any(getattr(s, "views", 0) for s in skeletons) else None,
     )
 
 
@@ -177,7 +181,7 @@ def pointcloud2_to_skeleton_frame(msg: Any, *, cameras: tuple[str, ...] = ()) ->
     ``person_id = -1``); joints not in the cloud, or with non-finite
     coordinates, are invalid (NaN coordinates, confidence 0). With the ``cov_*`` fields, a
     person with a known covariance at some joint gets ``covariance_world_m2`` (NaN at the
-    joints without one); otherwise it is ``None``.
+    joints without one); otherwise it is ``None``. With the ``views`` field a person gets ``views``.
 
     Raises:
         AdapterError: not the skeleton layout, or a person with the same joint twice.
@@ -199,8 +203,9 @@ def pointcloud2_to_skeleton_frame(msg: Any, *, cameras: tuple[str, ...] = ()) ->
             cov[~valid] = np.nan
             if not np.isfinite(cov).all(axis=(-2, -1)).any():
                 cov = None
+        views = 0 if points.views is None else int(points.views[idx].max(initial=0))
         skeletons.append(Skeleton3D(joints, conf, valid, person_id=pid if pid >= 0 else -1,
-                                    covariance_world_m2=cov))
+                                    covariance_world_m2=cov, views=views))
     return SkeletonFrame(points.stamp_ns, points.frame_id, tuple(skeletons), tuple(cameras))
 
 

@@ -67,7 +67,7 @@ def test_eval_without_an_uncertainty_head_has_no_calibration(small_bag: Path, mo
     assert frames and all(sk.covariance_world_m2 is None for f in frames for sk in f.skeletons)
     with BagReader(out / "lifted.mcap") as reader:
         msg = reader.deserialize(next(iter(reader.messages([SKELETONS_TOPIC]))))
-    assert msg.point_step == 24  # the plain layout
+    assert msg.point_step == 28 and [f.name for f in msg.fields][6:] == ["views"]  # no uncertainty fields
 
 
 def test_reframe_turns_the_covariance_of_a_cloud() -> None:

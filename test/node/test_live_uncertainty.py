@@ -78,9 +78,12 @@ def test_node_publishes_uncertainty(rclpy_context: Any, tmp_path: Path) -> None:
             n.destroy_node()
     assert len(clouds) >= frames * 0.8 and len(markers) >= frames * 0.8
     for msg in clouds:
-        assert msg.point_step == 52 and [f.name for f in msg.fields][6:] == [
-            "sigma_m", "cov_xx", "cov_yy", "cov_zz", "cov_xy", "cov_xz", "cov_yz"]
-        pts = np.frombuffer(bytes(msg.data), dtype=UNCERTAINTY_POINT_DTYPE, count=msg.width)
+        assert msg.point_step == 56 and [f.name for f in msg.fields][6:] == [  # (the lifter's: views last)
+            "sigma_m", "cov_xx", "cov_yy", "cov_zz", "cov_xy", "cov_xz", "cov_yz", "views"]
+        names = list(UNCERTAINTY_POINT_DTYPE.names)
+        dtype = np.dtype({"names": names, "formats": [UNCERTAINTY_POINT_DTYPE.fields[n][0] for n in names],
+                          "offsets": [UNCERTAINTY_POINT_DTYPE.fields[n][1] for n in names], "itemsize": 56})
+        pts = np.frombuffer(bytes(msg.data), dtype=dtype, count=msg.width)
         floats = [n for n in UNCERTAINTY_POINT_DTYPE.names if n not in ("person", "joint")]
         assert all(np.isfinite(pts[n]).all() for n in floats)
         assert (pts["sigma_m"] > 0.001).all() and (pts["sigma_m"] < 2.0).all()  # every joint's, mm .. m
