@@ -21,6 +21,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "demo",
     "train",
     "train_prior",
+    "train_uncertainty",
     "export",
     "evaluate",  # eval-model
     "make_bag",

@@ -115,7 +115,7 @@ def _write_graph(model: RumplLifter, scripted: torch.jit.ScriptModule, ts_path: 
             probe = onnx_network.example_inputs(persons, views, seed=persons + views)
             with torch.inference_mode():
                 want = scripted(*probe).numpy()
-            worst = max(worst, float(abs(net(*(t.numpy() for t in probe)) - want).max()))
+            worst = max(worst, onnx_network.output_difference(net(*(t.numpy() for t in probe)), want))
         if not worst <= EXPORT_TOLERANCE:
             raise ModelError(f"{graph_path}: the ONNX graph differs from the TorchScript file by {worst:.3g} "
                              f"network units (more than {EXPORT_TOLERANCE})")

@@ -40,6 +40,7 @@ __all__ = [
     "onnx_export_missing",
     "onnx_graph",
     "onnx_runtime_missing",
+    "output_difference",
 ]
 
 log = logging.getLogger("rumpl.lifter")
@@ -76,6 +77,25 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+#: Weight of the covariance channels' relative difference in ``output_difference``: a 1e-5
+#: tolerance then allows 0.1 % on a covariance (its inverse products amplify float32 rounding).
+COVARIANCE_RELATIVE_WEIGHT = 0.01
+
+
+def output_difference(got: Any, want: Any) -> float:
+    """Largest difference of two network outputs (B, J, 3) or (B, J, 9), as numpy arrays or tensors.
+
+    Joint channels count in network units; covariance channels (cm^2) by their difference
+    relative to ``max(1, |want|)`` times ``COVARIANCE_RELATIVE_WEIGHT``. Different shapes: infinity.
+    """
+    a, b = np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64)
+    if a.shape != b.shape:
+        return float("inf")
+    diff = np.abs(a - b)
+    diff[..., 3:] *= COVARIANCE_RELATIVE_WEIGHT / np.maximum(1.0, np.abs(b[..., 3:]))
+    return float(diff.max()) if diff.size else 0.0
 
 
 def example_inputs(persons: int = 1, views: int = 4, seed: int = 0) -> tuple[Tensor, ...]:

@@ -254,8 +254,7 @@ def _agrees(net: Any, module: torch.jit.ScriptModule) -> bool:
     probe = onnx_network.example_inputs(persons=3, views=3, seed=1)
     with torch.inference_mode():
         want = module(*probe).numpy()
-    got = np.asarray(net(*(t.numpy() for t in probe)))
-    return got.shape == want.shape and bool(np.all(np.abs(got - want) <= BACKEND_TOLERANCE))
+    return onnx_network.output_difference(net(*(t.numpy() for t in probe)), want) <= BACKEND_TOLERANCE
 
 
 def _first_line(exc: Exception) -> str:

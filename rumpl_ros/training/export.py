@@ -83,7 +83,7 @@ def reexport_model_file(source: str | Path, output: str | Path, meta_updates: di
     probe = onnx_network.example_inputs(3, 4, seed=9)
     with torch.inference_mode():
         want, got = module(*probe), model(*probe)
-    if not float((got - want).abs().max()) <= EXPORT_TOLERANCE:
+    if not onnx_network.output_difference(got, want) <= EXPORT_TOLERANCE:
         raise ModelError(f"{source}: the current network code does not reproduce this model file")
     keep = {k: v for k, v in meta.items() if k not in ("format", "feature_version", "position_scale_m", "parameters")}
     keep.update(meta_updates or {})

@@ -179,7 +179,7 @@ def predict_world(model: torch.nn.Module, inp: LifterInputs) -> np.ndarray:
     """Run the network and undo recentring: (B, J, 3) world metres, NaN where unobserved."""
     device = next(model.parameters()).device
     with torch.inference_mode():
-        out = model(*to_tensors(inp, device)).double().cpu().numpy()
+        out = model(*to_tensors(inp, device))[..., :3].double().cpu().numpy()  # (joints; a covariance follows)
     world = out * POSITION_SCALE_M + inp.centre_world[:, None, :]
     return np.where(inp.observed[..., None], world, np.nan)
 
@@ -422,7 +422,8 @@ class Trainer:
         """One optimiser step; returns the loss in millimetres."""
         for group in self.opt.param_groups:
             group["lr"] = _lr_at(self.step, self.cfg)
-        loss, plain = _loss(self.model(*to_tensors(inp, self.device)), inp, joints_world, self.cfg.tri_loss_weight)
+        pred = self.model(*to_tensors(inp, self.device))[..., :3]
+        loss, plain = _loss(pred, inp, joints_world, self.cfg.tri_loss_weight)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
