@@ -166,7 +166,8 @@ def _match(player: Player, frames: list, motion: np.ndarray) -> list[tuple[int, 
 
 def _raw_floats(msg: Any) -> np.ndarray:
     data = bytes(msg.data)
-    return np.array(struct.unpack(f"<{len(data) // 4}f", data)).reshape(-1, 6)[:, :4] if data else np.zeros((0, 4))
+    words = msg.point_step // 4  # (x, y, z, confidence, person, joint, then the optional fields)
+    return np.array(struct.unpack(f"<{len(data) // 4}f", data)).reshape(-1, words)[:, :4] if data else np.zeros((0, 4))
 
 
 def test_node_lifts_three_cameras_close_to_ground_truth(

@@ -318,7 +318,8 @@ def run_scenario(model: Path, workdir: Path, frames: int) -> dict[str, Any]:
     lifted: set[int] = set()
     all_finite = True
     for msg in clouds:
-        data = np.frombuffer(bytes(msg.data), dtype=np.float32).reshape(-1, 6)[:, :4] if msg.data else ()
+        data = np.frombuffer(bytes(msg.data), dtype=np.float32).reshape(-1, msg.point_step // 4)[:, :4] if (
+            msg.data) else ()
         all_finite &= bool(np.isfinite(data).all())
         frame = pointcloud2_to_skeleton_frame(msg)
         by_stamp[frame.stamp_ns] = frame
