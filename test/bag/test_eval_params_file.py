@@ -133,3 +133,23 @@ def test_flags_the_params_file_replaces_are_refused(small_bag: Path, tmp_path: P
                  "--no-plots", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "camera 'right': keypoints topic /cam9/keypoints is not in the bag" in err and err.count("\n") == 1
+
+
+def test_shipped_demo_parameters_replay_the_demo_bag_as_the_default_eval(tmp_path: Path, capsys: Any) -> None:
+    """config/demo.yaml (extrinsics_source tf: poses from the bag's /tf_static, intrinsics from camera_info)
+    on the shipped demo bag: the same result as the eval with its defaults and the same world up."""
+    from rumpl_ros.resources import share_directory
+
+    share = share_directory()
+    bag, params = share / "resource" / "bags" / "demo.mcap", share / "config" / "demo.yaml"
+    runs = {}
+    for name, extra in (("params", ["--params-file", str(params)]), ("flags", ["--world-up", "0,0,1"])):
+        capsys.readouterr()
+        assert main(["eval", str(bag), *extra, "--out", str(tmp_path / name), "--json", "--no-plots",
+                     "--no-progress"]) == 0
+        runs[name] = json.loads(capsys.readouterr().out)
+    got, want = runs["params"], runs["flags"]
+    assert [c["name"] for c in got["cameras"]] == ["cam0", "cam1", "cam2", "cam3"]
+    assert all(c["calibrated"] for c in got["cameras"])
+    assert got["frames"] == want["frames"] > 0
+    assert got["lifter"]["mpjpe_mm"] == pytest.approx(want["lifter"]["mpjpe_mm"], abs=1e-6)
