@@ -1,5 +1,8 @@
 """Build rclpy interface packages ``yolo_msgs`` and ``hri_msgs`` from the bundled ``.msg`` files.
 
+``packages=TF_PACKAGES`` builds ``tf2_msgs`` (its ``TFMessage``) the same way: ROS 2's own, but not
+on PyPI; the tests that check the node's TF output use it.
+
 No ROS installation is needed: the ROS 2 Jazzy wheels in a virtualenv (ament_cmake,
 rosidl generators, colcon) are enough. :func:`build_interface_packages` writes an
 ament_cmake + rosidl package for each into ``<workspace>/src``, runs the venv's
