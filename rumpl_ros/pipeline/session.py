@@ -224,6 +224,8 @@ class LiftingSession:
                            f"{det.frame_id!r} but the camera's optical frame is {expected!r}; message dropped")
             return []
         if receive_ns is not None:
+            if state.arrivals_ns and receive_ns < state.arrivals_ns[-1][0]:  # the node's clock went back
+                state.arrivals_ns.clear()  # (use_sim_time with a looping /clock): rates restart
             state.arrivals_ns.append((receive_ns, det.stamp_ns))
         state.last_stamp_ns = det.stamp_ns
         jumps = self.sync.time_jumps
@@ -267,10 +269,15 @@ class LiftingSession:
         return self._stamp_clock.offset_ns(receive_now_ns)
 
     def camera_rates(self, now_ns: int) -> Mapping[str, tuple[float, float]]:
-        """Per camera: (message rate over the last 2 s in Hz, age of the last message in s; inf if none)."""
+        """Per camera: (message rate over the last 2 s in Hz, age of the last message in s; inf if none).
+
+        Arrivals after ``now_ns`` (the node's clock went back: ``use_sim_time`` with a looping ``/clock``)
+        do not count; a camera with only such arrivals has age inf until its next message.
+        """
         out = {}
         for name, st in self.cameras.items():
-            recent = [r for r, _ in st.arrivals_ns if now_ns - r <= 2_000_000_000]
-            age = (now_ns - st.arrivals_ns[-1][0]) / 1e9 if st.arrivals_ns else float("inf")
+            recent = [r for r, _ in st.arrivals_ns if 0 <= now_ns - r <= 2_000_000_000]
+            past = [r for r, _ in st.arrivals_ns if r <= now_ns]
+            age = (now_ns - past[-1]) / 1e9 if past else float("inf")
             out[name] = (len(recent) / 2.0, age)
         return out

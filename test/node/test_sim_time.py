@@ -4,7 +4,8 @@ over real rclpy / Fast DDS on loopback.
 A clock node publishes ``rosgraph_msgs/Clock`` on ``/clock``, 2 s of simulated time at the real rate, three
 times from the same start; a player publishes keypoint clouds stamped with the simulated time for two of
 three cameras (the third is silent, so every set is decided at its deadline by the node's poll timer, which
-runs on the node's clock: simulated time). Each loop must be lifted; the two backward jumps are counted.
+runs on the node's clock: simulated time). Each loop must be lifted; the two backward jumps are counted, and
+the per-camera rates of ``/diagnostics`` are those of the last loop.
 """
 
 from __future__ import annotations
@@ -104,6 +105,7 @@ def test_node_on_a_looping_sim_clock_lifts_every_loop(rclpy_context: Any, tmp_pa
             time.sleep(0.5)
         loops = _loops(node.captured)
         jumps = node.session.sync.stats.time_jumps
+        rates = node.session.camera_rates(node.get_clock().now().nanoseconds)  # what /diagnostics shows
     finally:
         node.destroy_node()
         io.destroy_node()
@@ -115,3 +117,8 @@ def test_node_on_a_looping_sim_clock_lifts_every_loop(rclpy_context: Any, tmp_pa
         assert len(with_people) >= 0.8 * FRAMES_PER_LOOP, (k, len(with_people))
         assert all(SIM_START_NS <= f.stamp_ns < SIM_START_NS + 3 * 10**9 for f in frames)
     assert jumps == LOOPS - 1
+    # per-camera rates and ages of the last loop only (the earlier loops' arrivals are in the clock's future)
+    for cam in live:
+        rate_hz, age_s = rates[cam.name]
+        assert 0.5 * FPS <= rate_hz <= 1.15 * FPS and 0.0 <= age_s < 1.0, (cam.name, rates)
+    assert rates["cam2"] == (0.0, float("inf"))
