@@ -164,8 +164,9 @@ class BagReader:
         self.recovered = recovery
         logging.getLogger("rumpl.bag.reader").warning(
             "%s: no footer (the recording did not finish): read its %d complete chunk(s), %d message(s) "
-            "recovered, %d byte(s) at the end left out", self.path, recovery.chunks, recovery.messages,
-            recovery.dropped_bytes)
+            "recovered, %d byte(s) at the end left out%s", self.path, recovery.chunks, recovery.messages,
+            recovery.dropped_bytes, f"; {recovery.damaged_chunks} damaged chunk(s) ({recovery.damaged_bytes} "
+            "bytes) skipped" if recovery.damaged_chunks else "")
         return copy
 
     def _drop_recovered_copy(self) -> None:

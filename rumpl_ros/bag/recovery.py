@@ -7,10 +7,12 @@ partly written chunk; only the summary and the footer are missing. MCAP readers
 (rosbags included) refuse such a file: they start from the footer.
 
 :func:`recover_mcap` copies the complete records of such a file byte for byte (up to the
-first record that is cut short, fails its chunk checksum or is not an MCAP record) and
-closes them with ``DataEnd``, an empty summary and the footer: a valid, unindexed MCAP
-file, read by scanning it (its log times must not decrease, as the recorder writes
-them). :class:`~rumpl_ros.bag.reader.BagReader` does this by itself into a temporary
+first record that is cut short or is not an MCAP record) and closes them with ``DataEnd``,
+an empty summary and the footer: a valid, unindexed MCAP file, read by scanning it (its log
+times must not decrease, as the recorder writes them). A chunk that fails to decompress or
+its checksum (bytes overwritten inside it) while the records around it are intact is left
+out with its message indexes, and the scan goes on after it (``Recovery.damaged_chunks``).
+:class:`~rumpl_ros.bag.reader.BagReader` does this by itself into a temporary
 copy when it opens a ``.mcap`` without a footer (:func:`has_footer`).
 """
 
@@ -19,7 +21,7 @@ from __future__ import annotations
 import struct
 import zlib
 from pathlib import Path
-from typing import NamedTuple
+from typing import BinaryIO, NamedTuple
 
 from .errors import BagError
 
@@ -38,12 +40,17 @@ class Recovery(NamedTuple):
         chunks: complete chunks kept.
         kept_bytes: length of the complete part of the file.
         dropped_bytes: bytes after it (e.g. a chunk that was being written), left out.
+        damaged_chunks: chunks inside it that do not decompress or fail their checksum, left out
+            (how many messages they held cannot be read).
+        damaged_bytes: their bytes (with their message indexes).
     """
 
     messages: int
     chunks: int
     kept_bytes: int
     dropped_bytes: int
+    damaged_chunks: int = 0
+    damaged_bytes: int = 0
 
 
 def has_footer(path: str | Path) -> bool:
@@ -88,38 +95,74 @@ def _chunk_message_count(body: bytes) -> int | None:
     return count if pos == len(raw) else None
 
 
-def _scan_complete(path: Path) -> tuple[int, int, int, int]:
-    """(end of the last complete record, chunks, messages, file size), reading the file from the start.
+_OP_MESSAGE_INDEX = 0x07
 
-    Stops at the first record that is cut short, fails its checksum, is not an MCAP record,
-    or ends the data section (``DataEnd`` or footer: what follows is a partial summary).
+
+class _Scan(NamedTuple):
+    end: int  # end of the last complete record
+    chunks: int
+    messages: int
+    size: int
+    skipped: list[tuple[int, int]]  # [start, end) byte ranges of damaged chunks (and their message indexes)
+
+
+def _record_head(f: BinaryIO, size: int, at: int) -> tuple[int, int] | None:
+    """(opcode, length) of a complete record starting at ``at``, or None (cut short, or not a data record)."""
+    f.seek(at)
+    head = f.read(9)
+    if len(head) < 9:
+        return None
+    op, length = head[0], int.from_bytes(head[1:], "little")
+    if not 0x01 <= op <= 0x0F or at + 9 + length > size:
+        return None
+    return op, length
+
+
+def _scan_complete(path: Path) -> _Scan:
+    """The complete records of ``path``, reading it from the start.
+
+    Stops at the first record that is cut short or is not an MCAP record, or that ends the data
+    section (``DataEnd`` or footer: what follows is a partial summary). A chunk that fails to
+    decompress or its checksum is skipped (with the message indexes after it) when the record
+    after it is complete, or it ends the file; otherwise the scan stops there.
     """
     size = path.stat().st_size
     with path.open("rb") as f:
         if f.read(len(_MAGIC)) != _MAGIC:
             raise BagError(f"{path}: cannot read bag (truncated or corrupt?): not an MCAP file")
         end, chunks, messages, first = len(_MAGIC), 0, 0, True
+        skipped: list[tuple[int, int]] = []
+        skipping = False  # after a skipped chunk: its message indexes go with it
         while True:
-            head = f.read(9)
-            if len(head) < 9:
+            head = _record_head(f, size, end)
+            if head is None:
                 break
-            op, length = head[0], int.from_bytes(head[1:], "little")
-            if (first and op != _OP_HEADER) or not 0x01 <= op <= 0x0F or op in (_OP_FOOTER, _OP_DATA_END):
+            op, length = head
+            if (first and op != _OP_HEADER) or op in (_OP_FOOTER, _OP_DATA_END):
                 break
-            if end + 9 + length > size:
-                break
+            record_end = end + 9 + length
             if op == _OP_CHUNK:
                 found = _chunk_message_count(f.read(length))
                 if found is None:
-                    break
-                chunks, messages = chunks + 1, messages + found
+                    following = _record_head(f, size, record_end)
+                    if record_end == size or following is None or following[0] in (_OP_FOOTER, _OP_DATA_END):
+                        break  # the last chunk (being written when the file was cut): nothing after it to save
+                    skipped.append((end, record_end))
+                    skipping = True
+                    end = record_end
+                    continue
+                chunks, messages, skipping = chunks + 1, messages + found, False
+            elif op == _OP_MESSAGE_INDEX and skipping:
+                skipped[-1] = (skipped[-1][0], record_end)
+                end = record_end
+                continue
             else:
-                f.seek(length, 1)
+                skipping = False
                 messages += op == _OP_MESSAGE
-            end, first = end + 9 + length, False
+            end, first = record_end, False
     if first:
         raise BagError(f"{path}: cannot read bag (truncated or corrupt?): no complete MCAP header")
-    return end, chunks, messages, size
+    return _Scan(end, chunks, messages, size, skipped)
 
 
 def recover_mcap(src: str | Path, dst: str | Path) -> Recovery:
@@ -130,16 +173,24 @@ def recover_mcap(src: str | Path, dst: str | Path) -> Recovery:
         OSError: ``dst`` cannot be written.
     """
     src, dst = Path(src), Path(dst)
-    end, chunks, messages, size = _scan_complete(src)
+    scan = _scan_complete(src)
+    keep, at = [], 0
+    for start, stop in scan.skipped:
+        keep.append((at, start))
+        at = stop
+    keep.append((at, scan.end))
     with src.open("rb") as fin, dst.open("wb") as fout:
-        left = end
-        while left:
-            block = fin.read(min(left, 1 << 20))
-            if not block:
-                break
-            fout.write(block)
-            left -= len(block)
+        for start, stop in keep:
+            fin.seek(start)
+            left = stop - start
+            while left > 0:
+                block = fin.read(min(left, 1 << 20))
+                if not block:
+                    break
+                fout.write(block)
+                left -= len(block)
         fout.write(bytes([_OP_DATA_END]) + struct.pack("<QI", 4, 0))  # data section CRC 0: not checked
         fout.write(bytes([_OP_FOOTER]) + struct.pack("<QQQI", 20, 0, 0, 0))  # no summary
         fout.write(_MAGIC)
-    return Recovery(messages, chunks, end, size - end)
+    damaged = sum(stop - start for start, stop in scan.skipped)
+    return Recovery(scan.messages, scan.chunks, scan.end - damaged, scan.size - scan.end, len(scan.skipped), damaged)

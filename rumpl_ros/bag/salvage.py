@@ -62,6 +62,9 @@ class Salvage(NamedTuple):
         if self.recovered is not None:
             line += (f"; file without its footer (recording not finished): {self.recovered.chunks} complete "
                      f"chunks read, {self.recovered.dropped_bytes} bytes of an incomplete record left out")
+            if self.recovered.damaged_chunks:
+                line += (f", {self.recovered.damaged_chunks} damaged chunks ({self.recovered.damaged_bytes} bytes, "
+                         "their messages uncounted) skipped")
         return line
 
 
@@ -94,7 +97,9 @@ def salvage_report(reader: BagReader, kept: int, undecodable: list[str]) -> Salv
     if reader.recovered is not None:
         detail.append(f"{reader.path}: no footer: read {reader.recovered.messages} messages in "
                       f"{reader.recovered.chunks} complete chunks ({reader.recovered.kept_bytes} bytes), "
-                      f"{reader.recovered.dropped_bytes} bytes after them left out")
+                      f"{reader.recovered.dropped_bytes} bytes after them left out"
+                      + (f", {reader.recovered.damaged_chunks} damaged chunks ({reader.recovered.damaged_bytes} "
+                         "bytes) skipped" if reader.recovered.damaged_chunks else ""))
     return Salvage(kept, len(reader.damaged), reader.messages_lost, dict(sorted(lost.items())), len(undecodable),
                    reader.recovered, detail)
 

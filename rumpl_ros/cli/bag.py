@@ -66,6 +66,8 @@ def run_recover(args: argparse.Namespace) -> int:
                   "messages_lost": result.messages, "lost_by_topic": result.topics,
                   "undecodable": result.undecodable, "footer_missing": result.recovered is not None,
                   "bytes_dropped": result.recovered.dropped_bytes if result.recovered is not None else 0,
+                  "damaged_chunks_without_index": (result.recovered.damaged_chunks if result.recovered is not None
+                                                   else 0),
                   "detail": result.detail}
         print(json.dumps(report, indent=1))
         return 0

@@ -88,6 +88,12 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     middle = chunks[3].chunk_start_offset + chunks[3].chunk_length // 2
     damaged[middle - 1000:middle + 1000] = np.random.default_rng(0).bytes(2000)
     (folder / "overwritten.mcap").write_bytes(bytes(damaged))
+    # the recording killed after its last sync, with bytes overwritten inside chunk 4 (offsets as in the
+    # finished file: the streaming writer writes the data section the same way)
+    nofooter = bytearray((folder / "nofooter.mcap").read_bytes())
+    assert nofooter[:chunks[-1].chunk_start_offset] == data[:chunks[-1].chunk_start_offset]
+    nofooter[middle - 1000:middle + 1000] = np.random.default_rng(1).bytes(2000)
+    (folder / "nofooter_overwritten.mcap").write_bytes(bytes(nofooter))
     return {"folder": folder, "sent": sent, "damaged_index": 3}
 
 
@@ -129,6 +135,17 @@ def test_recover_overwritten_bytes_loses_one_chunk_and_says_so(bags: dict[str, A
     assert f"chunk {k + 1} of {CHUNKS}" in report["detail"][0]
     sent = bags["sent"]
     assert _read(tmp_path / "out.mcap") == sent[:k * PER_CHUNK] + sent[(k + 1) * PER_CHUNK:]
+
+
+def test_recover_a_file_without_footer_skips_a_damaged_chunk_and_goes_on(bags: dict[str, Any], tmp_path: Path,
+                                                                          capsys: Any) -> None:
+    k = bags["damaged_index"]
+    status, report = _recover(bags["folder"] / "nofooter_overwritten.mcap", tmp_path / "out.mcap", capsys)
+    assert status == 0
+    assert report["footer_missing"] and report["damaged_chunks_without_index"] == 1 and report["bytes_dropped"] == 0
+    sent = bags["sent"]
+    assert report["kept"] == (CHUNKS - 1) * PER_CHUNK
+    assert _read(tmp_path / "out.mcap") == sent[:k * PER_CHUNK] + sent[(k + 1) * PER_CHUNK:]  # the chunks after it too
 
 
 def test_recover_text_report_and_bad_arguments(bags: dict[str, Any], tmp_path: Path, capsys: Any) -> None:
