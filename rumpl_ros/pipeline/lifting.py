@@ -239,8 +239,6 @@ class LiftingPipeline:
         self.observer: Callable[[SetRecord], None] | None = None
         #: person_id -> (12,) ``single_view.BONES`` lengths measured from several cameras (running mean), metres.
         self._bones: dict[int, np.ndarray] = {}
-        #: person_id -> the camera of its last hit, for tracks whose last hit was a single-view skeleton.
-        self._single_camera: dict[int, str] = {}
         #: person_id -> (camera, where its body is) while one camera sees the person.
         self._ranges: dict[int, tuple[str, BodyState]] = {}
         #: person_id -> recent (stamp_ns, (17, 3) joints two or more cameras saw, NaN elsewhere, world metres)
@@ -470,45 +468,50 @@ class LiftingPipeline:
         focal = 0.5 * float(self.cameras[camera].K[0, 0] + self.cameras[camera].K[1, 1])
         return state[1].update(stamp_ns, centre, view, measured, None if angle is None else angle * focal, cfg)
 
-    def _reacquire(self, stamp_ns: int, multi: list[Skeleton3D]) -> dict[int, int]:
-        """Multi-view skeletons that continue a track last seen by one camera: skeleton index -> person_id.
+    def _reacquire(self, stamp_ns: int, multi: list[Skeleton3D], members: list[dict[str, int]],
+                   usable: Mapping[str, Detections2D], rays: Mapping[str, ViewRays] | None) -> dict[int, int]:
+        """Multi-view skeletons that continue a track the tracker's 3D gate would miss: index -> person_id.
 
-        A single-view track's depth is a guess, so a person seen again by several cameras may be further
-        from the track than the tracker's 3D gate although the same camera sees it in the same place. A
-        skeleton no track matches within that gate is compared with each such track by the weighted
-        median distance of its joints to the rays from that camera through the track's predicted joints
-        (gate ``single_view.max_ray_distance_m``, growing while the track coasts); pairs are chosen by
-        the Hungarian method and given to the tracker as ``assigned``, so the id is kept.
+        A track fed by a single camera has a guessed depth, and a skeleton lifted while a person enters a
+        second camera's view (a few joints there) can be off in depth too, so the same person may be
+        further from its track than the tracker's 3D gate although each camera sees it where the track
+        predicts. A skeleton no confirmed track matches within that gate is compared with the confirmed
+        tracks no skeleton matches by the ray-to-track distance of its detections (the smallest over its
+        cameras: the camera that kept seeing the person), as a single view is associated; the gate is
+        ``single_view.max_ray_distance_m``, growing while the track coasts. Pairs are chosen by the
+        Hungarian method and given to the tracker as ``assigned``, so the id is kept. Needs the views'
+        rays (the built-in associator); without them it returns nothing.
         """
         from scipy.optimize import linear_sum_assignment
 
         cfg, tcfg = self.config.single_view, self.tracker.config
         tracks = self.tracker.predicted(stamp_ns)
-        waiting = [t for t in tracks if t[0] in self._single_camera and self._single_camera[t[0]] in self.cameras]
-        if not waiting:
+        if not tracks or rays is None:
             return {}
         joints = np.stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in multi])
         valid = np.all(np.isfinite(joints), axis=-1)
         pred = np.stack([t[1] for t in tracks])
         d3 = skeleton_distances(pred, joints, valid, min_common_joints=tcfg.min_common_joints)
         gate3 = tcfg.max_distance_m + tcfg.gate_growth_mps * np.array([max(t[2], 0.0) for t in tracks])
-        free = np.flatnonzero(~(d3 <= gate3[:, None]).any(axis=0))
-        if not free.size:
+        near = d3 <= gate3[:, None]
+        free = np.flatnonzero(~near.any(axis=0))
+        waiting = np.flatnonzero(~near.any(axis=1))
+        if not free.size or not waiting.size:
             return {}
-        cost = np.full((len(waiting), free.size), np.inf)
-        for r, (pid, p, _coast, _v) in enumerate(waiting):
-            centre = self.cameras[self._single_camera[pid]].centre_world
-            with np.errstate(invalid="ignore"):
-                dirs = (p - centre) / np.linalg.norm(p - centre, axis=-1, keepdims=True)
-            weight = np.all(np.isfinite(dirs), axis=-1).astype(np.float64)
-            cost[r] = ray_track_distances(centre, dirs[None], weight[None], joints[free],
-                                          min_common_joints=cfg.min_common_joints)[:, 0]
-        gate = cfg.max_ray_distance_m + cfg.gate_growth_mps * np.array([max(t[2], 0.0) for t in waiting])
+        cost = np.full((waiting.size, free.size), np.inf)
+        for c, k in enumerate(free):
+            for cam, det in members[k].items():
+                if cam in rays and cam in self.cameras:
+                    d = ray_track_distances(self.cameras[cam].centre_world, rays[cam].dirs_world[det][None],
+                                            usable[cam].confidence[det][None], pred[waiting],
+                                            min_common_joints=cfg.min_common_joints)[:, 0]
+                    cost[:, c] = np.minimum(cost[:, c], d)
+        gate = cfg.max_ray_distance_m + cfg.gate_growth_mps * np.array([max(tracks[r][2], 0.0) for r in waiting])
         gated = np.where(cost <= gate[:, None], cost, 1e9)
         out: dict[int, int] = {}
         for r, c in zip(*linear_sum_assignment(gated), strict=True):
             if gated[r, c] < 1e9:
-                out[int(free[c])] = waiting[r][0]
+                out[int(free[c])] = tracks[int(waiting[r])][0]
                 self.counters["single_view_reacquired"] += 1
         return out
 
@@ -605,8 +608,6 @@ class LiftingPipeline:
         alive = {t.person_id for t in self.tracker.tracks} if self.tracker is not None else set()
         for pid in [p for p in self._bones if p not in alive]:
             del self._bones[pid]
-        for pid in [p for p in self._single_camera if p not in alive]:
-            del self._single_camera[pid]
         for pid in [p for p in self._ranges if p not in alive]:
             del self._ranges[pid]
         for pid in [p for p in self._anchors if p not in alive]:
@@ -725,7 +726,7 @@ class LiftingPipeline:
                 lifted.append(groups[k])
         assigned: dict[int, int] = {}
         if self.config.single_view is not None and self.tracker is not None and skeletons:
-            assigned = self._reacquire(stamp_ns, skeletons)
+            assigned = self._reacquire(stamp_ns, skeletons, lifted, usable, rays)
         if singles and (self.config.multi_person or not skeletons):
             if rays is None:
                 names = sorted({c for c, _ in singles})
@@ -743,11 +744,8 @@ class LiftingPipeline:
             skeletons = list(self.tracker.update(stamp_ns, skeletons, assigned))
             if self.config.single_view is not None:
                 self._measure_bones(skeletons)
-                for sk, members in zip(skeletons, lifted, strict=True):
-                    if sk.person_id >= 0 and sk.views == 1:
-                        self._single_camera[sk.person_id] = next(iter(members))
-                    elif sk.person_id >= 0:
-                        self._single_camera.pop(sk.person_id, None)
+                for sk in skeletons:  # a person seen by several cameras again: its single-view state goes
+                    if sk.person_id >= 0 and sk.views >= 2:
                         self._ranges.pop(sk.person_id, None)
             self.counters["tracks_born"] = self.tracker.counters["births"]
         if self.smoother is not None:
