@@ -9,7 +9,9 @@ new, complete MCAP file, and says what was lost:
   partial one are left out (their messages cannot be counted);
 * bytes overwritten inside a chunk: the chunk that no longer decompresses (or fails its
   checksum) is left out and its messages counted; messages that still decompress but no
-  longer decode as their type are left out and counted too.
+  longer decode as their type are left out and counted too; in a file without its
+  footer the damaged chunk is left out and the chunks after it are kept (its messages
+  cannot be counted without the index).
 
 Exit status 0 when OUT was written, 2 when IN cannot be read at all (not a bag, no
 complete MCAP header) or OUT cannot be written (exists: --force replaces it).
