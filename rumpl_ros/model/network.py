@@ -457,12 +457,20 @@ class UncertaintyHead(nn.Module):
         learned: Tensor,
         init_state: Tensor,
     ) -> UncertaintyInputs:
-        """The head's inputs from the network's (see ``RumplLifter.forward``); tokens (B, J, D)."""
-        info, wsum = ray_information(ray_features, confidence, token_mask)
+        """The head's inputs from the network's (see ``RumplLifter.forward``); tokens (B, J, D).
+
+        The ray directions are renormalised, so the geometry is positive semi-definite
+        (and the fusion finite) whatever the inputs.
+        """
+        dirs = ray_features[..., 0:3]
+        unit = dirs / torch.linalg.vector_norm(dirs, dim=-1, keepdim=True).clamp_min(1e-12)
+        info, wsum = ray_information(unit, confidence.clamp(0.0, 1.0), token_mask)
         norm = wsum.clamp_min(1e-6).unsqueeze(-1)  # (B, J, 1)
         eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
         adj, det = adjugate_sym3(info / norm.unsqueeze(-1) + self.geometry_ridge * eye)
-        trace = adj[..., 0, 0] + adj[..., 1, 1] + adj[..., 2, 2]  # (B, J): trace(C) det
+        # (clamped: unit ray directions give a positive definite matrix; other inputs must not give NaN)
+        det = det.clamp_min(1e-12)
+        trace = (adj[..., 0, 0] + adj[..., 1, 1] + adj[..., 2, 2]).clamp_min(1e-12)  # (B, J): trace(C) det
         shape = adj / trace.unsqueeze(-1).unsqueeze(-1)
         present = token_mask.to(confidence.dtype)
         correction = torch.linalg.vector_norm(learned - start, dim=-1, keepdim=True) * self.to_cm

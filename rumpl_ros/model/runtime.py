@@ -401,7 +401,6 @@ class Lifter:
         joints, cov = self.network_outputs(inp)
         valid = inp.observed & np.all(np.isfinite(joints), axis=-1)
         if cov is not None:
-            valid &= np.all(np.isfinite(cov), axis=(-2, -1))
             cov = np.where(valid[..., None, None], cov, np.nan)
         joints = np.where(valid[..., None], joints, np.nan)
         triangulated = inp.triangulated_world

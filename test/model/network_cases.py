@@ -140,8 +140,11 @@ def assert_network_matches_torchscript(network: Callable[..., np.ndarray], path:
     """A numpy network (``Lifter._net``, ONNX Runtime) gives the TorchScript file's outputs to ``BACKEND_TOLERANCE``.
 
     On 1-8 persons and 1-8 views (padded views, unseen joints), float32 and finite; random
-    inputs and ``_geometry_inputs``. Returns the largest difference.
+    inputs and ``_geometry_inputs``. Outputs with a covariance (9 channels) are compared by
+    ``onnx_network.output_difference``. Returns the largest difference.
     """
+    from rumpl_ros.model.onnx_network import output_difference
+
     export = torch.jit.load(str(path)).eval()
     atol = runtime.BACKEND_TOLERANCE
     worst = 0.0
@@ -151,8 +154,9 @@ def assert_network_matches_torchscript(network: Callable[..., np.ndarray], path:
             got = network(*(a.numpy() for a in args))
             with torch.inference_mode():
                 want = export(*args).numpy()
-            assert got.shape == want.shape == (b, 17, 3) and got.dtype == np.float32
-            np.testing.assert_allclose(got, want, rtol=0, atol=atol)
+            assert got.shape == want.shape and got.shape in ((b, 17, 3), (b, 17, 9)) and got.dtype == np.float32
+            difference = output_difference(got, want)
+            assert difference <= atol, difference
             assert np.isfinite(got).all()
-            worst = max(worst, float(np.abs(got - want).max()))
+            worst = max(worst, difference)
     return worst
