@@ -179,9 +179,20 @@ class LatencyStats:
 #: Joints seen by two or more cameras a multi-view skeleton needs to anchor its track's range.
 _ANCHOR_JOINTS = 12
 #: Anchors of the last this many nanoseconds give a person's range rate when one camera takes over.
-_ANCHOR_WINDOW_NS = 500_000_000
+_ANCHOR_WINDOW_NS = 1_000_000_000
 #: Anchors at least this much older than the last give its velocity, nanoseconds.
 _MIN_STEP_NS = 100_000_000
+
+
+def _torso_range(centre: np.ndarray, dirs: np.ndarray, weights: np.ndarray, joints: np.ndarray) -> float | None:
+    """Range of a skeleton's torso centre along a detection's mean ray (median joint range without a torso)."""
+    view = np.sum(np.where((weights > 0)[:, None], np.nan_to_num(dirs) * weights[:, None], 0.0), axis=0)
+    view /= max(float(np.linalg.norm(view)), 1e-9)
+    torso = joints[TORSO].mean(axis=0)
+    if np.all(np.isfinite(torso)):
+        return float(view @ (torso - centre))
+    ranges = np.linalg.norm(joints - centre, axis=-1)
+    return float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else None
 
 
 def _most_confident(det: Detections2D, count: int) -> Detections2D:
@@ -433,13 +444,23 @@ class LiftingPipeline:
         return out
 
     def _person_range(self, stamp_ns: int, pid: int, camera: str, centre: np.ndarray, dirs: np.ndarray,
-                      weights: np.ndarray, predicted: np.ndarray) -> float | None:
+                      weights: np.ndarray, predicted: np.ndarray, lifted_range_m: float | None = None
+                      ) -> float | None:
         """The torso range of tracked person ``pid`` from ``camera`` (its ``BodyState``, started here when
-        the person has just come to one camera or changed camera), metres; None without a torso."""
+        the person has just come to one camera or changed camera), metres; None without a torso.
+
+        The measurement folded in is ``lifted_range_m`` (the lifter's single-view skeleton's torso range)
+        where given, else the range the person's bones give."""
         cfg = self.config.single_view
         assert cfg is not None
         bones = self._bones.get(pid)
-        measured = range_from_bones(np.nan_to_num(dirs), weights > 0, BONE_LENGTHS_M if bones is None else bones)
+        if lifted_range_m is not None:
+            measured, relative_sd = lifted_range_m, cfg.lifter_range_noise
+        else:
+            measured = range_from_bones(np.nan_to_num(dirs), weights > 0, BONE_LENGTHS_M if bones is None else bones)
+            angle = bone_angle(np.nan_to_num(dirs), weights > 0)
+            focal = 0.5 * float(self.cameras[camera].K[0, 0] + self.cameras[camera].K[1, 1])
+            relative_sd = None if not angle else max(cfg.min_range_noise, cfg.keypoint_noise_px / (angle * focal))
         view = np.sum(np.where((weights > 0)[:, None], np.nan_to_num(dirs) * weights[:, None], 0.0), axis=0)
         view /= max(float(np.linalg.norm(view)), 1e-9)
         state = self._ranges.get(pid)
@@ -464,9 +485,7 @@ class LiftingPipeline:
                     return None
                 body = BodyState(stamp_ns, torso, np.zeros(3), 0.3 * float(np.linalg.norm(torso - centre)))
             state = self._ranges[pid] = (camera, body)
-        angle = bone_angle(np.nan_to_num(dirs), weights > 0)
-        focal = 0.5 * float(self.cameras[camera].K[0, 0] + self.cameras[camera].K[1, 1])
-        return state[1].update(stamp_ns, centre, view, measured, None if angle is None else angle * focal, cfg)
+        return state[1].update(stamp_ns, centre, view, measured, relative_sd, cfg)
 
     def _reacquire(self, stamp_ns: int, multi: list[Skeleton3D], members: list[dict[str, int]],
                    usable: Mapping[str, Detections2D], rays: Mapping[str, ViewRays] | None) -> dict[int, int]:
@@ -569,6 +588,8 @@ class LiftingPipeline:
                 if gated[r, n] < 1e9:
                     match[int(n)] = int(r)
         order = sorted(range(len(singles)), key=lambda n: (n not in match, -float(weights[n].sum()), n))
+        lifted = self._lift_one_view([singles[n] for n in np.flatnonzero(keep)], usable, rays) if (
+            cfg.use_lifter and keep.any()) else {}
         out: list[tuple[Skeleton3D, dict[str, int], int | None]] = []
         placed: list[np.ndarray] = []
         for n in order:
@@ -582,13 +603,20 @@ class LiftingPipeline:
                     self.counters["single_view_duplicates"] += 1
                     continue
             joints = None
+            net = lifted.get(singles[n])
             if n in match:
                 pid, pred, _coast_s, _velocity = tracks[match[n]]
-                person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred)
-                joints = place_with_track(centres[cam], dirs[n], weights[n], pred, cfg, person)
+                if net is not None:  # the lifter's skeleton, scaled about the camera to the track's range
+                    net_range = _torso_range(centres[cam], dirs[n], weights[n], net)
+                    person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred, net_range)
+                    if person is not None and net_range:
+                        joints = centres[cam] + (net - centres[cam]) * float(person / net_range)
+                else:
+                    person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred)
+                    joints = place_with_track(centres[cam], dirs[n], weights[n], pred, cfg, person)
             with_track = joints is not None
             if joints is None:
-                joints = place_with_prior(centres[cam], dirs[n], weights[n], cfg)
+                joints = net if net is not None else place_with_prior(centres[cam], dirs[n], weights[n], cfg)
             if joints is None:
                 self.counters["single_view_no_depth"] += 1
                 continue
@@ -601,6 +629,27 @@ class LiftingPipeline:
             conf = np.where(valid, np.clip(cfg.confidence_scale * weights[n], 0.0, 1.0), 0.0)
             sk = Skeleton3D(joints, conf, valid, -1, np.full((NUM_JOINTS, 3), np.nan), 1, valid.astype(np.int64))
             out.append((sk, {cam: det}, tracks[match[n]][0] if with_track else None))
+        return out
+
+    def _lift_one_view(self, singles: list[tuple[str, int]], usable: Mapping[str, Detections2D],
+                       rays: Mapping[str, ViewRays]) -> dict[tuple[str, int], np.ndarray]:
+        """The lifter's skeletons of one-camera detections, one batched call: (camera, detection) -> (17, 3)
+        world joints, NaN where the detection has no keypoint; left out where fewer than 3 joints come
+        back or one lies closer than ``single_view.min_range_m`` in front of the camera (or behind it)."""
+        cfg = self.config.single_view
+        assert cfg is not None
+        res = self.lifter.lift_arrays(self._ray_arrays([{c: i} for c, i in singles], usable, rays),
+                                      self.world_up.world_to_lifter())
+        out = {}
+        for k, (cam, det) in enumerate(singles):
+            valid = res.valid[k] & np.all(np.isfinite(res.joints_world_m[k]), axis=-1)
+            if int(valid.sum()) < 3:
+                continue
+            dirs = rays[cam].dirs_world[det]
+            ahead = np.sum((res.joints_world_m[k] - self.cameras[cam].centre_world) * np.nan_to_num(dirs), axis=-1)
+            if np.any(ahead[valid] < cfg.min_range_m):
+                continue
+            out[(cam, det)] = np.where(valid[:, None], res.joints_world_m[k], np.nan)
         return out
 
     def _measure_bones(self, skeletons: list[Skeleton3D]) -> None:

@@ -80,6 +80,13 @@ class SingleViewConfig:
         keypoint_noise_px: keypoint error assumed for the bones' range, pixels: its relative error
             is this over the bones' median image length (``BodyState``).
         min_range_noise: smallest relative error of the bones' range (their lengths and pose vary).
+        use_lifter: the lifter's network lifts a single view (it learned depth from one view): its
+            skeleton is used, and a track's ``BodyState`` folds in its range (``lifter_range_noise``);
+            False, or where its skeleton is unusable (fewer than 3 joints, one behind the camera), the
+            geometric placement (``place_with_track`` / ``place_with_prior``) is used.
+        lifter_range_noise: relative standard deviation of the range of the lifter's single-view skeleton.
+        velocity_decay_s: time constant of the decay of a single-view person's velocity, seconds (the
+            velocity it had while several cameras saw it; 0: none is used).
         min_range_m: smallest range of a joint along its ray, metres (the joint is in front of the camera).
         max_range_m: largest range of a joint along its ray, metres.
     """
@@ -92,6 +99,9 @@ class SingleViewConfig:
     range_drift_mps: float = 0.3
     keypoint_noise_px: float = 4.0
     min_range_noise: float = 0.1
+    use_lifter: bool = True
+    lifter_range_noise: float = 0.3
+    velocity_decay_s: float = 0.5
     min_range_m: float = 0.3
     max_range_m: float = 30.0
 
@@ -289,17 +299,21 @@ class BodyState:
         self.range_var_m2 = float(range_sd_m) ** 2
 
     def update(self, stamp_ns: int, camera_m: np.ndarray, view: np.ndarray, measured_m: float | None,
-               bone_px: float | None, cfg: SingleViewConfig) -> float:
-        """Move to ``stamp_ns``, onto the unit ``view`` ray from ``camera_m``, fold in ``measured_m`` (the
-        bones' range, metres, their median image length ``bone_px``); returns the torso's range, metres."""
+               relative_sd: float | None, cfg: SingleViewConfig) -> float:
+        """Move to ``stamp_ns``, onto the unit ``view`` ray from ``camera_m``, fold in ``measured_m`` (a
+        measured range, metres, with a standard deviation of ``relative_sd`` times itself); returns the
+        torso's range, metres."""
         dt = max((int(stamp_ns) - self.stamp_ns) * 1e-9, 0.0)
         self.stamp_ns = int(stamp_ns)
-        predicted = self.centre_m + self.velocity_mps * dt
+        # the velocity decays (a walk goes on, a step or a sway does not): the drift it can cause is bounded
+        decay = float(np.exp(-dt / cfg.velocity_decay_s)) if cfg.velocity_decay_s > 0 else 0.0
+        step = cfg.velocity_decay_s * (1.0 - decay) if cfg.velocity_decay_s > 0 else 0.0
+        predicted = self.centre_m + self.velocity_mps * step
+        self.velocity_mps = self.velocity_mps * decay
         r = float(view @ (predicted - camera_m))
         self.range_var_m2 += (cfg.range_drift_mps * dt) ** 2
-        if measured_m is not None and np.isfinite(measured_m) and bone_px is not None and bone_px > 0:
-            rel = max(cfg.min_range_noise, cfg.keypoint_noise_px / bone_px)
-            noise = (rel * float(measured_m)) ** 2
+        if measured_m is not None and np.isfinite(measured_m) and relative_sd is not None and relative_sd > 0:
+            noise = (relative_sd * float(measured_m)) ** 2
             gain = self.range_var_m2 / (self.range_var_m2 + noise)
             r += gain * (float(measured_m) - r)
             self.range_var_m2 *= 1.0 - gain
