@@ -67,7 +67,10 @@ def session_report(session: LiftingSession, now_ns: int, *, node_name: str = "li
                    ("persons_over_max_people", str(c["persons_over_max_people"])),
                    ("persons_not_lifted_single_person", str(c["persons_not_lifted_single_person"])),
                    ("persons_below_min_views", str(c["persons_below_min_views"])),
-                   ("unusable_covariances", str(c["unusable_covariances"])))
+                   ("unusable_covariances", str(c["unusable_covariances"])),
+                   *((key, str(c[key])) for key in ("single_view_with_track", "single_view_without_track",
+                                                    "single_view_duplicates", "single_view_no_depth",
+                                                    "single_view_reacquired")))
     out.append(StatusReport(OK, f"{node_name}: lifter", f"p50 {lat.percentile_ms(50):.2f} ms, "
                             f"p99 {lat.percentile_ms(99):.2f} ms", lift_values))
     out.append(world_up_report(session, node_name))

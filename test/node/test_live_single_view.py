@@ -67,7 +67,8 @@ def test_a_person_one_camera_loses_keeps_its_id_and_is_flagged(rclpy_context: An
     params = [Parameter("cameras", value=[c.name for c in cams]), Parameter("calibration_file", value=str(calib)),
               Parameter("model_path", value=str(lifter_model_path)), Parameter("keypoints_qos", value="reliable"),
               Parameter("tracking.enabled", value=True), Parameter("world_up", value="0,0,1"),
-              Parameter("output.skeletons_topic", value="/rumpl_test/skeletons")]
+              Parameter("output.skeletons_topic", value="/rumpl_test/skeletons"),
+              Parameter("diagnostics_period_s", value=0.5)]
     for c in cams:
         params += [Parameter(f"{c.name}.keypoints_topic", value=f"/{c.name}/keypoints"),
                    Parameter(f"{c.name}.format", value="keypoints_cloud"),
@@ -78,6 +79,9 @@ def test_a_person_one_camera_loses_keeps_its_id_and_is_flagged(rclpy_context: An
     received: list[Any] = []
     listener.create_subscription(factory.message_class("sensor_msgs/msg/PointCloud2"), "/rumpl_test/skeletons",
                                  received.append, QOS)
+    diagnostics: list[Any] = []
+    listener.create_subscription(factory.message_class("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics",
+                                 diagnostics.append, 10)
     ex = SingleThreadedExecutor(context=ctx)
     for n in (player, lifter, listener):
         ex.add_node(n)
@@ -117,3 +121,6 @@ def test_a_person_one_camera_loses_keeps_its_id_and_is_flagged(rclpy_context: An
     assert all(v == 2 for _, v in outside)
     ids = {pid for pid, _ in inside + outside}
     assert len(ids) == 1 and min(ids) >= 0, f"track ids {ids}"
+    lifter_status = [{kv.key: kv.value for kv in st.values} for d in diagnostics for st in d.status
+                     if st.name.endswith(": lifter")]
+    assert lifter_status and int(lifter_status[-1]["single_view_with_track"]) >= (LAST - FIRST + 1) * 0.9
