@@ -274,3 +274,26 @@ def test_garbage_single_view_detections_never_give_nan_or_points_behind_the_came
             pts = s.joints_world_m[s.valid]
             assert np.isfinite(pts).all() and np.isfinite(s.confidence).all()
             assert (_depth_in(cams[0], pts) > 0).all()
+
+
+def test_one_camera_sets_are_lifted_with_sync_min_views_one(lifter: Lifter) -> None:
+    """Only cam0 publishes: with ``min_views`` 1 the synchroniser emits one-camera sets at the deadline and
+    the single-view path lifts them (never as a one-view person given to the multi-view lift)."""
+    from msg_adapters import RosbagsTypes, detections2d_to_keypoints_cloud, make_typestore
+    from rumpl_ros.pipeline.session import CameraSource, LiftingSession, SessionConfig
+
+    cams, motion = _rig(), _walk(30)
+    factory = RosbagsTypes(make_typestore())
+    session = LiftingSession(
+        [CameraSource(c.name, "keypoints_cloud", c) for c in cams], lifter,
+        SessionConfig(min_views=1, pipeline=PipelineConfig(min_views=1, multi_person=True, tracking=TrackerConfig(),
+                                                           single_view=SingleViewConfig())))
+    rng = np.random.default_rng(0)
+    frames = []
+    for f in range(30):
+        det = _views(cams, motion[f], f, set(), rng)["cam0"]
+        frames += session.on_keypoints("cam0", detections2d_to_keypoints_cloud(det, factory))
+    frames += session.flush()
+    assert len(frames) >= 28 and all(fr.cameras == ("cam0",) for fr in frames)
+    assert all(len(fr.skeletons) == 1 and fr.skeletons[0].views == 1 for fr in frames)
+    assert session.pipeline.counters["persons_below_min_views"] == 0
