@@ -606,9 +606,7 @@ class LiftingPipeline:
             net = lifted.get(singles[n])
             if n in match:
                 pid, pred, _coast_s, _velocity = tracks[match[n]]
-                if net is not None and not self._anchors.get(pid):  # no multi-view history: nothing to fuse
-                    joints = net
-                elif net is not None:  # the lifter's skeleton, scaled about the camera to the track's range
+                if net is not None:  # the lifter's skeleton, scaled about the camera to the track's range
                     net_range = _torso_range(centres[cam], dirs[n], weights[n], net)
                     person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred, net_range)
                     if person is not None and net_range:
