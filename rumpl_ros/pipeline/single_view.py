@@ -1,24 +1,25 @@
 """People that one camera sees: association to 3D tracks by rays, and depth along the rays (ROS-free).
 
 A detection no other camera confirms (the cross-view association leaves it alone) gives the
-directions of its joints from one camera centre, not their depth. This module supplies the depth:
+directions of its joints from one camera centre, not their depth. ``LiftingPipeline`` lifts it
+(``docs/multi-person.md``, "People one camera sees"); this module has the pieces:
 
-* **With a track** (a confirmed 3D track of ``tracking.Tracker``, predicted to the set's stamp):
-  the detection is associated to the track whose predicted joints lie closest to its rays (the
-  confidence-weighted median, over the joints both have, of the distance from each predicted joint
-  to the joint's ray; ``ray_track_distances``), within a gate that grows while the track coasts.
-  The track's predicted skeleton (its last shape moved on by its velocity) gives every seen joint a
-  range along its own ray relative to the person's (``place_with_track``). The person's torso centre
-  moves on at the velocity it had while several cameras saw it (``BodyState``), on the detection's
-  rays, its range pulled slowly towards the range at which the person's bones, of the lengths
-  measured while several cameras saw it, subtend the observed angles (``range_from_bones``), so
-  depth and size cannot drift together. The output reprojects onto the detection.
-* **Without a track**: the bones of a 1.75 m adult (``BONE_LENGTHS_M``) give the range at which
-  they subtend the angles between the detection's rays (``place_with_prior``; a low quantile over
-  the bones, the least foreshortened), and every seen joint is put at that range on its ray.
+* **Association to a track** (``ray_track_distances``): the confidence-weighted median, over the
+  joints both have, of the distance from each of a track's predicted joints to the detection's ray
+  of that joint (``ray_point_distances``; rays are half-lines from the camera centre).
+* **Depth from the lifter** (the default, ``SingleViewConfig.use_lifter``): the network lifts the
+  one view (it learned single-view depth); with a track, its skeleton is scaled about the camera
+  centre, which leaves its image unchanged, to the range of the person's ``BodyState``: the torso
+  centre of its last hits seen by several cameras, moving on with a decaying velocity, its range
+  fused with the network's by a scalar Kalman update.
+* **Geometric depth** (where the network's skeleton is unusable): with a track, every seen joint on
+  its ray at the range of the track's predicted joint, the person's range from ``BodyState`` fed by
+  the range at which the person's bones, of the lengths measured while several cameras saw it,
+  subtend the observed angles (``range_from_bones``, ``place_with_track``); without a track, the
+  bones of a 1.75 m adult give that range (``place_with_prior``).
 
-Every joint lies at a range within ``[min_range_m, max_range_m]`` along its ray (unit direction from
-the camera centre to the keypoint), so a single-view skeleton is never behind the camera and never
+Every joint a placement returns lies at a range within ``[min_range_m, max_range_m]`` along its ray
+(unit direction from the camera centre to the keypoint), so it is never behind the camera and never
 NaN. Directions and positions are world frame, metres; nothing assumes which way the world's axes
 point. Method and measured numbers: ``docs/multi-person.md``.
 """
@@ -47,7 +48,6 @@ __all__ = [
     "range_from_bones",
     "ray_point_distances",
     "ray_track_distances",
-    "track_range",
 ]
 
 #: Bones (joint pairs) and their lengths for a 1.75 m adult, metres: upper arms, forearms, thighs, shins,
@@ -259,17 +259,6 @@ def place_with_track(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray
         person = float(person_range_m)
     ranges[seen & ~both] = person
     return _on_rays(c, d, seen, ranges, cfg)
-
-
-def track_range(centre_m: np.ndarray, dirs: np.ndarray, weights: np.ndarray, predicted_m: np.ndarray) -> float | None:
-    """The person's range along the rays of a detection by its track's prediction: the median over the
-    joints of ``d_j . (P_j - c)``, metres (None without a common joint)."""
-    d = np.asarray(dirs, dtype=np.float64)
-    p = np.asarray(predicted_m, dtype=np.float64)
-    both = (np.asarray(weights) > 0) & np.all(np.isfinite(d), axis=-1) & np.all(np.isfinite(p), axis=-1)
-    if not both.any():
-        return None
-    return float(np.median(np.sum((p[both] - np.asarray(centre_m, dtype=np.float64)) * d[both], axis=-1)))
 
 
 class BodyState:
