@@ -602,21 +602,32 @@ class LiftingPipeline:
                 if (near <= cfg.max_ray_distance_m).any():
                     self.counters["single_view_duplicates"] += 1
                     continue
-            joints = None
-            net = lifted.get(singles[n])
+            joints = cov = None
+            net, net_cov = lifted.get(singles[n], (None, None))
             if n in match:
                 pid, pred, _coast_s, _velocity = tracks[match[n]]
                 if net is not None:  # the lifter's skeleton, scaled about the camera to the track's range
                     net_range = _torso_range(centres[cam], dirs[n], weights[n], net)
                     person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred, net_range)
                     if person is not None and net_range:
-                        joints = centres[cam] + (net - centres[cam]) * float(person / net_range)
+                        scale = float(person / net_range)
+                        joints = centres[cam] + (net - centres[cam]) * scale
+                        if net_cov is not None:  # scaled with the skeleton, plus the fused range's variance
+                            along = np.nan_to_num(dirs[n])
+                            cov = scale ** 2 * net_cov + self._ranges[pid][1].range_var_m2 * (
+                                along[:, :, None] * along[:, None, :])
                 else:
                     person = self._person_range(stamp_ns, pid, cam, centres[cam], dirs[n], weights[n], pred)
                     joints = place_with_track(centres[cam], dirs[n], weights[n], pred, cfg, person)
             with_track = joints is not None
+            if joints is None and net is not None:
+                joints = net
+                if net_cov is not None:  # the network's, plus a range uncertainty of lifter_range_noise
+                    along = np.nan_to_num(dirs[n])
+                    spread = (cfg.lifter_range_noise * np.linalg.norm(np.nan_to_num(net - centres[cam]), axis=-1)) ** 2
+                    cov = net_cov + spread[:, None, None] * (along[:, :, None] * along[:, None, :])
             if joints is None:
-                joints = net if net is not None else place_with_prior(centres[cam], dirs[n], weights[n], cfg)
+                joints = place_with_prior(centres[cam], dirs[n], weights[n], cfg)
             if joints is None:
                 self.counters["single_view_no_depth"] += 1
                 continue
@@ -627,15 +638,18 @@ class LiftingPipeline:
             self.counters["single_view_with_track" if with_track else "single_view_without_track"] += 1
             placed.append(joints)
             conf = np.where(valid, np.clip(cfg.confidence_scale * weights[n], 0.0, 1.0), 0.0)
-            sk = Skeleton3D(joints, conf, valid, -1, np.full((NUM_JOINTS, 3), np.nan), 1, valid.astype(np.int64))
+            sk = Skeleton3D(joints, conf, valid, -1, np.full((NUM_JOINTS, 3), np.nan), 1, valid.astype(np.int64),
+                            covariance_world_m2=None if cov is None else self._joint_covariance(cov, valid))
             out.append((sk, {cam: det}, tracks[match[n]][0] if with_track else None))
         return out
 
     def _lift_one_view(self, singles: list[tuple[str, int]], usable: Mapping[str, Detections2D],
-                       rays: Mapping[str, ViewRays]) -> dict[tuple[str, int], np.ndarray]:
-        """The lifter's skeletons of one-camera detections, one batched call: (camera, detection) -> (17, 3)
-        world joints, NaN where the detection has no keypoint; left out where fewer than 3 joints come
-        back or one lies closer than ``single_view.min_range_m`` in front of the camera (or behind it)."""
+                       rays: Mapping[str, ViewRays]
+                       ) -> dict[tuple[str, int], tuple[np.ndarray, np.ndarray | None]]:
+        """The lifter's skeletons of one-camera detections, one batched call: (camera, detection) -> ((17, 3)
+        world joints, NaN where the detection has no keypoint; (17, 3, 3) the network's covariance, world
+        m^2, or None without an uncertainty head); left out where fewer than 3 joints come back or one lies
+        closer than ``single_view.min_range_m`` in front of the camera (or behind it)."""
         cfg = self.config.single_view
         assert cfg is not None
         res = self.lifter.lift_arrays(self._ray_arrays([{c: i} for c, i in singles], usable, rays),
@@ -649,7 +663,8 @@ class LiftingPipeline:
             ahead = np.sum((res.joints_world_m[k] - self.cameras[cam].centre_world) * np.nan_to_num(dirs), axis=-1)
             if np.any(ahead[valid] < cfg.min_range_m):
                 continue
-            out[(cam, det)] = np.where(valid[:, None], res.joints_world_m[k], np.nan)
+            cov = None if res.covariance_world_m2 is None else res.covariance_world_m2[k]
+            out[(cam, det)] = (np.where(valid[:, None], res.joints_world_m[k], np.nan), cov)
         return out
 
     def _measure_bones(self, skeletons: list[Skeleton3D]) -> None:

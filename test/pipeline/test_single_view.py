@@ -225,6 +225,18 @@ def test_a_person_leaving_one_cameras_view_for_two_seconds_keeps_its_id(lifter: 
         assert s.joint_views is not None and (s.joint_views[s.valid] == 1).all()
         err = np.linalg.norm(joints - motion[f][s.valid], axis=-1).mean()
         assert err < 0.45, f"frame {f}: mean joint error {err:.2f} m"
+        if lifter.has_uncertainty:  # the depth of one view is uncertain: a large variance along the rays
+            cov = s.covariance_world_m2
+            assert cov is not None and np.isfinite(cov[s.valid]).all()
+            ray = (joints - cams[0].centre_world) / np.linalg.norm(joints - cams[0].centre_world, axis=-1)[:, None]
+            along = np.einsum("ji,jik,jk->j", ray, cov[s.valid], ray)
+            assert (np.linalg.eigvalsh(cov[s.valid]).min(axis=-1) > -1e-9).all() and (along > 0.05 ** 2).all()
+    if lifter.has_uncertainty:
+        two_view = out[20].covariance_world_m2
+        assert two_view is not None
+        seen = out[20].valid
+        assert np.median(np.trace(two_view[seen], axis1=-2, axis2=-1)) < np.median(
+            np.trace(out[60].covariance_world_m2[out[60].valid], axis1=-2, axis2=-1))
     two = [np.linalg.norm(out[f].joints_world_m - motion[f], axis=-1).mean() for f in range(10, 45)]
     assert np.mean(two) < 0.1
 
