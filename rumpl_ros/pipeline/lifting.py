@@ -535,13 +535,14 @@ class LiftingPipeline:
         return out
 
     def _lift_single_views(self, stamp_ns: int, singles: list[tuple[str, int]], usable: Mapping[str, Detections2D],
-                           rays: Mapping[str, ViewRays], multi: list[Skeleton3D], taken: set[int]
-                           ) -> list[tuple[Skeleton3D, dict[str, int], int | None]]:
+                           rays: Mapping[str, ViewRays], multi: list[Skeleton3D], multi_members: list[dict[str, int]],
+                           taken: set[int]) -> list[tuple[Skeleton3D, dict[str, int], int | None]]:
         """Skeletons of the one-camera detections ``singles`` (``single_view``; module docstring there).
 
         A detection whose rays pass within ``single_view.max_ray_distance_m`` of a skeleton of this set
-        (lifted from several cameras, or from another camera's single view) is that person again and
-        dropped (``single_view_duplicates``). The others are associated to the confirmed tracks that no
+        lifted from several cameras none of which is the detection's (a camera sees a person once), or of
+        a single view just placed from another camera, is that person again and dropped
+        (``single_view_duplicates``). The others are associated to the confirmed tracks that no
         multi-view skeleton of this set takes (Hungarian on the ray-to-track distance, gated), and placed
         with their track's depth, else with the body-size prior.
 
@@ -567,9 +568,10 @@ class LiftingPipeline:
             return out
 
         keep = np.ones(len(singles), dtype=bool)
-        if multi:
+        if multi:  # (a skeleton with a detection of the candidate's camera is another person: one per camera)
             joints = np.stack([np.where(s.valid[:, None], s.joints_world_m, np.nan) for s in multi])
-            keep &= ~(ray_costs(joints) <= cfg.max_ray_distance_m).any(axis=0)
+            other = np.array([[c not in m for c, _ in singles] for m in multi_members])  # (M, N)
+            keep &= ~((ray_costs(joints) <= cfg.max_ray_distance_m) & other).any(axis=0)
         tracks = [t for t in self.tracker.predicted(stamp_ns) if t[0] not in taken] if self.tracker is not None else []
         if tracks and multi:  # tracks a multi-view skeleton of this set will take
             tcfg = self.tracker.config
@@ -591,14 +593,15 @@ class LiftingPipeline:
         lifted = self._lift_one_view([singles[n] for n in np.flatnonzero(keep)], usable, rays) if (
             cfg.use_lifter and keep.any()) else {}
         out: list[tuple[Skeleton3D, dict[str, int], int | None]] = []
-        placed: list[np.ndarray] = []
+        placed: list[tuple[str, np.ndarray]] = []  # (camera, joints) of the single views placed
         for n in order:
             if not keep[n]:
                 self.counters["single_view_duplicates"] += 1
                 continue
             cam, det = singles[n]
-            if n not in match and placed:  # the same person as a single view just placed from another camera
-                near = ray_costs(np.stack(placed))[:, n]
+            others = [j for c, j in placed if c != cam]
+            if n not in match and others:  # the same person as a single view just placed from another camera
+                near = ray_costs(np.stack(others))[:, n]
                 if (near <= cfg.max_ray_distance_m).any():
                     self.counters["single_view_duplicates"] += 1
                     continue
@@ -636,7 +639,7 @@ class LiftingPipeline:
                 self.counters["single_view_no_depth"] += 1
                 continue
             self.counters["single_view_with_track" if with_track else "single_view_without_track"] += 1
-            placed.append(joints)
+            placed.append((cam, joints))
             conf = np.where(valid, np.clip(cfg.confidence_scale * weights[n], 0.0, 1.0), 0.0)
             sk = Skeleton3D(joints, conf, valid, -1, np.full((NUM_JOINTS, 3), np.nan), 1, valid.astype(np.int64),
                             covariance_world_m2=None if cov is None else self._joint_covariance(cov, valid))
@@ -796,7 +799,7 @@ class LiftingPipeline:
                 names = sorted({c for c, _ in singles})
                 cams = [self.cameras[n] for n in names]
                 rays = dict(zip(names, view_rays_many(cams, [usable[n] for n in names]), strict=True))
-            extra = self._lift_single_views(stamp_ns, singles, usable, rays, skeletons, set(assigned.values()))
+            extra = self._lift_single_views(stamp_ns, singles, usable, rays, skeletons, lifted, set(assigned.values()))
             if not self.config.multi_person:
                 extra = extra[:1]
             for sk, members, pid in extra:
