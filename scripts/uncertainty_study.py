@@ -46,7 +46,8 @@ def study(model, batch) -> dict[str, float]:
         learned, tokens = model.estimate(*t)
         hin = head.inputs(tokens, *t[:3], t[3], learned, t[4])
         log_sig = head.log_sigmas(hin.features)
-        fused_x, fused, info_t, sigma_n = head.fuse(hin, log_sig)
+        fused_x, fused, fused_information = head.fuse(hin, log_sig)
+        info_t, info_n = head.information(hin, log_sig)
         g2 = torch.exp(2 * log_sig[..., 3])[..., None, None]
     target = torch.from_numpy(((batch.joints_world - inp.centre_world[:, None]) / POSITION_SCALE_M).astype(np.float32))
     obs = torch.from_numpy(inp.observed)
@@ -61,8 +62,8 @@ def study(model, batch) -> dict[str, float]:
         return float(e.mean() * to_mm) if e.numel() else float("nan")
 
     to_cm = NETWORK_TO_COVARIANCE_UNITS
-    m_f = _mahalanobis((fused_x - target) * to_cm, torch.linalg.inv(fused * g2))
-    m_n = _mahalanobis((learned - target) * to_cm, torch.linalg.inv(sigma_n))
+    m_f = _mahalanobis((fused_x - target) * to_cm, fused_information / g2)
+    m_n = _mahalanobis((learned - target) * to_cm, info_n)
     eye = torch.eye(3)
     m_t = _mahalanobis((hin.start - target) * to_cm, info_t + (~tri).float()[..., None, None] * eye)
     sigma_mm = torch.sqrt(torch.linalg.eigvalsh(fused * g2)[..., -1]) * 10

@@ -373,15 +373,15 @@ class PosePrior(nn.Module):
 COVARIANCE_UNIT_M = 0.01
 #: Network position units (``POSITION_SCALE_M``) in ``COVARIANCE_UNIT_M``.
 NETWORK_TO_COVARIANCE_UNITS = POSITION_SCALE_M / COVARIANCE_UNIT_M
-#: Starting values (cm) of the head's sigmas: a ray's lateral noise at the joint, the learned
-#: estimate's isotropic and along-the-open-direction parts; the fused covariance's inflation (1).
-UNCERTAINTY_START_CM = (2.0, 2.0, 5.0, 1.0)
+#: Starting values (cm) of the head's sigmas ``k``, ``a``, ``b`` (``UncertaintyHead``) and of the
+#: inflation ``g`` (1).
+UNCERTAINTY_START_CM = (2.0, 20.0, 3.0, 1.0)
 #: Bounds of the head's sigmas, cm (and of the inflation factor).
 SIGMA_RANGE_CM = (0.05, 300.0)
 INFLATION_RANGE = (0.25, 4.0)
-#: Extra per-joint inputs of the uncertainty head besides its token (``UncertaintyHead.features``).
+#: Extra per-joint inputs of the uncertainty head besides its token (``UncertaintyHead.inputs``).
 UNCERTAINTY_EXTRA_FEATURES = 9
-#: Ridge on the ray information before it is inverted for the triangulated start's covariance.
+#: Ridge on the ray information of the triangulated start (so its covariance is bounded).
 INFORMATION_RIDGE = 1e-3
 
 
@@ -390,17 +390,19 @@ class UncertaintyInputs(NamedTuple):
 
     Attributes:
         features: (B, J, D + 9) the head's MLP input.
-        information: (B, J, 3, 3) ``ray_information`` (confidence-weighted, unitless).
-        shape: (B, J, 3, 3) unit-trace shape of the triangulation's uncertainty
-            (``(A + ridge I)^-1`` normalised; for a joint one view sees, about ``d d^T``).
+        geometry: (B, J, 3, 3) ``A``: ``ray_information`` over its weight (eigenvalues in [0, 1];
+            0 along a direction the views leave open, e.g. along the ray of a joint one view sees).
+        geometry_squared: (B, J, 3, 3) ``A A``.
+        weight: (B, J) the views' confidence sum (``ray_information``'s second output).
         start: (B, J, 3) the starting estimate, network units.
         learned: (B, J, 3) the network's estimate before fusion, network units.
         triangulated: (B, J) 1 where the start is a triangulation.
     """
 
     features: Tensor
-    information: Tensor
-    shape: Tensor
+    geometry: Tensor
+    geometry_squared: Tensor
+    weight: Tensor
     start: Tensor
     learned: Tensor
     triangulated: Tensor
@@ -410,27 +412,29 @@ class UncertaintyHead(nn.Module):
     """Per-joint uncertainty of the triangulated start and of the learned estimate, and their fusion.
 
     Per joint an MLP (shared by the joints, with a per-joint bias) reads the joint's Pose
-    Fusion token and nine geometric values (view count, confidence sum and maximum,
-    triangulated and single-view flags, the log trace and log determinant of the ray
-    geometry, the length of the network's correction, the mean ray offset) and predicts
-    four log values (``COVARIANCE_UNIT_M``):
+    Fusion token and nine geometric values (view count, confidence sum and maximum, two
+    invariants of the ray geometry, triangulated and single-view flags, the length of the
+    network's correction, the mean ray offset) and
+    predicts four log values (lengths in ``COVARIANCE_UNIT_M``). With ``A`` the views'
+    geometry (``UncertaintyInputs.geometry``) and ``w`` their confidence sum, the two
+    estimates' information matrices (inverse covariances) are
 
-    * ``k``: one ray's lateral noise at the joint; the triangulated start's covariance is
-      ``Sigma_t = k^2 (sum_v w_v (I - d_v d_v^T) + ridge I)^-1`` (``ray_information``);
-    * ``a``, ``b``: the learned estimate's covariance ``Sigma_n = a^2 I + b^2 S``, with ``S``
-      the unit-trace shape of the triangulation's uncertainty (along the ray for a joint one
-      view sees), so it is long where the views leave room;
-    * ``g``: an inflation of the fused covariance.
+    * triangulated start: ``W_t = (w A + ridge I) / k^2``: ``k`` is one ray's lateral noise
+      at the joint (``ray_information``);
+    * learned estimate: ``W_n = I / a^2 + A / b^2``: ``a`` is its sigma along a direction the
+      views leave open, and the views tighten it across their rays (``b``).
 
-    Fusion, triangulated joints: ``Sigma = (Sigma_t^-1 + Sigma_n^-1)^-1`` and
-    ``x = x_n + Sigma Sigma_t^-1 (x_t - x_n)``: well-conditioned triangulation wins, the learned
-    estimate takes over along the directions the views leave open. Other joints keep
-    ``x_n`` and ``Sigma_n``. The output covariance is ``g^2 Sigma``, in cm^2, in the input axes.
-    Every operation is rotation-equivariant in the geometry (no world axis is special).
+    Fusion, triangulated joints: ``Sigma = (W_t + W_n)^-1`` and
+    ``x = x_n + Sigma W_t (x_t - x_n)``: well-conditioned triangulation wins, the learned
+    estimate takes over along the directions the views leave open. Other joints keep ``x_n``
+    and ``Sigma = W_n^-1``. The output covariance is ``g^2 Sigma`` (cm^2, input axes): ``g``
+    inflates it, as the two estimates' errors are correlated. Both matrices are polynomials
+    in ``A``, so the inverse is one Cayley-Hamilton step (no per-element picks); every
+    operation is rotation-equivariant in the geometry (no world axis is special).
     """
 
     __constants__: ClassVar[list[str]] = ["num_joints", "log_sigma_min", "log_sigma_max", "log_g_min", "log_g_max",
-                                          "to_cm", "information_ridge", "geometry_ridge"]
+                                          "to_cm", "information_ridge"]
 
     def __init__(self, num_joints: int, dim: int, width: int) -> None:
         super().__init__()
@@ -439,7 +443,6 @@ class UncertaintyHead(nn.Module):
         self.log_g_min, self.log_g_max = math.log(INFLATION_RANGE[0]), math.log(INFLATION_RANGE[1])
         self.to_cm = NETWORK_TO_COVARIANCE_UNITS
         self.information_ridge = INFORMATION_RIDGE
-        self.geometry_ridge = GEOMETRY_RIDGE
         self.fc1 = nn.Linear(dim + UNCERTAINTY_EXTRA_FEATURES, width)
         self.fc2 = nn.Linear(width, 4)
         nn.init.zeros_(self.fc2.weight)
@@ -460,33 +463,26 @@ class UncertaintyHead(nn.Module):
         """The head's inputs from the network's (see ``RumplLifter.forward``); tokens (B, J, D).
 
         The ray directions are renormalised, so the geometry is positive semi-definite
-        (and the fusion finite) whatever the inputs.
+        (and the fusion finite) whatever the inputs. The geometry enters the MLP by two
+        invariants of ``A`` (its trace is 2 for unit directions): ``1.5 (2 - tr(A^2))`` and
+        ``27/8 det(A)``, both 0 for one view and 1 for views from all sides.
         """
         dirs = ray_features[..., 0:3]
         unit = dirs / torch.linalg.vector_norm(dirs, dim=-1, keepdim=True).clamp_min(1e-12)
-        info, wsum = ray_information(unit, confidence.clamp(0.0, 1.0), token_mask)
+        info, wsum = ray_information(unit, confidence, token_mask)
         norm = wsum.clamp_min(1e-6).unsqueeze(-1)  # (B, J, 1)
-        eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
-        adj, det = adjugate_sym3(info / norm.unsqueeze(-1) + self.geometry_ridge * eye)
-        # (clamped: unit ray directions give a positive definite matrix; other inputs must not give NaN)
-        det = det.clamp_min(1e-12)
-        trace = (adj[..., 0, 0] + adj[..., 1, 1] + adj[..., 2, 2]).clamp_min(1e-12)  # (B, J): trace(C) det
-        shape = adj / trace.unsqueeze(-1).unsqueeze(-1)
+        geo = info / norm.unsqueeze(-1)
+        geo2 = torch.matmul(geo, geo)
+        t2 = (geo * geo).sum((-2, -1))  # tr(A^2) (A symmetric)
+        t3 = (geo2 * geo).sum((-2, -1))  # tr(A^3)
         present = token_mask.to(confidence.dtype)
+        weighted = confidence * present
+        counts = torch.stack([present.sum(1) * 0.25, weighted.sum(1) * 0.25, weighted.amax(1),
+                              (2.0 - t2) * 1.5, (4.0 - 3.0 * t2 + t3) * 1.125], dim=-1)
         correction = torch.linalg.vector_norm(learned - start, dim=-1, keepdim=True) * self.to_cm
-        parts = [
-            tokens,
-            present.sum(1).unsqueeze(-1) * 0.25,
-            (confidence * present).sum(1).unsqueeze(-1) * 0.25,
-            (confidence * present).amax(1).unsqueeze(-1),
-            init_state,
-            torch.log(trace.unsqueeze(-1) / det) * 0.2,
-            torch.log(det) * 0.2,
-            torch.log1p(correction * 0.2),
-            mean_ray_offset(ray_features, confidence, token_mask, norm),
-        ]
-        feats = torch.cat(parts, dim=-1)
-        return UncertaintyInputs(feats, info, shape, start, learned, init_state[..., 0])
+        parts = [tokens, counts, init_state, torch.log1p(correction * 0.2),
+                 mean_ray_offset(ray_features, confidence, token_mask, norm)]
+        return UncertaintyInputs(torch.cat(parts, dim=-1), geo, geo2, wsum, start, learned, init_state[..., 0])
 
     def log_sigmas(self, features: Tensor) -> Tensor:
         """(B, J, 4) log ``k``, ``a``, ``b`` (cm) and log ``g``, bounded."""
@@ -494,32 +490,45 @@ class UncertaintyHead(nn.Module):
         sigmas = raw[..., :3].clamp(self.log_sigma_min, self.log_sigma_max)
         return torch.cat([sigmas, raw[..., 3:].clamp(self.log_g_min, self.log_g_max)], dim=-1)
 
-    def fuse(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Fused joints (B, J, 3, network units), fused covariance before inflation and the two parts (cm^2).
-
-        Returns ``(joints, fused, sigma_t_information, sigma_n)``: ``fused`` is
-        ``(Sigma_t^-1 + Sigma_n^-1)^-1``, ``sigma_t_information`` is ``Sigma_t^-1`` (zero where
-        the joint has no triangulated start), ``sigma_n`` the learned estimate's covariance.
-        """
-        sig = torch.exp(log_sig)
-        eye = torch.eye(3, dtype=sig.dtype, device=sig.device)
-        k2 = (sig[..., 0] * sig[..., 0]).unsqueeze(-1).unsqueeze(-1)
+    def information(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor]:
+        """``W_t`` (zero where the joint has no triangulated start) and ``W_n``, (B, J, 3, 3) in cm^-2."""
+        inv2 = torch.exp(-2.0 * log_sig).unsqueeze(-1).unsqueeze(-1)  # (B, J, 4, 1, 1): 1 / sigma^2
+        eye = torch.eye(3, dtype=log_sig.dtype, device=log_sig.device)
         tri = inp.triangulated.unsqueeze(-1).unsqueeze(-1)
-        info_t = (inp.information + self.information_ridge * eye) / k2 * tri
-        a2 = (sig[..., 1] * sig[..., 1]).unsqueeze(-1).unsqueeze(-1)
-        b2 = (sig[..., 2] * sig[..., 2]).unsqueeze(-1).unsqueeze(-1)
-        sigma_n = a2 * eye + b2 * inp.shape
-        fused = inverse_sym3(info_t + inverse_sym3(sigma_n))
-        gap = (inp.start - inp.learned) * self.to_cm  # (B, J, 3) cm
-        step = torch.matmul(fused, torch.matmul(info_t, gap.unsqueeze(-1))).squeeze(-1)
-        return inp.learned + step / self.to_cm, fused, info_t, sigma_n
+        weight = inp.weight.unsqueeze(-1).unsqueeze(-1)
+        w_t = (weight * inp.geometry + self.information_ridge * eye) * inv2[:, :, 0] * tri
+        w_n = inv2[:, :, 1] * eye + inv2[:, :, 2] * inp.geometry
+        return w_t, w_n
+
+    def fuse(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Fused joints (B, J, 3, network units), their covariance before inflation (cm^2) and
+        its inverse ``W_t + W_n`` (cm^-2)."""
+        inv2 = torch.exp(-2.0 * log_sig)  # (B, J, 4): 1 / sigma^2
+        tri = inp.triangulated.unsqueeze(-1)  # (B, J, 1)
+        k2 = tri * inv2[..., 0:1]
+        w_scale = k2 * inp.weight.unsqueeze(-1)  # W_t = w_scale A + s_t I
+        s_t = k2 * self.information_ridge
+        eye = torch.eye(3, dtype=log_sig.dtype, device=log_sig.device)
+        u = (w_scale + inv2[..., 2:3]).unsqueeze(-1)  # W_t + W_n = u A + s I
+        s = (s_t + inv2[..., 1:2]).unsqueeze(-1)
+        x = u * inp.geometry + s * eye
+        x2 = torch.matmul(x, x)
+        t1 = (x * eye).sum((-2, -1), keepdim=True)
+        t2 = (x * x).sum((-2, -1), keepdim=True)
+        t1_sq = t1 * t1
+        det = (t1 * (t1_sq - 3.0 * t2) + 2.0 * (x2 * x).sum((-2, -1), keepdim=True)) / 6.0
+        # Cayley-Hamilton: X^-1 = (X^2 - tr(X) X + c2 I) / det(X), c2 = (tr(X)^2 - tr(X^2)) / 2
+        cov = (x2 - t1 * x + (0.5 * (t1_sq - t2)) * eye) / det
+        gap = ((inp.start - inp.learned) * self.to_cm).unsqueeze(-1)  # (B, J, 3, 1) cm
+        pulled = w_scale.unsqueeze(-1) * torch.matmul(inp.geometry, gap) + s_t.unsqueeze(-1) * gap  # W_t gap
+        step = torch.matmul(cov, pulled).squeeze(-1)
+        return inp.learned + step * (1.0 / self.to_cm), cov, x
 
     def forward(self, inp: UncertaintyInputs) -> tuple[Tensor, Tensor]:
         """Fused joints (B, J, 3) network units and their covariance (B, J, 3, 3) cm^2."""
         log_sig = self.log_sigmas(inp.features)
-        joints, fused, _, _ = self.fuse(inp, log_sig)
-        g = torch.exp(log_sig[..., 3]).unsqueeze(-1).unsqueeze(-1)
-        return joints, fused * g * g
+        joints, cov, _ = self.fuse(inp, log_sig)
+        return joints, cov * torch.exp(2.0 * log_sig[..., 3:4]).unsqueeze(-1)
 
 
 def covariance_upper(cov: Tensor) -> Tensor:

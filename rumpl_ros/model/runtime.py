@@ -433,11 +433,14 @@ def _turned(arrays: RayArrays, q: np.ndarray) -> RayArrays:
     return arrays._replace(ray_dirs=arrays.ray_dirs @ q.T, cam_centres=arrays.cam_centres @ q.T, projections=proj)
 
 
+#: Positions of ``xx, yy, zz, xy, xz, yz`` that fill a row-major 3 x 3 symmetric matrix.
+_UPPER_TO_MATRIX = np.array([0, 3, 4, 3, 1, 5, 4, 5, 2])
+
+
 def covariance_matrices(upper_cm2: np.ndarray) -> np.ndarray:
     """(..., 3, 3) square metres from the network's (..., 6) ``xx, yy, zz, xy, xz, yz`` in cm^2."""
-    u = np.asarray(upper_cm2, dtype=np.float64) * COVARIANCE_UNIT_M**2
-    rows = [[u[..., 0], u[..., 3], u[..., 4]], [u[..., 3], u[..., 1], u[..., 5]], [u[..., 4], u[..., 5], u[..., 2]]]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    u = np.asarray(upper_cm2, dtype=np.float64)[..., _UPPER_TO_MATRIX] * COVARIANCE_UNIT_M**2
+    return u.reshape(*u.shape[:-1], 3, 3)
 
 
 def _no_lift(p: int, uncertainty: bool = False) -> LiftResult:

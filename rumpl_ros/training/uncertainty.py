@@ -5,9 +5,9 @@ training data settings, random rigs of 1-5 views) the head's inputs are computed
 then only the head is fitted. Its loss, per observed joint (lengths in cm, the head's unit):
 
 * the fused estimate's error ``|x - y|`` (the fusion is what the node publishes);
-* the Gaussian negative log-likelihood of the learned estimate's error under ``Sigma_n`` and
-  of the triangulated start's error under ``Sigma_t`` (triangulated joints), so each part is
-  a calibrated uncertainty of its own estimate;
+* the Gaussian negative log-likelihood of the learned estimate's error under ``W_n`` and of
+  the triangulated start's error under ``W_t`` (triangulated joints; information matrices,
+  ``UncertaintyHead``), so each part is a calibrated uncertainty of its own estimate;
 * the Gaussian negative log-likelihood of the fused error under ``g^2 Sigma``, where only the
   inflation ``g`` learns from it (``Sigma`` is held fixed there): the two estimates' errors are
   correlated, so the information sum alone would be overconfident.
@@ -130,12 +130,13 @@ def uncertainty_losses(head: torch.nn.Module, data: UncertaintySamples, idx: tor
     target = data.target if idx is None else data.target[idx]
     obs = data.observed if idx is None else data.observed[idx]
     log_sig = head.log_sigmas(inp.features)
-    joints, fused, info_t, sigma_n = head.fuse(inp, log_sig)
+    joints, _, fused_information = head.fuse(inp, log_sig)
+    info_t, info_n = head.information(inp, log_sig)
     to_cm = NETWORK_TO_COVARIANCE_UNITS
     err = torch.linalg.vector_norm(joints - target, dim=-1) * to_cm
     g2 = torch.exp(2.0 * log_sig[..., 3]).unsqueeze(-1).unsqueeze(-1)
-    nll_f = gaussian_nll((joints - target).detach() * to_cm, torch.linalg.inv(fused.detach() * g2))
-    nll_n = gaussian_nll((inp.learned - target) * to_cm, torch.linalg.inv(sigma_n))
+    nll_f = gaussian_nll((joints - target).detach() * to_cm, fused_information.detach() / g2)
+    nll_n = gaussian_nll((inp.learned - target) * to_cm, info_n)
     tri = inp.triangulated * obs
     eye = torch.eye(3, dtype=info_t.dtype)
     nll_t = gaussian_nll((inp.start - target) * to_cm, info_t + (1.0 - tri)[..., None, None] * eye)
