@@ -45,7 +45,8 @@ def evaluate_batch(lifter: Lifter, batch: Any, chunk: int = 512) -> dict[str, di
     """Metrics of the lifter and of the robust triangulation on one batch.
 
     ``lifter``: every joint the lifter reports valid; ``lifter_on_tri``: the lifter on
-    exactly the joints the triangulation returns; ``triangulation``: those joints.
+    exactly the joints the triangulation returns; ``triangulation``: those joints;
+    ``lifter_one_view``: the lifter on the joints exactly one view sees (NaN where none).
     With a model that predicts each joint's covariance (``Lifter.has_uncertainty``),
     ``calibration`` (``evaluation.calibration.calibration_summary``) says how often the
     lifter's error falls inside its predicted 1- and 2-sigma regions, on every joint it returns.
@@ -67,6 +68,7 @@ def evaluate_batch(lifter: Lifter, batch: Any, chunk: int = 512) -> dict[str, di
         "lifter": summarize(pred, gt),
         "lifter_on_tri": summarize(pred, gt, tri_ok),
         "triangulation": summarize(tri, gt, tri_ok),
+        "lifter_one_view": summarize(pred, gt, arrays.joint_mask.sum(axis=1) == 1),
     }
     if covs and all(c is not None for c in covs):
         out["calibration"] = calibration_summary(pred, gt, np.concatenate(covs))
@@ -103,7 +105,9 @@ def format_table(results: dict[int, dict[str, dict[str, float]]]) -> str:
             " | coverage % |\n|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for v, res in sorted(results.items()):
-        for name in ("lifter", "lifter_on_tri", "triangulation"):
+        for name in ("lifter", "lifter_on_tri", "triangulation", "lifter_one_view"):
+            if name not in res:
+                continue
             m = res[name]
             rows.append(f"| {v} | {name} | {m['mpjpe_mm']:.1f} | {m['mpjpe_kpstar_mm']:.1f} | {m['pa_mpjpe_mm']:.1f}"
                         f" | {m['pck50']:.1f} | {m['pck100']:.1f} | {m['pck150']:.1f} | {m['pck150_all']:.1f}"
