@@ -28,15 +28,13 @@ def _inputs(b: int, v: int, seed: int) -> tuple[torch.Tensor, ...]:
     return feats, conf, mask, init, state
 
 
-def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -> None:
+def test_train_prior_fits_exports_and_loads(tiny_checkpoint: Path, tmp_path: Path) -> None:
     from rumpl_ros.cli.main import main
     from rumpl_ros.model.runtime import Lifter
     from rumpl_ros.training.export import export_checkpoint
-    from rumpl_ros.training.train import load_train_config, train
 
-    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     out = tmp_path / "prior"
-    assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "3000",
+    assert main(["train-prior", str(tiny_checkpoint), "--out", str(out), "--samples", "3000",
                  "--steps", "600", "--width", "256", "--lr", "0.003", "--threads", "1"]) == 0
     report = json.loads((out / "prior.json").read_text())
     assert report["fitting_error_after_mm"] < report["fitting_error_before_mm"] - 0.4  # mm, seeded
@@ -49,15 +47,13 @@ def test_train_prior_fits_exports_and_loads(tiny_config: Path, tmp_path: Path) -
     assert main(["train-prior", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
 
 
-def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_config: Path, tmp_path: Path) -> None:
+def test_train_prior_with_geometry_zero_tri_head_and_no_face(tiny_checkpoint: Path, tmp_path: Path) -> None:
     from rumpl_ros.cli.main import main
     from rumpl_ros.model.runtime import Lifter
     from rumpl_ros.training.export import export_checkpoint, load_checkpoint_model
-    from rumpl_ros.training.train import load_train_config, train
 
-    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     out = tmp_path / "prior"
-    assert main(["train-prior", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "2000",
+    assert main(["train-prior", str(tiny_checkpoint), "--out", str(out), "--samples", "2000",
                  "--steps", "300", "--width", "64", "--lr", "0.003", "--threads", "1",
                  "--geometry", "--zero-tri-head", "--no-face"]) == 0
     model, ckpt = load_checkpoint_model(out / "best.pt")
@@ -103,7 +99,8 @@ def _save_with_refiner(run_ckpt: Path, out: Path, *, zero_tri_head: bool, seed: 
     return out
 
 
-def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, tmp_path: Path) -> None:
+def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, tiny_checkpoint: Path,
+                                                            tmp_path: Path) -> None:
     """``train-prior --refiner-from``: the donor's refiner on another transformer, no fit. Triangulated joints
     are exactly the donor's, the other joints the new transformer's; a donor whose transformer moves
     triangulated joints, or one without a refiner, is refused."""
@@ -112,9 +109,8 @@ def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, t
     from rumpl_ros.training.prior import graft_prior
     from rumpl_ros.training.train import load_train_config, train
 
-    train(load_train_config(tiny_config, steps=2), tmp_path / "a", progress=False)
     train(load_train_config(tiny_config, steps=2, seed=1), tmp_path / "b", progress=False)
-    donor_path = _save_with_refiner(tmp_path / "a" / "last.pt", tmp_path / "donor.pt", zero_tri_head=True, seed=0)
+    donor_path = _save_with_refiner(tiny_checkpoint, tmp_path / "donor.pt", zero_tri_head=True, seed=0)
     out = tmp_path / "grafted"
     assert main(["train-prior", str(tmp_path / "b" / "last.pt"), "--refiner-from", str(donor_path),
                  "--out", str(out), "--threads", "1"]) == 0
@@ -144,23 +140,21 @@ def test_graft_refiner_keeps_the_donors_triangulated_joints(tiny_config: Path, t
         y_tight, want_tight = tight(*x), tight_donor(*x)
     torch.testing.assert_close(y_tight[tri], want_tight[tri], rtol=0, atol=0)
     assert (y_tight[tri] - y[tri]).abs().max() > 0  # the 1 mm bound was active
-    moving = _save_with_refiner(tmp_path / "a" / "last.pt", tmp_path / "moving.pt", zero_tri_head=False, seed=0)
-    for bad, why in ((moving, "moves triangulated joints"), (tmp_path / "a" / "last.pt", "no pose-prior refiner")):
+    moving = _save_with_refiner(tiny_checkpoint, tmp_path / "moving.pt", zero_tri_head=False, seed=0)
+    for bad, why in ((moving, "moves triangulated joints"), (tiny_checkpoint, "no pose-prior refiner")):
         with pytest.raises(ValueError, match=why):
             graft_prior(tmp_path / "b" / "last.pt", bad, tmp_path / "refused")
         assert main(["train-prior", str(tmp_path / "b" / "last.pt"), "--refiner-from", str(bad),
                      "--out", str(tmp_path / "refused")]) == 2
 
 
-def test_warm_started_fit_begins_from_the_given_refiner(tiny_config: Path, tmp_path: Path) -> None:
+def test_warm_started_fit_begins_from_the_given_refiner(tiny_checkpoint: Path, tmp_path: Path) -> None:
     """``train-prior --init-refiner``: the fit starts from that refiner, not a fresh one (a vanishing learning
     rate keeps it); a refiner of another shape, or one fitted without --zero-tri-head, is refused."""
     from rumpl_ros.cli.main import main
     from rumpl_ros.training.export import load_checkpoint_model
-    from rumpl_ros.training.train import load_train_config, train
 
-    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
-    run = str(tmp_path / "run" / "last.pt")
+    run = str(tiny_checkpoint)
     common = ["--samples", "1500", "--width", "64", "--threads", "1", "--geometry", "--zero-tri-head", "--yaw"]
     assert main(["train-prior", run, "--out", str(tmp_path / "first"), "--steps", "200", "--lr", "0.003",
                  *common]) == 0
@@ -184,18 +178,17 @@ def test_warm_started_fit_begins_from_the_given_refiner(tiny_config: Path, tmp_p
     assert not (tmp_path / "refused" / "best.pt").exists()
 
 
-def test_fitting_set_of_a_yaw_refiner_is_in_its_frame(tiny_config: Path, tmp_path: Path) -> None:
+def test_fitting_set_of_a_yaw_refiner_is_in_its_frame(tiny_config: Path, tiny_checkpoint: Path) -> None:
     """``collect_samples`` turns the start and the truth into the refiner's frame, where its corrections are:
     the fitting-set error of a (random) yaw refiner equals the whole lifter's error in world axes."""
     from rumpl_ros.model.features import POSITION_SCALE_M
     from rumpl_ros.model.network import upgrade_state_dict
     from rumpl_ros.training.export import load_checkpoint_model
     from rumpl_ros.training.prior import PriorTrainConfig, collect_samples, fitting_error_mm
-    from rumpl_ros.training.train import _make_data, batch_to_inputs, load_train_config, to_tensors, train
+    from rumpl_ros.training.train import _make_data, batch_to_inputs, load_train_config, to_tensors
 
     train_cfg = load_train_config(tiny_config, steps=2)
-    train(train_cfg, tmp_path / "run", progress=False)
-    plain, _ = load_checkpoint_model(tmp_path / "run" / "last.pt")
+    plain, _ = load_checkpoint_model(tiny_checkpoint)
     cfg = dataclasses.replace(plain.config, prior_width=32, prior_geometry=True, prior_yaw=True)
     model = RumplLifter(cfg)
     model.load_state_dict(upgrade_state_dict(plain.state_dict(), plain.config, cfg))

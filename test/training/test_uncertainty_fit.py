@@ -11,15 +11,14 @@ import torch
 from rumpl_ros.training.export import load_checkpoint_model
 
 
-def test_train_uncertainty_fits_exports_and_lifts(tiny_config: Path, tmp_path: Path) -> None:
+def test_train_uncertainty_fits_exports_and_lifts(tiny_config: Path, tiny_checkpoint: Path, tmp_path: Path) -> None:
     from rumpl_ros.cli.main import main
     from rumpl_ros.model.runtime import Lifter
     from rumpl_ros.training.export import export_checkpoint
-    from rumpl_ros.training.train import load_train_config, train
+    from rumpl_ros.training.train import load_train_config
 
-    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     out = tmp_path / "unc"
-    assert main(["train-uncertainty", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "2048",
+    assert main(["train-uncertainty", str(tiny_checkpoint), "--out", str(out), "--samples", "2048",
                  "--steps", "200", "--width", "32", "--threads", "1"]) == 0
     report = json.loads((out / "uncertainty.json").read_text())
     before, after = report["validation_before"], report["validation_after"]
@@ -50,13 +49,11 @@ def _check_covariances(res) -> None:
     assert (eig > 0).all() and (np.sqrt(eig) <= 12.0 + 1e-6).all()
 
 
-def test_geometry_only_fits_the_joint_constants_only(tiny_config: Path, tmp_path: Path) -> None:
+def test_geometry_only_fits_the_joint_constants_only(tiny_checkpoint: Path, tmp_path: Path) -> None:
     from rumpl_ros.cli.main import main
-    from rumpl_ros.training.train import load_train_config, train
 
-    train(load_train_config(tiny_config, steps=2), tmp_path / "run", progress=False)
     out = tmp_path / "geo"
-    assert main(["train-uncertainty", str(tmp_path / "run" / "last.pt"), "--out", str(out), "--samples", "1024",
+    assert main(["train-uncertainty", str(tiny_checkpoint), "--out", str(out), "--samples", "1024",
                  "--steps", "50", "--width", "16", "--threads", "1", "--geometry-only"]) == 0
     model, _ = load_checkpoint_model(out / "best.pt")
     head = model.uncertainty
