@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from rumpl_ros.pipeline.tf_frames import FrameTransform
+from rumpl_ros.types import FrameTransform
 
 from .factory import MessageFactory
 

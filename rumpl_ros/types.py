@@ -8,12 +8,13 @@ ever sees these records. Arrays are numpy, joints in COCO-17 order
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from .skeleton import NUM_JOINTS
 
-__all__ = ["Detections2D", "Skeleton3D", "SkeletonFrame"]
+__all__ = ["Detections2D", "FrameTransform", "Skeleton3D", "SkeletonFrame"]
 
 
 @dataclass(frozen=True)
@@ -112,3 +113,28 @@ class SkeletonFrame:
     frame_id: str
     skeletons: tuple[Skeleton3D, ...] = ()
     cameras: tuple[str, ...] = field(default_factory=tuple)
+
+
+class FrameTransform(NamedTuple):
+    """The pose of ``child_frame`` in ``parent_frame`` (what TF's ``lookup_transform(parent, child)`` returns).
+
+    Attributes:
+        parent_frame: frame id of the parent (the world frame).
+        child_frame: frame id of the child (a camera's optical frame, a body frame).
+        translation_m: (3,) the child's origin in parent coordinates, metres.
+        rotation_xyzw: (4,) unit quaternion (x, y, z, w) turning child axes into parent axes.
+    """
+
+    parent_frame: str
+    child_frame: str
+    translation_m: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float]
+
+    def matrix(self) -> np.ndarray:
+        """(4, 4) homogeneous child -> parent transform."""
+        from rumpl_ros.geometry.calibration import quaternion_xyzw_to_rotation
+
+        out = np.eye(4)
+        out[:3, :3] = quaternion_xyzw_to_rotation(self.rotation_xyzw)
+        out[:3, 3] = self.translation_m
+        return out

@@ -16,13 +16,12 @@ A transform is a :class:`FrameTransform`: the child frame's origin and axes in t
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import NamedTuple
 
 import numpy as np
 
 from rumpl_ros.geometry import Camera
 from rumpl_ros.geometry.calibration import rotation_to_quaternion_xyzw
-from rumpl_ros.types import Skeleton3D, SkeletonFrame
+from rumpl_ros.types import FrameTransform, Skeleton3D, SkeletonFrame
 
 __all__ = [
     "MIN_TORSO_M",
@@ -36,31 +35,6 @@ __all__ = [
 _L_SHOULDER, _R_SHOULDER, _L_HIP, _R_HIP = 5, 6, 11, 12
 #: Torso height and width below which no body frame is given (a degenerate torso), metres.
 MIN_TORSO_M = 0.05
-
-
-class FrameTransform(NamedTuple):
-    """The pose of ``child_frame`` in ``parent_frame`` (what TF's ``lookup_transform(parent, child)`` returns).
-
-    Attributes:
-        parent_frame: frame id of the parent (the world frame).
-        child_frame: frame id of the child (a camera's optical frame, a body frame).
-        translation_m: (3,) the child's origin in parent coordinates, metres.
-        rotation_xyzw: (4,) unit quaternion (x, y, z, w) turning child axes into parent axes.
-    """
-
-    parent_frame: str
-    child_frame: str
-    translation_m: tuple[float, float, float]
-    rotation_xyzw: tuple[float, float, float, float]
-
-    def matrix(self) -> np.ndarray:
-        """(4, 4) homogeneous child -> parent transform."""
-        from rumpl_ros.geometry.calibration import quaternion_xyzw_to_rotation
-
-        out = np.eye(4)
-        out[:3, :3] = quaternion_xyzw_to_rotation(self.rotation_xyzw)
-        out[:3, 3] = self.translation_m
-        return out
 
 
 def _transform(parent: str, child: str, rotation: np.ndarray, translation: np.ndarray) -> FrameTransform:
