@@ -193,9 +193,9 @@ def main() -> int:
         clock["lift"] = now() - t0
         return out
 
-    def timed_update(stamp_ns, skeletons):
+    def timed_update(stamp_ns, skeletons, *rest):
         t0 = now()
-        out = update(stamp_ns, skeletons)
+        out = update(stamp_ns, skeletons, *rest)
         times["tracking"].append(now() - t0)
         return out
 

@@ -24,6 +24,7 @@ start (after 30 s) and at the end. Targets: no set lost outside the faults, RSS 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -40,6 +41,9 @@ from live_node import StreamPlayer, ros_environment, start_lifter_node
 FAULTS = {"dropout": (0.2, None), "camera_info": (0.35, None), "time_jump": (0.5, None), "bad_messages": (0.7, None)}
 FAULT_SECONDS = {"dropout": 5.0, "camera_info": 2.0, "time_jump": 2.0, "bad_messages": 2.0}
 
+
+#: More node parameters (``name:=value``), from ``RUMPL_SOAK_PARAMS`` (space-separated), for A/B runs.
+EXTRA_PARAMS = os.environ.get("RUMPL_SOAK_PARAMS", "").split()
 
 def _rss_kib(pid: int) -> int:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
@@ -83,7 +87,7 @@ def main() -> int:
     node = start_lifter_node(cams, tmp, "/soak", camera_info=True, stdout=subprocess.DEVNULL,
                              stderr=open(tmp / "node.log", "w"),  # noqa: SIM115
                              params=["diagnostics_period_s:=1.0", "multi_person.enabled:=true",
-                                     "tracking.enabled:=true", "world_up:=0,0,1"])
+                                     "tracking.enabled:=true", "world_up:=0,0,1", *EXTRA_PARAMS])
     player = StreamPlayer("rumpl_soak_player", cams, "/soak", camera_info=True)
     factory, pubs, infos = player.factory, player.keypoints, player.infos
     sent_ns: dict[int, tuple[int, str]] = {}  # stamp -> (publish time, fault window or "")
