@@ -195,12 +195,6 @@ def adjugate_sym3(a: Tensor) -> tuple[Tensor, Tensor]:
     return adj, det
 
 
-def inverse_sym3(a: Tensor) -> Tensor:
-    """Inverse of symmetric positive definite 3 x 3 matrices ``a`` (..., 3, 3) (adjugate over determinant)."""
-    adj, det = adjugate_sym3(a)
-    return adj / det.unsqueeze(-1)
-
-
 def triangulation_geometry(
     ray_features: Tensor,
     confidence: Tensor,
@@ -490,27 +484,25 @@ class UncertaintyHead(nn.Module):
         sigmas = raw[..., :3].clamp(self.log_sigma_min, self.log_sigma_max)
         return torch.cat([sigmas, raw[..., 3:].clamp(self.log_g_min, self.log_g_max)], dim=-1)
 
+    def _scales(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Each (B, J, 1): ``W_t = w_scale A + s_t I`` and ``W_n = n_iso I + n_geo A`` (cm^-2)."""
+        inv2 = torch.exp(-2.0 * log_sig)  # (B, J, 4): 1 / sigma^2
+        k2 = inp.triangulated.unsqueeze(-1) * inv2[..., 0:1]
+        return k2 * inp.weight.unsqueeze(-1), k2 * self.information_ridge, inv2[..., 1:2], inv2[..., 2:3]
+
     def information(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor]:
         """``W_t`` (zero where the joint has no triangulated start) and ``W_n``, (B, J, 3, 3) in cm^-2."""
-        inv2 = torch.exp(-2.0 * log_sig).unsqueeze(-1).unsqueeze(-1)  # (B, J, 4, 1, 1): 1 / sigma^2
+        w_scale, s_t, n_iso, n_geo = (t.unsqueeze(-1) for t in self._scales(inp, log_sig))
         eye = torch.eye(3, dtype=log_sig.dtype, device=log_sig.device)
-        tri = inp.triangulated.unsqueeze(-1).unsqueeze(-1)
-        weight = inp.weight.unsqueeze(-1).unsqueeze(-1)
-        w_t = (weight * inp.geometry + self.information_ridge * eye) * inv2[:, :, 0] * tri
-        w_n = inv2[:, :, 1] * eye + inv2[:, :, 2] * inp.geometry
-        return w_t, w_n
+        return w_scale * inp.geometry + s_t * eye, n_iso * eye + n_geo * inp.geometry
 
     def fuse(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Fused joints (B, J, 3, network units), their covariance before inflation (cm^2) and
         its inverse ``W_t + W_n`` (cm^-2)."""
-        inv2 = torch.exp(-2.0 * log_sig)  # (B, J, 4): 1 / sigma^2
-        tri = inp.triangulated.unsqueeze(-1)  # (B, J, 1)
-        k2 = tri * inv2[..., 0:1]
-        w_scale = k2 * inp.weight.unsqueeze(-1)  # W_t = w_scale A + s_t I
-        s_t = k2 * self.information_ridge
+        w_scale, s_t, n_iso, n_geo = self._scales(inp, log_sig)
         eye = torch.eye(3, dtype=log_sig.dtype, device=log_sig.device)
-        u = (w_scale + inv2[..., 2:3]).unsqueeze(-1)  # W_t + W_n = u A + s I
-        s = (s_t + inv2[..., 1:2]).unsqueeze(-1)
+        u = (w_scale + n_geo).unsqueeze(-1)  # W_t + W_n = u A + s I
+        s = (s_t + n_iso).unsqueeze(-1)
         x = u * inp.geometry + s * eye
         x2 = torch.matmul(x, x)
         t1 = (x * eye).sum((-2, -1), keepdim=True)

@@ -310,6 +310,7 @@ class Lifter:
             torch.set_num_threads(threads)
         self.path = path
         self.meta = meta
+        self._has_uncertainty = int((meta.get("model_config") or {}).get("uncertainty_width", 0)) > 0
         self._net: Any = None  # the ONNX Runtime network, where it is used
         self._module: torch.jit.ScriptModule | None = None  # the TorchScript network, where that is used
         self.backend = "torchscript"
@@ -351,7 +352,7 @@ class Lifter:
     @property
     def has_uncertainty(self) -> bool:
         """Whether the model predicts each joint's covariance (``LiftResult.covariance_world_m2``)."""
-        return int((self.meta.get("model_config") or {}).get("uncertainty_width", 0)) > 0
+        return self._has_uncertainty
 
     def lift_inputs(self, inp: LifterInputs) -> np.ndarray:
         """Network forward on prepared inputs: (B, J, 3) world metres (NaN where unobserved)."""

@@ -29,7 +29,7 @@ from rumpl_ros.model.network import RumplLifter, rotate_z, upgrade_state_dict
 from rumpl_ros.skeleton import FACE_INDICES
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, batch_to_inputs, evaluate_sets, to_tensors, validation_sets
+from .train import TrainConfig, _make_data, evaluate_sets, sample_chunks, to_tensors, validation_sets
 
 __all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "graft_prior", "train_prior",
            "without_face_corrections"]
@@ -131,20 +131,15 @@ def collect_samples(
     model: RumplLifter, gen: Any, cfg: PriorTrainConfig, rng: np.random.Generator, *, progress: bool = True
 ) -> PriorSamples:
     """Draw ``cfg.samples`` persons from ``gen`` and record the refiner's fitting set."""
-    from tqdm import tqdm
-
     base_model = _without_prior(model)
     helper = model.prior if model.use_prior else None
     if helper is None:
         raise ValueError("model has no refiner (prior_width = 0)")
-    p = np.asarray(cfg.view_weights, dtype=np.float64)
     parts: list[tuple[torch.Tensor, ...]] = []
-    chunks = -(-cfg.samples // cfg.chunk)
+    chunks = sample_chunks(gen, rng, cfg.samples, cfg.chunk, cfg.views, cfg.view_weights, desc="prior samples",
+                           progress=progress)
     with torch.inference_mode():
-        for _ in tqdm(range(chunks), desc="prior samples", unit="chunk", disable=not progress):
-            views = int(rng.choice(cfg.views, p=p / p.sum()))
-            batch = gen.sample(rng, cfg.chunk, num_views=views)
-            inp = batch_to_inputs(batch)
+        for batch, inp in chunks:
             keep = inp.init_state[..., 0].any(axis=1)
             if not keep.any():
                 continue

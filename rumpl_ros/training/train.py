@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,6 +158,31 @@ def batch_to_inputs(batch: Any) -> LifterInputs:
     from rumpl_ros.evaluation.synthetic import batch_to_arrays  # deferred: evaluation imports the runtime
 
     return preprocessing.select().build_inputs(*batch_to_arrays(batch))
+
+
+def sample_chunks(
+    gen: Any,
+    rng: np.random.Generator,
+    samples: int,
+    chunk: int,
+    views: Sequence[int],
+    view_weights: Sequence[float],
+    *,
+    desc: str,
+    progress: bool = True,
+) -> Iterator[tuple[Any, LifterInputs]]:
+    """``ceil(samples / chunk)`` batches of ``chunk`` persons from ``gen`` and their network inputs.
+
+    Each batch has one view count drawn from ``views`` by ``view_weights`` (then the batch from
+    the same ``rng``), as the refiner and uncertainty fits draw their fixed fitting sets.
+    """
+    from tqdm import tqdm
+
+    p = np.asarray(view_weights, dtype=np.float64)
+    for _ in tqdm(range(-(-samples // chunk)), desc=desc, unit="chunk", disable=not progress):
+        v = int(rng.choice(views, p=p / p.sum()))
+        batch = gen.sample(rng, chunk, num_views=v)
+        yield batch, batch_to_inputs(batch)
 
 
 def to_tensors(inp: LifterInputs, device: torch.device | str = "cpu") -> tuple[torch.Tensor, ...]:

@@ -35,7 +35,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import NETWORK_TO_COVARIANCE_UNITS, RumplLifter, UncertaintyInputs, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, batch_to_inputs, to_tensors
+from .train import TrainConfig, _make_data, sample_chunks, to_tensors
 
 __all__ = ["UncertaintyFit", "UncertaintySamples", "collect_uncertainty_samples", "fit_uncertainty",
            "gaussian_nll", "uncertainty_losses"]
@@ -96,16 +96,11 @@ def collect_uncertainty_samples(
     model: RumplLifter, gen: Any, cfg: UncertaintyFit, rng: np.random.Generator, *, progress: bool = True
 ) -> UncertaintySamples:
     """Draw ``cfg.samples`` persons from ``gen`` and record the head's inputs."""
-    from tqdm import tqdm
-
-    p = np.asarray(cfg.view_weights, dtype=np.float64)
     parts: list[tuple[UncertaintyInputs, torch.Tensor, torch.Tensor]] = []
+    chunks = sample_chunks(gen, rng, cfg.samples, cfg.chunk, cfg.views, cfg.view_weights,
+                           desc="uncertainty samples", progress=progress)
     with torch.inference_mode():
-        for _ in tqdm(range(-(-cfg.samples // cfg.chunk)), desc="uncertainty samples", unit="chunk",
-                      disable=not progress):
-            views = int(rng.choice(cfg.views, p=p / p.sum()))
-            batch = gen.sample(rng, cfg.chunk, num_views=views)
-            inp = batch_to_inputs(batch)
+        for batch, inp in chunks:
             tensors = to_tensors(inp)
             learned, tokens = model.estimate(*tensors)
             head_in = model.uncertainty.inputs(tokens, *tensors[:3], tensors[3], learned, tensors[4])
