@@ -9,7 +9,7 @@ single-view lift on and off:
   leaves camera 0 (frames 180-239);
 * ``solo``: one person that camera 1 never sees (``--out-of-view cam1:0-299``): no multi-view track.
 
-    python scripts/single_view_study.py --seeds 0 1 2 --out runs/single_view
+    python scripts/single_view_study.py --seeds 0 1 2 --out runs/single_view [--model other.ts]
 
 Prints a Markdown table per scenario and the single-view error by distance to the camera, and writes
 ``results.json`` in ``--out``.
@@ -40,12 +40,13 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
     p.add_argument("--out", default="runs/single_view")
+    p.add_argument("--model", default=None, help="model file (.ts) to lift with (default: the shipped model)")
     args = p.parse_args()
 
     from rumpl_ros.cli.main import main as rumpl
     from rumpl_ros.model.runtime import Lifter
 
-    lifter = Lifter(threads=1)
+    lifter = Lifter(args.model, threads=1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {}

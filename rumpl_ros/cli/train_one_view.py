@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=d.batch_size, help="persons per step")
     p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
+    p.add_argument("--truncation-prob", type=float, default=d.truncation_prob,
+                   help="per view, share of persons an image border cuts in the fitting data (people walking "
+                        "into or out of a view), 0-1")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
     p.set_defaults(func=run)
 
@@ -43,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         cfg = OneViewFit(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
-                         lr=args.lr, seed=args.seed, threads=args.threads)
+                         lr=args.lr, seed=args.seed, threads=args.threads,
+                         truncation_prob=args.truncation_prob)
         data_cfg = load_train_config(args.config) if args.config else None
         best = fit_one_view(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:

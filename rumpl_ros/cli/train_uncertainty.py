@@ -38,6 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--nll-weight", type=float, default=d.nll_weight,
                    help="weight of the likelihood terms against the fused error (cm)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
+    p.add_argument("--truncation-prob", type=float, default=d.truncation_prob,
+                   help="per view, share of persons an image border cuts in the fitting data (people walking "
+                        "into or out of a view), 0-1")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
     p.add_argument("--geometry-only", action="store_true",
                    help="fit per-joint constants only: uncertainty from the ray geometry and confidences alone")
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = UncertaintyFit(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
                              lr=args.lr, nll_weight=args.nll_weight, seed=args.seed, threads=args.threads,
+                             truncation_prob=args.truncation_prob,
                              geometry_only=args.geometry_only)
         data_cfg = load_train_config(args.config) if args.config else None
         best = fit_uncertainty(args.checkpoint, args.out, cfg, data_config=data_cfg)

@@ -27,6 +27,7 @@ Components (each documented, with its calibration, in ``docs/synthetic-data.md``
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -46,6 +47,7 @@ __all__ = [
     "person_height_m",
     "person_height_px",
     "self_occlusion",
+    "truncate_views",
 ]
 
 #: COCO keypoint OKS sigmas, COCO-17 order (Ronchi & Perona; cocoapi).
@@ -166,6 +168,11 @@ class ErrorModelConfig:
             border. Gross outliers are clamped to the image plus this margin.
         random_drop_prob: drop probability of any keypoint (missed detection).
         view_drop_prob: probability that the person is not detected at all in a view.
+        truncation_prob: per view, probability that the person straddles an image border
+            (walking into or out of the view): the keypoints beyond a cut across the
+            person's image extent are dropped as out of frame (``truncate_views``).
+            0 in the calibrated model (its cameras frame the person); the one-view
+            refiner and the uncertainty head are fitted with it on.
         conf_logit_mean: per COCO joint mean of the confidence logit.
         conf_difficulty_slope: the logit drops by this per unit of the log error
             scale (per-view and per-keypoint factors): confidence anticorrelates
@@ -201,6 +208,7 @@ class ErrorModelConfig:
     frame_margin: float = 0.03
     random_drop_prob: float = 0.001
     view_drop_prob: float = 0.0025
+    truncation_prob: float = 0.0
     conf_logit_mean: tuple[float, ...] = (0.4858,) * 5 + (0.8261,) * 12
     conf_difficulty_slope: float = 0.07435
     conf_logit_std: float = 0.1175
@@ -224,6 +232,7 @@ class ErrorModelConfig:
             "face_hidden_drop_prob",
             "random_drop_prob",
             "view_drop_prob",
+            "truncation_prob",
         )
         for name in probs:
             p = getattr(self, name)
@@ -486,6 +495,38 @@ def _gather_swapped(values: np.ndarray, src: np.ndarray, rows: tuple[np.ndarray,
     return out
 
 
+#: Image side a truncation cuts from (left, right, top, bottom) and how often: people mostly leave
+#: a view sideways.
+_TRUNCATION_SIDE_PROBS = (0.35, 0.35, 0.1, 0.2)
+#: Range of the kept share of the person's image extent along the cut axis.
+_TRUNCATION_KEPT = (0.15, 0.85)
+
+
+def truncate_views(rng: np.random.Generator, pixels: np.ndarray, view_mask: np.ndarray, prob: float) -> np.ndarray:
+    """(B, V, J) keypoints an image border cuts off, in a share ``prob`` of the (person, view) pairs.
+
+    The border runs parallel to an image side (``_TRUNCATION_SIDE_PROBS``) through the person's
+    image extent (``pixels`` (B, V, J, 2), NaN = not projected), so that a uniform share
+    ``_TRUNCATION_KEPT`` of that extent stays inside; everything beyond it is cut.
+    """
+    b, v = view_mask.shape
+    hit = (rng.random((b, v)) < prob) & view_mask
+    side = rng.choice(4, size=(b, v), p=_TRUNCATION_SIDE_PROBS)
+    kept = rng.uniform(*_TRUNCATION_KEPT, size=(b, v))
+    cut = np.zeros(pixels.shape[:3], dtype=bool)
+    if not hit.any():
+        return cut
+    axis = np.where(side < 2, 0, 1)  # left/right cut along x, top/bottom along y
+    coord = np.take_along_axis(pixels, axis[..., None, None], axis=-1)[..., 0]  # (B, V, J)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN views
+        lo, hi = np.nanmin(coord, axis=-1), np.nanmax(coord, axis=-1)
+        from_low = (side == 0) | (side == 2)  # the border at the low coordinate (left or top)
+        border = np.where(from_low, hi - kept * (hi - lo), lo + kept * (hi - lo))
+        beyond = np.where(from_low[..., None], coord < border[..., None], coord > border[..., None])
+    return beyond & hit[..., None]
+
+
 def corrupt_keypoints(
     rng: np.random.Generator,
     pixels_true: np.ndarray,
@@ -593,6 +634,8 @@ def corrupt_keypoints(
     with np.errstate(invalid="ignore"):
         inside = (px_src >= -margin) & (px_src <= wh + margin)
     out_of_frame = ~(inside[..., 0] & inside[..., 1])  # NaN (behind the camera) counts as outside
+    if cfg.truncation_prob > 0:
+        out_of_frame |= truncate_views(rng, px_src, vmask, cfg.truncation_prob)
     u = rng.random((b, v, j), dtype=f32)
     dropped = out_of_frame | ~vmask[..., None]
     dropped |= u < cfg.random_drop_prob

@@ -25,7 +25,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import OneViewRefiner, RumplLifter, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, fit_on_samples, sample_chunks, to_tensors
+from .train import TrainConfig, _make_data, fit_on_samples, sample_chunks, to_tensors, with_noise_options
 
 __all__ = ["OneViewFit", "OneViewSamples", "collect_one_view_samples", "fit_one_view", "one_view_error_mm"]
 
@@ -51,6 +51,8 @@ class OneViewFit:
         seed: seed of the samples and of the fit.
         threads: torch threads.
         chunk: persons per generated batch.
+        truncation_prob: per view, share of persons an image border cuts (``ErrorModelConfig``),
+            added to the training data's 2D errors: people walking into or out of a view.
     """
 
     width: int = 512
@@ -64,6 +66,7 @@ class OneViewFit:
     seed: int = 0
     threads: int = 2
     chunk: int = 1024
+    truncation_prob: float = 0.0
 
     def __post_init__(self) -> None:
         if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 1:
@@ -129,6 +132,10 @@ def _fit(refiner: OneViewRefiner, data: OneViewSamples, cfg: OneViewFit, *, prog
     return float(np.mean(losses[-200:]))
 
 
+def _data_config(train_cfg: TrainConfig, truncation_prob: float) -> TrainConfig:
+    return with_noise_options(train_cfg, truncation_prob=truncation_prob) if truncation_prob > 0 else train_cfg
+
+
 def fit_one_view(checkpoint: str | Path, out_dir: str | Path, cfg: OneViewFit, *,
                  data_config: TrainConfig | None = None, progress: bool = True) -> Path:
     """Add (or refit) the one-view refiner of a trained lifter; returns ``out_dir/best.pt``.
@@ -149,7 +156,7 @@ def fit_one_view(checkpoint: str | Path, out_dir: str | Path, cfg: OneViewFit, *
              if not k.startswith(("uncertainty.", "one_view."))}
     model.load_state_dict(upgrade_state_dict(state, base, target_cfg))
     model.eval()
-    train_gen, val_gen, _, _ = _make_data(_train_config(ckpt, data_config))
+    train_gen, val_gen, _, _ = _make_data(_data_config(_train_config(ckpt, data_config), cfg.truncation_prob))
     t0 = time.perf_counter()
     data = collect_one_view_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)
     val_cfg = dataclasses.replace(cfg, samples=max(cfg.chunk, cfg.samples // 10))

@@ -38,6 +38,7 @@ __all__ = [
     "resolve_device",
     "train",
     "validation_sets",
+    "with_noise_options",
 ]
 
 log = logging.getLogger("rumpl.train")
@@ -78,6 +79,8 @@ class TrainConfig:
             ``resource/error_bank/mhp_bank.npz``).
         noise_bank_options: fields of ``synth.error_bank.BankSamplerConfig``
             (``remove_bias``, ``confidence``, ``view_shift``, ...); None: its defaults.
+        noise_options: fields of ``synth.noise.ErrorModelConfig`` for ``noise_model: handmade``
+            (e.g. ``truncation_prob``); None: its calibrated defaults. Training batches only.
         device: torch device of the network: ``cpu``, ``cuda`` or ``auto`` (CUDA when
             available); batches are always generated on the CPU by the data workers.
         poses_file: an ``.npz`` with the pose pools ``train`` and ``val`` (N, 17, 3 world
@@ -116,6 +119,7 @@ class TrainConfig:
     noise_model: str = "handmade"
     noise_bank: str | None = None
     noise_bank_options: dict[str, Any] | None = None
+    noise_options: dict[str, Any] | None = None
     device: str = "cpu"
     poses_file: str | None = None
     max_minutes: float | None = None
@@ -362,9 +366,20 @@ def _make_data(cfg: TrainConfig):
         noise = BankErrorModel(cfg.noise_bank or default_bank_path(), options)
     elif cfg.noise_model != "handmade":
         raise ValueError(f"noise_model: expected 'handmade' or 'bank', got {cfg.noise_model!r}")
+    elif cfg.noise_options:
+        from rumpl_ros.synth.noise import ErrorModelConfig
+
+        noise = ErrorModelConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.noise_options.items()})
     train_gen = dataset.SyntheticBatchGenerator(train_poses, noise_cfg=noise, augment=augment)
     val_gen = dataset.SyntheticBatchGenerator(val_poses)
     return train_gen, val_gen, len(train_poses), len(val_poses)
+
+
+def with_noise_options(cfg: TrainConfig, **options: Any) -> TrainConfig:
+    """``cfg`` with ``options`` (fields of ``synth.noise.ErrorModelConfig``) added to its hand-made 2D errors."""
+    if cfg.noise_model != "handmade":
+        raise ValueError(f"noise options need noise_model: handmade, got {cfg.noise_model!r}")
+    return dataclasses.replace(cfg, noise_options={**(cfg.noise_options or {}), **options})
 
 
 def pose_pools(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -35,7 +35,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import NETWORK_TO_COVARIANCE_UNITS, RumplLifter, UncertaintyInputs, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, sample_chunks, to_tensors
+from .train import TrainConfig, _make_data, sample_chunks, to_tensors, with_noise_options
 
 __all__ = ["UncertaintyFit", "UncertaintySamples", "collect_uncertainty_samples", "fit_uncertainty",
            "gaussian_nll", "uncertainty_losses"]
@@ -60,6 +60,8 @@ class UncertaintyFit:
         seed: seed of the samples and of the fit.
         threads: torch threads.
         chunk: persons per generated batch.
+        truncation_prob: per view, share of persons an image border cuts (``ErrorModelConfig``),
+            added to the training data's 2D errors: people walking into or out of a view.
         geometry_only: fit only the head's per-joint constants (see the module docstring).
     """
 
@@ -75,6 +77,7 @@ class UncertaintyFit:
     seed: int = 0
     threads: int = 2
     chunk: int = 1024
+    truncation_prob: float = 0.0
     geometry_only: bool = False
 
     def __post_init__(self) -> None:
@@ -192,6 +195,8 @@ def fit_uncertainty(
     model.load_state_dict(state)
     model.eval()
     train_cfg = _train_config(ckpt, data_config)
+    if cfg.truncation_prob > 0:
+        train_cfg = with_noise_options(train_cfg, truncation_prob=cfg.truncation_prob)
     train_gen, val_gen, _, _ = _make_data(train_cfg)
     t0 = time.perf_counter()
     data = collect_uncertainty_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)

@@ -20,6 +20,7 @@ from rumpl_ros.synth.noise import (
     person_height_m,
     person_height_px,
     self_occlusion,
+    truncate_views,
 )
 from rumpl_ros.synth.scene import Rig, SceneConfig, place_person, project_batch, sample_placement, sample_rig
 
@@ -226,6 +227,34 @@ def test_out_of_frame_dropouts() -> None:
     assert near[seen].all()  # detections stay close to the image
     within = np.all((noisy >= -margin - 1e-3) & (noisy <= wh + margin + 1e-3), axis=-1)
     assert within[det.outlier].all()  # gross outliers are clamped to the image plus margin
+
+
+def test_truncation_cuts_one_side_of_the_person() -> None:
+    rng, joints, rig, pixels, depth = _random_scene(4, 600, 2)
+    cut = truncate_views(np.random.default_rng(1), pixels, rig.view_mask, 0.5)
+    hit = cut.any(-1)
+    assert 0.4 < hit.mean() < 0.6  # about the share asked for
+    assert not cut.all(-1).any()  # a person is never cut away whole
+    kept_share = (~cut[hit]).mean()
+    assert 0.3 < kept_share < 0.7  # the cut runs through the person (kept share uniform in 0.15-0.85)
+    for b, v in zip(*np.nonzero(hit), strict=True):  # the kept and the cut joints lie on two sides of a line
+        sides = []
+        for axis in (0, 1):
+            lo_cut = pixels[b, v, cut[b, v], axis].max() < pixels[b, v, ~cut[b, v], axis].min()
+            hi_cut = pixels[b, v, cut[b, v], axis].min() > pixels[b, v, ~cut[b, v], axis].max()
+            sides.append(lo_cut or hi_cut)
+        assert any(sides)
+    assert not truncate_views(np.random.default_rng(1), pixels, rig.view_mask, 0.0).any()
+
+
+def test_truncated_keypoints_drop_as_out_of_frame() -> None:
+    rng, joints, rig, pixels, depth = _random_scene(5, 300, 2)
+    plain = _corrupt(np.random.default_rng(2), joints, rig, pixels, depth)
+    cut = _corrupt(np.random.default_rng(2), joints, rig, pixels, depth, ErrorModelConfig(truncation_prob=0.5))
+    assert cut[2].out_of_frame.sum() > plain[2].out_of_frame.sum() + 300
+    assert np.isnan(cut[0][cut[2].out_of_frame]).all() and (cut[1][cut[2].out_of_frame] == 0).all()
+    with pytest.raises(ValueError, match="truncation_prob"):
+        ErrorModelConfig(truncation_prob=1.5)
 
 
 def test_face_keypoints_drop_when_turned_away() -> None:

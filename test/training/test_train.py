@@ -149,3 +149,26 @@ def test_augment_options_reach_the_training_generator(tiny_config: Path) -> None
     bad.write_text(tiny_config.read_text() + "augment_options:\n  bone_overrides:\n    - [tail, 0.3, 1.8]\n")
     with pytest.raises(ValueError, match="bone_overrides"):
         _make_data(load_train_config(bad))
+
+
+def test_noise_options_reach_the_training_generator_only(tiny_config: Path) -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from rumpl_ros.training.train import _make_data, with_noise_options
+
+    base = load_train_config(tiny_config)
+    cut = with_noise_options(base, truncation_prob=0.5)
+    assert cut.noise_options == {"truncation_prob": 0.5}
+
+    def missing(gen) -> float:
+        batch = gen.sample(np.random.default_rng(0), 512, num_views=2)
+        return float(np.mean(batch.confidence[batch.view_mask] == 0))
+
+    plain_train, plain_val, _, _ = _make_data(base)
+    cut_train, cut_val, _, _ = _make_data(cut)
+    assert missing(cut_train) > missing(plain_train) + 0.1  # image borders cut people in training batches
+    assert missing(cut_val) == missing(plain_val)  # validation keeps the calibrated errors
+    with pytest.raises(ValueError, match="handmade"):
+        with_noise_options(dataclasses.replace(base, noise_model="bank"), truncation_prob=0.5)
