@@ -18,10 +18,12 @@ and the ONNX graph the runtime runs all come from it. Its forward is written for
 lean inference graph without changing the function: the last VFT block computes
 only the fusion token's row (the only one the network reads), with the query folded
 into the keys and values (``Attention.fusion_row``); reshapes use the fixed joint
-count and head sizes, never the dynamic person or view counts; the refiner's
-geometry is a handful of batched products. Where a batch has no masked view,
-results equal the textbook formulation to float32 rounding (checked in
-``test/model/test_network.py``).
+count and head sizes, never the dynamic person or view counts; the refiners' and the
+uncertainty head's geometry is a handful of batched element-wise products (ray
+directions normalised once, fixed-weight products instead of picks and slices, tiny
+matrix-vector products written out). Where a batch has no masked view, results equal
+the textbook formulation to float32 rounding (checked in ``test/model/test_network.py``
+and ``test/model/test_heads_reference.py``).
 """
 
 from __future__ import annotations
@@ -156,6 +158,31 @@ def _pick(x: Tensor, dim: int, indices: list[int]) -> Tensor:
     return x.index_select(dim, torch.tensor(indices, dtype=torch.long, device=x.device))
 
 
+def token_weights(confidence: Tensor, token_mask: Tensor) -> tuple[Tensor, Tensor]:
+    """``(present, weight)``, each (B, V, J): 1 where the (view, joint) token exists (0 where it is
+    masked), and the detector confidence of the present tokens (0 where masked)."""
+    present = token_mask.to(confidence.dtype)
+    return present, confidence * present
+
+
+def unit_directions(ray_features: Tensor) -> Tensor:
+    """(B, V, J, 3) the ray directions ``ray_features[..., 0:3]`` renormalised (a zero direction stays zero)."""
+    dirs = ray_features[..., 0:3]
+    return dirs / torch.linalg.vector_norm(dirs, dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def direction_information(dirs: Tensor, weight: Tensor) -> Tensor:
+    """(B, J, 3, 3) per joint ``sum_v w_v (I - d_v d_v^T)``, formed as ``(sum_v w_v) I - sum_v w_v d_v d_v^T``.
+
+    Args:
+        dirs: (B, V, J, 3) the rays' directions ``d``.
+        weight: (B, V, J, 1) each ray's weight ``w`` (0 where the token is masked).
+    """
+    scatter = ((dirs * weight).unsqueeze(-1) * dirs.unsqueeze(-2)).sum(1)  # sum w d d^T
+    eye = torch.eye(3, dtype=dirs.dtype, device=dirs.device)
+    return weight.sum(1).unsqueeze(-1) * eye - scatter
+
+
 def ray_information(
     ray_features: Tensor,
     confidence: Tensor,
@@ -168,31 +195,33 @@ def ray_information(
     (``ray_features[..., 0:3]``) in the recentred input axes, or in the frame ``frame``
     (B, 2) of ``yaw_frame`` (``rotate_z``). The matrix is the information a point gets
     from its rays (up to each ray's lateral noise): small along the direction the views
-    leave open (depth, for two close views).
+    leave open (depth, for two close views). (``direction_information`` forms it.)
     """
-    w = (confidence * token_mask.to(confidence.dtype)).transpose(1, 2)  # (B, J, V)
-    wsum = w.sum(-1)  # (B, J)
-    dirs = ray_features[..., 0:3].transpose(1, 2)  # (B, J, V, 3)
+    _, w = token_weights(confidence, token_mask)
+    dirs = ray_features[..., 0:3]
     if frame is not None:
         dirs = rotate_z(dirs, frame)
-    wd = dirs * w.unsqueeze(-1)
-    scatter = (wd.unsqueeze(-1) * dirs.unsqueeze(-2)).sum(2)  # (B, J, 3, 3): sum w d d^T
-    eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
-    return wsum.unsqueeze(-1).unsqueeze(-1) * eye - scatter, wsum
+    return direction_information(dirs, w.unsqueeze(-1)), w.sum(1)
 
 
-def adjugate_sym3(a: Tensor) -> tuple[Tensor, Tensor]:
-    """Adjugate (..., 3, 3) and determinant (..., 1) of symmetric 3 x 3 matrices ``a``.
+def inverse_upper(m: Tensor) -> Tensor:
+    """(B, J, 6) the inverses of (B, J, 3, 3) matrices ``m`` at ``xx, yy, zz, xy, xz, yz``: adjugate over determinant.
 
-    Row i of the adjugate is row i+1 x row i+2 (indices mod 3); element-wise products
-    only, so every backend computes the same.
+    Adjugate entry ``(i, j)`` is ``m[i+1, j+1] m[i+2, j+2] - m[i+1, j+2] m[i+2, j+1]`` (indices
+    mod 3; for symmetric ``m``); the determinant is row 0 of ``m`` against row 0 of the adjugate.
+    One gather of all the factors, element-wise products only, so every backend computes the same.
     """
-    d = a.dim()
-    r1, r2 = _pick(a, d - 2, [1, 2, 0]), _pick(a, d - 2, [2, 0, 1])
-    c = d - 1
-    adj = _pick(r1, c, [1, 2, 0]) * _pick(r2, c, [2, 0, 1]) - _pick(r1, c, [2, 0, 1]) * _pick(r2, c, [1, 2, 0])
-    det = (a[..., 0, :] * adj[..., 0, :]).sum(-1, keepdim=True)
-    return adj, det
+    flat = m.reshape(-1, m.shape[-3], 9)  # m[r, c] at 3 r + c
+    factors = torch.tensor(
+        [[[4, 8], [5, 7]], [[8, 0], [6, 2]], [[0, 4], [1, 3]],  # (0, 0), (1, 1), (2, 2)
+         [[5, 6], [3, 8]], [[3, 7], [4, 6]], [[6, 1], [7, 0]]],  # (0, 1), (0, 2), (1, 2)
+        dtype=torch.long, device=m.device)  # fmt: skip
+    difference = torch.tensor([[1.0], [-1.0]], dtype=m.dtype, device=m.device)
+    adj = torch.matmul(flat[:, :, factors].prod(-1), difference).squeeze(-1)  # (B, J, 6)
+    # det = m00 adj00 + m01 adj01 + m02 adj02: row 0 of m at the positions of adj00, adj01, adj02
+    row0 = flat[:, :, torch.tensor([0, 0, 0, 1, 2, 0], dtype=torch.long, device=m.device)]
+    at_row0 = torch.tensor([[1.0], [0.0], [0.0], [1.0], [1.0], [0.0]], dtype=m.dtype, device=m.device)
+    return adj / torch.matmul(adj * row0, at_row0)
 
 
 def triangulation_geometry(
@@ -207,26 +236,41 @@ def triangulation_geometry(
     With ``w`` the confidence of each present view and ``d`` its unit ray direction
     (``ray_features[..., 0:3]``), ``A = sum w (I - d d^T) / sum w`` (``ray_information``); the first
     six values are ``C = (A + ridge I)^-1`` (``ridge`` = ``GEOMETRY_RIDGE``) as ``C00, C11, C22, C01, C02, C12``
-    (adjugate over determinant), each ``sign(c) log1p(|c|)``: large along the direction the
+    (adjugate over determinant, ``inverse_upper``), each ``sign(c) log1p(|c|)``: large along the direction the
     views leave uncertain (depth, for two close views). The last is the confidence-weighted
     mean of ``|ray_features[..., 9:12]|``, the compressed offset of the rays from the
     starting estimate (how far the views disagree). Recentred world axes, or the frame
     ``frame`` (B, 2) of ``yaw_frame`` turns them into (``rotate_z``); unitless.
     """
-    info, wsum = ray_information(ray_features, confidence, token_mask, frame)
-    norm = wsum.clamp_min(1e-6).unsqueeze(-1)  # (B, J, 1)
+    turn = None if frame is None else yaw_matrix(frame)
+    return _triangulation_geometry(ray_features, confidence, token_mask, ridge, turn)
+
+
+def _triangulation_geometry(
+    ray_features: Tensor,
+    confidence: Tensor,
+    token_mask: Tensor,
+    ridge: float,
+    turn: Optional[Tensor],  # noqa: UP045 (TorchScript)
+) -> Tensor:
+    """``triangulation_geometry`` with the frame given as its turn ``yaw_matrix(frame)`` (B, 3, 3), or None."""
+    _, w = token_weights(confidence, token_mask)
+    weight = w.unsqueeze(-1)  # (B, V, J, 1)
+    norm = weight.sum(1).clamp_min(1e-6)  # (B, J, 1)
+    dirs = ray_features[..., 0:3]
+    if turn is not None:
+        dirs = torch.matmul(dirs, turn.unsqueeze(1))
     eye = torch.eye(3, dtype=ray_features.dtype, device=ray_features.device)
-    adj, det = adjugate_sym3(info / norm.unsqueeze(-1) + ridge * eye)
-    inv = _pick(adj.flatten(2), 2, [0, 4, 8, 1, 2, 5]) / det  # C00, C11, C22, C01, C02, C12
+    inv = inverse_upper(direction_information(dirs, weight) / norm.unsqueeze(-1) + ridge * eye)
     inv = torch.sign(inv) * torch.log1p(torch.abs(inv))
     return torch.cat([inv, mean_ray_offset(ray_features, confidence, token_mask, norm)], dim=-1)
 
 
 def mean_ray_offset(ray_features: Tensor, confidence: Tensor, token_mask: Tensor, norm: Tensor) -> Tensor:
     """(B, J, 1) confidence-weighted mean of ``|ray_features[..., 9:12]|`` (``norm``: (B, J, 1) the weight sum)."""
-    w = (confidence * token_mask.to(confidence.dtype)).transpose(1, 2)  # (B, J, V)
-    offset = torch.linalg.vector_norm(ray_features[..., 9:12], dim=-1).transpose(1, 2)  # (B, J, V)
-    return (w * offset).sum(-1, keepdim=True) / norm
+    _, w = token_weights(confidence, token_mask)
+    offset = torch.linalg.vector_norm(ray_features[..., 9:12], dim=-1, keepdim=True)  # (B, V, J, 1)
+    return (w.unsqueeze(-1) * offset).sum(1) / norm
 
 
 #: Shortest horizontal across-body vector (network units, 2.5 mm) that sets the refiner's
@@ -250,26 +294,40 @@ def yaw_frame(init_joints: Tensor, triangulated: Tensor, min_across: float = YAW
     """
     left, right = [11, 5], [12, 6]  # COCO hips and shoulders
     pairs = (_pick(triangulated, 1, left) * _pick(triangulated, 1, right)).unsqueeze(-1)  # (B, 2, 1)
-    across = (pairs * (_pick(init_joints, 1, left) - _pick(init_joints, 1, right))[..., :2]).sum(1)  # (B, 2)
-    length = torch.linalg.vector_norm(across, dim=-1, keepdim=True)
+    left_minus_right = torch.tensor([[1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, -1.0]],
+                                    dtype=init_joints.dtype, device=init_joints.device)
+    diffs = torch.matmul(left_minus_right, _pick(init_joints, 1, left + right))  # (B, 2, 3)
+    across = (pairs * diffs).sum(1)  # (B, 3)
+    swapped = _pick(across, 1, [1, 0])  # horizontal part as (y, x): its direction is (cos, sin)
+    length = torch.linalg.vector_norm(swapped, dim=-1, keepdim=True)
     good = length > min_across
-    unit = across / torch.where(good, length, torch.ones_like(length))
-    return torch.where(good, _pick(unit, 1, [1, 0]), torch.tensor([1.0, 0.0], dtype=unit.dtype, device=unit.device))
+    unit = swapped / torch.where(good, length, 1.0)
+    return torch.where(good, unit, torch.tensor([1.0, 0.0], dtype=unit.dtype, device=unit.device))
+
+
+def yaw_matrix(frame: Tensor, inverse: bool = False) -> Tensor:
+    """(B, 3, 3) ``M`` with ``points @ M`` the points turned about z by ``frame`` (B, 2) = ``(cos, sin)``.
+
+    ``M = [[c, s, 0], [-s, c, 0], [0, 0, 1]]`` (``x' = c x - s y``, ``y' = s x + c y``), its
+    transpose with ``inverse``: linear in ``(c, s)``, so one product with fixed weights.
+    """
+    s = -1.0 if inverse else 1.0
+    weights = torch.tensor([[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
+                            [0.0, s, 0.0, -s, 0.0, 0.0, 0.0, 0.0, 0.0]], dtype=frame.dtype, device=frame.device)
+    z = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], dtype=frame.dtype, device=frame.device)
+    return (torch.matmul(frame, weights) + z).reshape(-1, 3, 3)
 
 
 def rotate_z(points: Tensor, frame: Tensor, inverse: bool = False) -> Tensor:
     """``points`` (B, ..., 3) rotated about z by ``frame`` (B, 2) = ``(cos, sin)`` of ``yaw_frame``.
 
     ``x' = c x - s y``, ``y' = s x + c y`` (world to the person's frame); ``inverse``
-    goes back. Works on positions and on directions.
+    goes back. Works on positions and on directions (one product with ``yaw_matrix``).
     """
-    shape = [-1] + [1] * (points.dim() - 1)
-    c = frame[:, 0].reshape(shape)
-    s = frame[:, 1].reshape(shape)
-    if inverse:
-        s = -s
-    x, y = points[..., 0:1], points[..., 1:2]
-    return torch.cat([c * x - s * y, s * x + c * y, points[..., 2:3]], dim=-1)
+    turn = yaw_matrix(frame, inverse)
+    if points.dim() == 2:
+        return torch.matmul(points.unsqueeze(1), turn).squeeze(1)
+    return torch.matmul(points, turn.reshape([-1] + [1] * (points.dim() - 3) + [3, 3]))
 
 
 class PosePrior(nn.Module):
@@ -311,7 +369,7 @@ class PosePrior(nn.Module):
         With ``yaw``, in the person's frame (``frame``): positions and ray geometry turned.
         """
         return self._features(ray_features, confidence, token_mask, init_joints, init_state,
-                              self.frame(init_joints, init_state))
+                              self._turn(init_joints, init_state))
 
     def _features(
         self,
@@ -320,23 +378,17 @@ class PosePrior(nn.Module):
         token_mask: Tensor,
         init_joints: Tensor,
         init_state: Tensor,
-        frame: Tensor,
+        turn: Optional[Tensor],  # noqa: UP045 (TorchScript)
     ) -> Tensor:
-        tri = init_state[..., 0]
-        turn: Optional[Tensor] = None  # noqa: UP045 (TorchScript)
-        if self.yaw:
-            turn = frame
-            init_joints = rotate_z(init_joints, frame)
-        present = token_mask.to(confidence.dtype)
-        parts = [
-            (init_joints * tri.unsqueeze(-1)).flatten(1),
-            tri,
-            (confidence * present).sum(1),
-            present.sum(1),
-        ]
+        """``features`` with the frame given as its turn (``_turn``)."""
+        tri = init_state[..., 0:1]  # (B, J, 1)
+        if turn is not None:
+            init_joints = torch.matmul(init_joints, turn)
+        present, w = token_weights(confidence, token_mask)
+        parts = [(init_joints * tri).flatten(1), init_state[..., 0], w.sum(1), present.sum(1)]
         if self.geometry:
-            geo = triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge, turn)
-            parts.append((geo * (tri * self.geometry_scale).unsqueeze(-1)).flatten(1))
+            geo = _triangulation_geometry(ray_features, confidence, token_mask, self.geometry_ridge, turn)
+            parts.append((geo * tri * self.geometry_scale).flatten(1))
         return torch.cat(parts, dim=-1)
 
     def frame(self, init_joints: Tensor, init_state: Tensor) -> Tensor:
@@ -346,20 +398,29 @@ class PosePrior(nn.Module):
         ones = torch.ones_like(init_joints[:, 0, 0])
         return torch.stack([ones, torch.zeros_like(ones)], dim=-1)
 
+    def _turn(self, init_joints: Tensor, init_state: Tensor) -> Optional[Tensor]:  # noqa: UP045 (TorchScript)
+        """(B, 3, 3) ``yaw_matrix`` of the refiner's frame with ``yaw``; None (the input axes) without."""
+        if self.yaw:
+            return yaw_matrix(self.frame(init_joints, init_state))
+        return None
+
     def correct(self, feats: Tensor, triangulated: Tensor) -> Tensor:
         """(B, J, 3) correction in the refiner's frame, zero where ``triangulated`` (B, J) is 0."""
-        out = self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(-1, self.num_joints, 3)
-        return out * triangulated.unsqueeze(-1)
+        return self._mlp(feats) * triangulated.unsqueeze(-1)
+
+    def _mlp(self, feats: Tensor) -> Tensor:
+        """(B, J, 3) the MLP's output on ``features`` (B, 6 J or 13 J), before ``correct`` masks the joints."""
+        return self.out(F.gelu(self.fc2(F.gelu(self.fc1(feats))))).reshape(-1, self.num_joints, 3)
 
     def forward(
         self, ray_features: Tensor, confidence: Tensor, token_mask: Tensor, init_joints: Tensor, init_state: Tensor
     ) -> Tensor:
         """(B, J, 3) correction in the recentred input axes."""
-        frame = self.frame(init_joints, init_state)
-        corr = self.correct(self._features(ray_features, confidence, token_mask, init_joints, init_state, frame),
-                            init_state[..., 0])
-        if self.yaw:
-            corr = rotate_z(corr, frame, inverse=True)
+        turn = self._turn(init_joints, init_state)
+        feats = self._features(ray_features, confidence, token_mask, init_joints, init_state, turn)
+        corr = self._mlp(feats) * init_state[..., 0:1]  # correct(feats, triangulated)
+        if turn is not None:
+            corr = torch.matmul(corr, turn.transpose(1, 2))  # back to the input axes
         return corr
 
 
@@ -427,20 +488,47 @@ class OneViewRefiner(nn.Module):
 
     def inputs(self, ray_features: Tensor, token_mask: Tensor, init_state: Tensor) -> tuple[Tensor, Tensor]:
         """``(one (B, J), direction (B, J, 3))``: 1 where exactly one view sees the joint and it has no
-        triangulated start, and that view's unit ray direction there (zero elsewhere)."""
-        present = token_mask.to(ray_features.dtype).unsqueeze(-1)  # (B, V, J, 1)
-        count = present.sum(1).squeeze(-1)  # (B, J)
-        one = (count == 1.0).to(ray_features.dtype) * (1.0 - init_state[..., 0])
-        direction = (ray_features[..., 0:3] * present).sum(1)
-        direction = direction / torch.linalg.vector_norm(direction, dim=-1, keepdim=True).clamp_min(1e-12)
+        triangulated start, and that view's unit ray direction there (``unit_directions``; zero elsewhere)."""
+        present = token_mask.to(ray_features.dtype)
+        one = torch.where(present.sum(1) == 1.0, 1.0 - init_state[..., 0], 0.0)
+        direction = (unit_directions(ray_features) * present.unsqueeze(-1)).sum(1)  # where one view sees it: its ray
         return one, direction * one.unsqueeze(-1)
+
+    def _centring(self, estimate: Tensor) -> Tensor:
+        """(J, J) ``K`` with ``K @ estimate`` each joint relative to the hip centre (the mean of the COCO hips)."""
+        eye = torch.eye(self.num_joints, dtype=estimate.dtype, device=estimate.device)
+        return eye - 0.5 * _pick(eye, 0, [11, 12]).sum(0)
 
     def forward(self, estimate: Tensor, one: Tensor, direction: Tensor) -> Tensor:
         """``estimate`` (B, J, 3) with each one-view joint moved along its ray."""
-        centre = 0.5 * (estimate[:, 11:12] + estimate[:, 12:13])  # COCO hips
-        features = torch.cat([estimate - centre, one.unsqueeze(-1), direction], dim=-1).flatten(1)
+        relative = torch.matmul(self._centring(estimate), estimate)  # minus the hip centre
+        features = torch.cat([relative, one.unsqueeze(-1), direction], dim=-1).flatten(1)
         step = self.out(F.gelu(self.fc2(F.gelu(self.fc1(features)))))  # (B, J) network units
         return estimate + (step * one).unsqueeze(-1) * direction
+
+
+def matvec3(m: Tensor, v: Tensor) -> Tensor:
+    """``m @ v`` of (..., 3, 3) matrices and (..., 3) vectors as element-wise products and one sum.
+
+    For many tiny matrices this is cheaper than a batched ``MatMul`` on ONNX Runtime's CPU
+    provider (one small product per matrix there), and needs no reshape to a column.
+    """
+    return (m * v.unsqueeze(-2)).sum(-1)
+
+
+def inverse_sym3(x: Tensor) -> Tensor:
+    """Inverse of symmetric positive-definite (..., 3, 3) matrices ``x``, one Cayley-Hamilton step.
+
+    ``adj X = X^2 - tr(X) X + c2 I`` with ``c2 = (tr(X)^2 - tr(X^2)) / 2``, ``det X = tr(X adj X) / 3``,
+    ``X^-1 = adj X / det X``: matrix products and traces only, so it is rotation-equivariant
+    (no axis is special) and needs no per-element picks.
+    """
+    eye = torch.eye(3, dtype=x.dtype, device=x.device)
+    t1 = (x * eye).sum((-2, -1), keepdim=True)  # tr(X)
+    t2 = (x * x).sum((-2, -1), keepdim=True)  # tr(X^2) (X symmetric)
+    adj = torch.matmul(x, x) - t1 * x + (t1 * t1 - t2) * (0.5 * eye)
+    det = (x * adj).sum((-2, -1), keepdim=True) * (1.0 / 3.0)
+    return adj / det
 
 
 class UncertaintyHead(nn.Module):
@@ -464,8 +552,8 @@ class UncertaintyHead(nn.Module):
     estimate takes over along the directions the views leave open. Other joints keep ``x_n``
     and ``Sigma = W_n^-1``. The output covariance is ``g^2 Sigma`` (cm^2, input axes): ``g``
     inflates it, as the two estimates' errors are correlated. Both matrices are polynomials
-    in ``A``, so the inverse is one Cayley-Hamilton step (no per-element picks); every
-    operation is rotation-equivariant in the geometry (no world axis is special).
+    in ``A``, so the inverse is one Cayley-Hamilton step (``inverse_sym3``: no per-element
+    picks); every operation is rotation-equivariant in the geometry (no world axis is special).
     """
 
     __constants__: ClassVar[list[str]] = ["num_joints", "log_sigma_min", "log_sigma_max", "log_g_min", "log_g_max",
@@ -497,76 +585,77 @@ class UncertaintyHead(nn.Module):
     ) -> UncertaintyInputs:
         """The head's inputs from the network's (see ``RumplLifter.forward``); tokens (B, J, D).
 
-        The ray directions are renormalised, so the geometry is positive semi-definite
-        (and the fusion finite) whatever the inputs. The geometry enters the MLP by two
+        The ray directions are renormalised (``unit_directions``), so the geometry is positive
+        semi-definite (and the fusion finite) whatever the inputs. The geometry enters the MLP by two
         invariants of ``A`` (its trace is 2 for unit directions): ``1.5 (2 - tr(A^2))`` and
-        ``27/8 det(A)``, both 0 for one view and 1 for views from all sides.
+        ``27/8 det(A) = 1.125 (4 - 3 tr(A^2) + tr(A^3))``, both 0 for one view and 1 for views from all sides.
         """
-        dirs = ray_features[..., 0:3]
-        unit = dirs / torch.linalg.vector_norm(dirs, dim=-1, keepdim=True).clamp_min(1e-12)
-        info, wsum = ray_information(unit, confidence, token_mask)
-        norm = wsum.clamp_min(1e-6).unsqueeze(-1)  # (B, J, 1)
-        geo = info / norm.unsqueeze(-1)
+        present, w = token_weights(confidence, token_mask)
+        weight = w.unsqueeze(-1)  # (B, V, J, 1)
+        total = weight.sum(1)  # (B, J, 1)
+        norm = total.clamp_min(1e-6)
+        geo = direction_information(unit_directions(ray_features), weight) / norm.unsqueeze(-1)
         geo2 = torch.matmul(geo, geo)
-        t2 = (geo * geo).sum((-2, -1))  # tr(A^2) (A symmetric)
-        t3 = (geo2 * geo).sum((-2, -1))  # tr(A^3)
-        present = token_mask.to(confidence.dtype)
-        weighted = confidence * present
-        counts = torch.stack([present.sum(1) * 0.25, weighted.sum(1) * 0.25, weighted.amax(1),
-                              (2.0 - t2) * 1.5, (4.0 - 3.0 * t2 + t3) * 1.125], dim=-1)
-        correction = torch.linalg.vector_norm(learned - start, dim=-1, keepdim=True) * self.to_cm
-        parts = [tokens, counts, init_state, torch.log1p(correction * 0.2),
+        traces = (torch.stack([geo, geo2], dim=2) * geo.unsqueeze(2)).sum((-2, -1))  # tr(A^2), tr(A^3) (A symmetric)
+        per_view = torch.cat([present.unsqueeze(-1).sum(1), total, weight.amax(1), traces], dim=-1)  # (B, J, 5)
+        # one affine map to: view count / 4, confidence sum / 4, its maximum, 1.5 (2 - tr A^2),
+        # 1.125 (4 - 3 tr A^2 + tr A^3)
+        scale = torch.tensor([[0.25, 0.0, 0.0, 0.0, 0.0], [0.0, 0.25, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0, 0.0],
+                              [0.0, 0.0, 0.0, -1.5, 0.0], [0.0, 0.0, 0.0, -3.375, 1.125]],
+                             dtype=geo.dtype, device=geo.device)
+        shift = torch.tensor([0.0, 0.0, 0.0, 3.0, 4.5], dtype=geo.dtype, device=geo.device)
+        correction = torch.linalg.vector_norm(start - learned, dim=-1, keepdim=True) * (self.to_cm * 0.2)
+        parts = [tokens, F.linear(per_view, scale, shift), init_state, torch.log1p(correction),
                  mean_ray_offset(ray_features, confidence, token_mask, norm)]
-        return UncertaintyInputs(torch.cat(parts, dim=-1), geo, geo2, wsum, start, learned, init_state[..., 0])
+        return UncertaintyInputs(torch.cat(parts, dim=-1), geo, geo2, w.sum(1), start, learned, init_state[..., 0])
 
     def log_sigmas(self, features: Tensor) -> Tensor:
         """(B, J, 4) log ``k``, ``a``, ``b`` (cm) and log ``g``, bounded."""
-        raw = self.fc2(F.gelu(self.fc1(features))) + self.joint_bias
-        sigmas = raw[..., :3].clamp(self.log_sigma_min, self.log_sigma_max)
-        return torch.cat([sigmas, raw[..., 3:].clamp(self.log_g_min, self.log_g_max)], dim=-1)
+        hidden = F.gelu(self.fc1(features))
+        raw = torch.matmul(hidden, self.fc2.weight.t()) + (self.fc2.bias + self.joint_bias)
+        low = torch.tensor([self.log_sigma_min, self.log_sigma_min, self.log_sigma_min, self.log_g_min],
+                           dtype=raw.dtype, device=raw.device)
+        high = torch.tensor([self.log_sigma_max, self.log_sigma_max, self.log_sigma_max, self.log_g_max],
+                            dtype=raw.dtype, device=raw.device)
+        return torch.clamp(raw, min=low, max=high)
 
-    def _scales(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Each (B, J, 1): ``W_t = w_scale A + s_t I`` and ``W_n = n_iso I + n_geo A`` (cm^-2)."""
-        inv2 = torch.exp(-2.0 * log_sig)  # (B, J, 4): 1 / sigma^2
-        k2 = inp.triangulated.unsqueeze(-1) * inv2[..., 0:1]
-        return k2 * inp.weight.unsqueeze(-1), k2 * self.information_ridge, inv2[..., 1:2], inv2[..., 2:3]
+    def _rates(self, log_sig: Tensor) -> Tensor:
+        """(B, J, 4, 1) ``1 / k^2``, ``1 / a^2``, ``1 / b^2`` (cm^-2) and ``g^2``: one exponential."""
+        signs = torch.tensor([-2.0, -2.0, -2.0, 2.0], dtype=log_sig.dtype, device=log_sig.device)
+        return torch.exp(log_sig * signs).unsqueeze(-1)
 
     def information(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor]:
         """``W_t`` (zero where the joint has no triangulated start) and ``W_n``, (B, J, 3, 3) in cm^-2."""
-        w_scale, s_t, n_iso, n_geo = (t.unsqueeze(-1) for t in self._scales(inp, log_sig))
+        j = self.num_joints
+        rates = self._rates(log_sig)  # its [:, :, i : i + 1] are (B, J, 1, 1)
         eye = torch.eye(3, dtype=log_sig.dtype, device=log_sig.device)
-        return w_scale * inp.geometry + s_t * eye, n_iso * eye + n_geo * inp.geometry
+        k2 = inp.triangulated.reshape(-1, j, 1, 1) * rates[:, :, 0:1]
+        w_t = k2 * (inp.weight.reshape(-1, j, 1, 1) * inp.geometry + self.information_ridge * eye)
+        return w_t, rates[:, :, 1:2] * eye + rates[:, :, 2:3] * inp.geometry
 
     def fuse(self, inp: UncertaintyInputs, log_sig: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Fused joints (B, J, 3, network units), their covariance before inflation (cm^2) and
-        its inverse ``W_t + W_n`` (cm^-2)."""
-        w_scale, s_t, n_iso, n_geo = self._scales(inp, log_sig)
-        eye = torch.eye(3, dtype=log_sig.dtype, device=log_sig.device)
-        u = (w_scale + n_geo).unsqueeze(-1)  # W_t + W_n = u A + s I
-        s = (s_t + n_iso).unsqueeze(-1)
-        x = u * inp.geometry + s * eye
-        x2 = torch.matmul(x, x)
-        t1 = (x * eye).sum((-2, -1), keepdim=True)
-        t2 = (x * x).sum((-2, -1), keepdim=True)
-        t1_sq = t1 * t1
-        det = (t1 * (t1_sq - 3.0 * t2) + 2.0 * (x2 * x).sum((-2, -1), keepdim=True)) / 6.0
-        # Cayley-Hamilton: X^-1 = (X^2 - tr(X) X + c2 I) / det(X), c2 = (tr(X)^2 - tr(X^2)) / 2
-        cov = (x2 - t1 * x + (0.5 * (t1_sq - t2)) * eye) / det
-        gap = ((inp.start - inp.learned) * self.to_cm).unsqueeze(-1)  # (B, J, 3, 1) cm
-        pulled = w_scale.unsqueeze(-1) * torch.matmul(inp.geometry, gap) + s_t.unsqueeze(-1) * gap  # W_t gap
-        step = torch.matmul(cov, pulled).squeeze(-1)
-        return inp.learned + step * (1.0 / self.to_cm), cov, x
+        its inverse ``W_t + W_n`` (cm^-2).
+
+        The step ``Sigma W_t (x_t - x_n)`` is unitless in ``Sigma W_t``, so it is taken in network units.
+        """
+        w_t, w_n = self.information(inp, log_sig)
+        x = w_t + w_n
+        cov = inverse_sym3(x)
+        pulled = matvec3(w_t, inp.start - inp.learned)  # W_t (x_t - x_n)
+        return inp.learned + matvec3(cov, pulled), cov, x
 
     def forward(self, inp: UncertaintyInputs) -> tuple[Tensor, Tensor]:
         """Fused joints (B, J, 3) network units and their covariance (B, J, 3, 3) cm^2."""
         log_sig = self.log_sigmas(inp.features)
         joints, cov, _ = self.fuse(inp, log_sig)
-        return joints, cov * torch.exp(2.0 * log_sig[..., 3:4]).unsqueeze(-1)
+        return joints, cov * self._rates(log_sig)[:, :, 3:4]
 
 
 def covariance_upper(cov: Tensor) -> Tensor:
-    """(..., 6) ``xx, yy, zz, xy, xz, yz`` of symmetric (..., 3, 3) matrices."""
-    return _pick(cov.flatten(-2), cov.dim() - 2, [0, 4, 8, 1, 2, 5])
+    """(B, J, 6) ``xx, yy, zz, xy, xz, yz`` of symmetric (B, J, 3, 3) matrices (one gather; the
+    reshape keeps the joint count, so it is fixed in the graph)."""
+    return _pick(cov.reshape(-1, cov.shape[1], 9), 2, [0, 4, 8, 1, 2, 5])
 
 
 class RumplLifter(nn.Module):
@@ -701,7 +790,7 @@ class RumplLifter(nn.Module):
             corr = self.prior(ray_features, confidence, token_mask, init_joints, init_state) * self.scale_tri
             if self.prior_cap > 0.0:
                 length = torch.linalg.vector_norm(corr, dim=-1, keepdim=True)
-                corr = corr * torch.clamp(self.prior_cap / length.clamp_min(1e-12), max=1.0)
+                corr = corr / (length / self.prior_cap).clamp_min(1.0)  # times min(1, cap / length)
             out = out + corr
         if self.use_one_view:
             one, direction = self.one_view.inputs(ray_features, token_mask, init_state)
