@@ -56,17 +56,17 @@ class OneViewFit:
     """
 
     width: int = 512
-    samples: int = 150_000
+    samples: int = 300_000
     views: tuple[int, ...] = (1, 2, 3, 4, 5)
     view_weights: tuple[float, ...] = (0.5, 3.0, 1.5, 0.5, 0.5)
-    steps: int = 6000
+    steps: int = 12000
     batch_size: int = 1024
     lr: float = 2e-3
     weight_decay: float = 1e-4
     seed: int = 0
     threads: int = 2
     chunk: int = 1024
-    truncation_prob: float = 0.0
+    truncation_prob: float = 0.15
 
     def __post_init__(self) -> None:
         if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 1:

@@ -230,7 +230,7 @@ def test_out_of_frame_dropouts() -> None:
 
 
 def test_truncation_cuts_one_side_of_the_person() -> None:
-    rng, joints, rig, pixels, depth = _random_scene(4, 600, 2)
+    _, _, rig, pixels, _ = _random_scene(4, 600, 2)
     cut = truncate_views(np.random.default_rng(1), pixels, rig.view_mask, 0.5)
     hit = cut.any(-1)
     assert 0.4 < hit.mean() < 0.6  # about the share asked for
@@ -248,7 +248,7 @@ def test_truncation_cuts_one_side_of_the_person() -> None:
 
 
 def test_truncated_keypoints_drop_as_out_of_frame() -> None:
-    rng, joints, rig, pixels, depth = _random_scene(5, 300, 2)
+    _, joints, rig, pixels, depth = _random_scene(5, 300, 2)
     plain = _corrupt(np.random.default_rng(2), joints, rig, pixels, depth)
     cut = _corrupt(np.random.default_rng(2), joints, rig, pixels, depth, ErrorModelConfig(truncation_prob=0.5))
     assert cut[2].out_of_frame.sum() > plain[2].out_of_frame.sum() + 300

@@ -44,8 +44,9 @@ def test_train_one_view_fits_exports_and_lifts(tiny_config: Path, tiny_checkpoin
 
     out = tmp_path / "one_view"
     assert main(["train-one-view", str(tiny_checkpoint), "--out", str(out), "--samples", "2048",
-                 "--steps", "150", "--width", "32", "--threads", "1"]) == 0
+                 "--steps", "150", "--width", "32", "--threads", "1", "--truncation-prob", "0.3"]) == 0
     report = json.loads((out / "one_view.json").read_text())
+    assert report["config"]["truncation_prob"] == 0.3  # (people cut by an image border in the fitting data)
     before, after = report["validation_before_mm"], report["validation_after_mm"]
     assert after["all"] < before["all"] - 1.0, report  # held-out one-view joints closer (seeded)
     model, ckpt = load_checkpoint_model(out / "best.pt")
