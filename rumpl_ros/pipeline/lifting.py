@@ -75,7 +75,7 @@ from .single_view import (
 from .smoothing import OneEuroConfig, SkeletonSmoother
 from .tracking import Tracker, TrackerConfig, skeleton_distances
 
-__all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig", "SetRecord"]
+__all__ = ["LatencyStats", "LiftingPipeline", "PipelineConfig", "PreparedView", "SetRecord"]
 
 log = logging.getLogger("rumpl.pipeline")
 
@@ -144,6 +144,37 @@ class PipelineConfig:
                              f"{self.max_detections_per_camera}, {self.max_detections_per_set} and {self.max_people}")
 
 
+#: A problem found while preparing a view, counted when the view goes into a set: (counter key, message
+#: logged the 1st, 10th, 100th, ... time or "" to count silently, amount).
+Problem = tuple[str, str, int]
+
+
+class PreparedView(NamedTuple):
+    """One camera's detections made ready for a set when its message arrives (``LiftingPipeline.prepare``).
+
+    ``process`` uses ``usable`` and ``rays`` as they are while the pipeline still has the same camera
+    object and config as at preparation, and prepares the view again otherwise (a calibration or a
+    setting changed in between).
+
+    Attributes:
+        detections: the message's detections, as they came.
+        camera: the calibration it was prepared with; ``None``: the camera had none (not prepared).
+        config: the pipeline settings it was prepared under.
+        usable: the cleaned detections within the per-camera cap (``clean``, ``cap_detections``).
+        rays: ``ViewRays`` of ``usable`` (``None`` without the built-in associator).
+        capped: the per-camera cap cut detections.
+        problems: what cleaning and the cap found, counted when the view goes into a set.
+    """
+
+    detections: Detections2D
+    camera: Camera | None
+    config: PipelineConfig
+    usable: Detections2D | None = None
+    rays: ViewRays | None = None
+    capped: bool = False
+    problems: tuple[Problem, ...] = ()
+
+
 class SetRecord(NamedTuple):
     """What one processed set was made of, for evaluation (``LiftingPipeline.observer``).
 
@@ -195,10 +226,15 @@ def _torso_range(centre: np.ndarray, dirs: np.ndarray, weights: np.ndarray, join
     return float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else None
 
 
+def _most_confident_rows(det: Detections2D, count: int) -> np.ndarray:
+    """Indices of the ``count`` detections of ``det`` with the highest mean keypoint confidence (over the
+    17 joints, a missing one counting 0: a full, confident person beats a fragment), in their original order."""
+    return np.sort(np.argsort(-det.confidence.mean(axis=1), kind="stable")[:count])
+
+
 def _most_confident(det: Detections2D, count: int) -> Detections2D:
-    """The ``count`` detections of ``det`` with the highest mean keypoint confidence (over the 17 joints,
-    a missing one counting 0: a full, confident person beats a fragment), in their original order."""
-    keep = np.sort(np.argsort(-det.confidence.mean(axis=1), kind="stable")[:count])
+    """The ``count`` most confident detections of ``det`` (``_most_confident_rows``)."""
+    keep = _most_confident_rows(det, count)
     return Detections2D(det.stamp_ns, det.frame_id, det.pixels[keep], det.confidence[keep],
                         tuple(det.track_ids[i] for i in keep), det.camera)
 
@@ -273,6 +309,14 @@ class LiftingPipeline:
             if up != check.up:
                 associator.options["ghost_check"] = dataclasses.replace(check, up=up)
 
+    def _count(self, problems: tuple[Problem, ...] | list[Problem]) -> None:
+        """Count problems found while preparing a view (``Problem``)."""
+        for key, message, amount in problems:
+            if message:
+                count_problem(self.counters, key, message, log, amount=amount)
+            else:
+                self.counters[key] += amount
+
     def clean(self, camera: Camera, det: Detections2D) -> Detections2D:
         """Drop non-finite, low-confidence and out-of-image keypoints (counted in ``counters``).
 
@@ -281,6 +325,13 @@ class LiftingPipeline:
         directly has already lost them): ``keypoints_not_finite/<camera>``,
         ``confidence_out_of_range/<camera>``.
         """
+        problems: list[Problem] = []
+        cleaned = self._clean(camera, det, problems)
+        self._count(problems)
+        return cleaned
+
+    def _clean(self, camera: Camera, det: Detections2D, problems: list[Problem]) -> Detections2D:
+        """``clean``, its counts appended to ``problems``."""
         for key, amount, what in (
             ("keypoints_not_finite", getattr(det, "nonfinite_keypoints", 0), "keypoints with a NaN/inf position "
              "or confidence dropped"),
@@ -288,8 +339,8 @@ class LiftingPipeline:
              "(below 0: keypoint dropped, above 1: clipped to 1)"),
         ):
             if amount:
-                count_problem(self.counters, f"{key}/{camera.name}", f"camera {camera.name!r}: {what}; check the "
-                              "detector's output", log, amount=int(amount))
+                problems.append((f"{key}/{camera.name}", f"camera {camera.name!r}: {what}; check the detector's "
+                                 "output", int(amount)))
         px, conf = det.pixels.copy(), det.confidence.copy()
         w, h = camera.image_size
         m = self.config.image_margin_px
@@ -301,9 +352,9 @@ class LiftingPipeline:
         drop = low | outside
         n_out = int((outside & present).sum())
         if n_out:
-            count_problem(self.counters, f"keypoints_out_of_image/{camera.name}",
-                          f"camera {camera.name!r}: keypoints outside the {w}x{h} image (+{m:.0f} px margin) dropped; "
-                          "check the camera's image size and topic", log, amount=n_out)
+            problems.append((f"keypoints_out_of_image/{camera.name}",
+                             f"camera {camera.name!r}: keypoints outside the {w}x{h} image (+{m:.0f} px margin) "
+                             "dropped; check the camera's image size and topic", n_out))
         px[drop] = np.nan
         conf[drop] = 0.0
         return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
@@ -316,17 +367,44 @@ class LiftingPipeline:
         Every cut message is counted (``messages_over_detection_cap/<camera>``, logged the
         1st, 10th, 100th, ... time) and so are the detections cut (``detections_over_cap/<camera>``).
         """
+        problems: list[Problem] = []
+        kept = self._cap_detections(name, det, problems)
+        self._count(problems)
+        return kept
+
+    def _cap_detections(self, name: str, det: Detections2D, problems: list[Problem]) -> Detections2D:
+        """``cap_detections``, its counts appended to ``problems``."""
         cap = self.config.max_detections_per_camera
         if det.num_persons <= cap:
             return det
-        self.counters[f"detections_over_cap/{name}"] += det.num_persons - cap
-        count_problem(self.counters, f"messages_over_detection_cap/{name}",
-                      f"camera {name!r}: {det.num_persons} detections in one message, more than "
-                      f"max_detections_per_camera ({cap}): the {cap} most confident kept", log)
+        problems.append((f"detections_over_cap/{name}", "", det.num_persons - cap))
+        problems.append((f"messages_over_detection_cap/{name}", f"camera {name!r}: {det.num_persons} detections in "
+                         f"one message, more than max_detections_per_camera ({cap}): the {cap} most confident kept", 1))
         return _most_confident(det, cap)
 
-    def _fit_set_budget(self, views: dict[str, Detections2D]) -> bool:
-        """Cut the views to ``max_detections_per_set`` detections in all, in place; True if any was cut.
+    def prepare(self, name: str, det: Detections2D) -> PreparedView:
+        """The per-camera work of a set, done for one camera's detections (when its message arrives).
+
+        Cleans the detections (``clean``), keeps the per-camera cap (``cap_detections``) and, with the
+        built-in associator, undistorts their keypoints into ``ViewRays``, with the camera's current
+        calibration; the counts are left for when the view goes into a set (``process``). A camera
+        without calibration gives a view that is not prepared (``camera`` None).
+        """
+        camera = self.cameras.get(name)
+        if camera is None:
+            return PreparedView(det, None, self.config)
+        problems: list[Problem] = []
+        cleaned = self._clean(camera, det, problems)
+        usable = self._cap_detections(name, cleaned, problems)
+        rays = None
+        if self.associator is not None:
+            rays = view_rays_many([camera], [usable], self._camera_batch([camera]))[0]
+        return PreparedView(det, camera, self.config, usable, rays, usable.num_persons < cleaned.num_persons,
+                            tuple(problems))
+
+    def _fit_set_budget(self, views: dict[str, Detections2D], rays: dict[str, ViewRays]) -> bool:
+        """Cut the views (and their ``rays``) to ``max_detections_per_set`` detections in all, in place; True
+        if any was cut.
 
         The association's work grows faster than the square of the detections of a set (20 people
         x 8 cameras took about 0.4 s), so the per-camera cap alone does not bound it on a large rig.
@@ -345,7 +423,11 @@ class LiftingPipeline:
         per_view = max(per_view, 1)
         for name, det in views.items():
             if det.num_persons > per_view:
-                views[name] = _most_confident(det, per_view)
+                keep = _most_confident_rows(det, per_view)
+                views[name] = Detections2D(det.stamp_ns, det.frame_id, det.pixels[keep], det.confidence[keep],
+                                           tuple(det.track_ids[i] for i in keep), det.camera)
+                if name in rays:
+                    rays[name] = ViewRays(rays[name].points_norm[keep], rays[name].dirs_world[keep])
         cut = total - sum(d.num_persons for d in views.values())
         count_problem(self.counters, "detections_over_set_budget",
                       f"{total} detections in one set, more than max_detections_per_set ({budget}): each camera's "
@@ -385,7 +467,7 @@ class LiftingPipeline:
         key = tuple(map(id, cams))
         batch = self._batches.get(key)
         if batch is None or batch.cameras != tuple(cams):
-            if len(self._batches) >= 16:
+            if len(self._batches) >= 64:
                 self._batches.pop(next(iter(self._batches)))
             batch = self._batches[key] = CameraBatch(cams)
         return batch
@@ -712,12 +794,13 @@ class LiftingPipeline:
                           amount=bad)
         return np.where((valid & usable)[..., None, None], sym, np.nan)
 
-    def process(self, stamp_ns: int, views: Mapping[str, Detections2D]) -> SkeletonFrame:
+    def process(self, stamp_ns: int, views: Mapping[str, Detections2D | PreparedView]) -> SkeletonFrame:
         """Lift one synchronised set.
 
         Args:
             stamp_ns: reference stamp of the set (nanoseconds).
-            views: camera name -> detections.
+            views: camera name -> detections, or the view ``prepare`` made of them (used as it is while the
+                camera's calibration and the config are still those it was prepared with).
 
         Returns:
             The frame; empty when no person has enough views.
@@ -726,25 +809,29 @@ class LiftingPipeline:
         self._stamp_ns = int(stamp_ns)
         limited = False
         usable: dict[str, Detections2D] = {}
-        for name, det in views.items():
+        view_rays: dict[str, ViewRays] = {}  # undistorted once, for the association and the lifter
+        for name, view in views.items():
             cam = self.cameras.get(name)
             if cam is None:
                 count_problem(self.counters, f"no_calibration/{name}",
                               f"camera {name!r}: no valid calibration yet; its keypoints are ignored until "
                               "camera_info / the calibration file provides one", log)
                 continue
-            cleaned = self.clean(cam, det)
-            usable[name] = self.cap_detections(name, cleaned)
-            limited |= usable[name].num_persons < cleaned.num_persons
-        limited |= self._fit_set_budget(usable)
+            if not isinstance(view, PreparedView):
+                view = self.prepare(name, view)
+            elif view.camera is not cam or view.config is not self.config:
+                view = self.prepare(name, view.detections)
+            self._count(view.problems)
+            usable[name] = view.usable
+            limited |= view.capped
+            if view.rays is not None:
+                view_rays[name] = view.rays
+        limited |= self._fit_set_budget(usable, view_rays)
         rays: dict[str, ViewRays] | None = None
         to_lifter = self.world_up.world_to_lifter()
-        if self.associator is not None:  # undistort once, for the association and the lifter
+        if self.associator is not None:
             self._follow_up(self.associator)
-            names = sorted(usable)
-            cams = [self.cameras[n] for n in names]
-            rays = dict(zip(names, view_rays_many(cams, [usable[n] for n in names], self._camera_batch(cams)),
-                            strict=True))
+            rays = {n: view_rays[n] for n in sorted(usable)}
             associations = self.associator.associate(usable, rays)
         else:
             associations = self._associate(usable)
@@ -754,7 +841,6 @@ class LiftingPipeline:
             associations = [a for a in associations if len(a.members) >= 2]
         associations, cut = self._choose_people(associations, usable)
         limited |= cut
-        persons: list[PersonViews] = []
         groups: list[dict[str, int]] = []
         for assoc in associations:
             members = {c: i for c, i in assoc.members.items() if c in usable}
@@ -762,17 +848,15 @@ class LiftingPipeline:
                 self.counters["persons_below_min_views"] += 1
                 continue
             groups.append(members)
-            names = sorted(members)
-            persons.append(PersonViews(
-                cameras=[self.cameras[c] for c in names],
-                pixels=np.stack([usable[c].pixels[members[c]] for c in names]),
-                confidence=np.stack([usable[c].confidence[members[c]] for c in names]),
-            ))
         skeletons: list[Skeleton3D] = []
         lifted: list[dict[str, int]] = []
-        if persons:
+        if groups:
             t0 = time.perf_counter()
-            if rays is None:
+            if rays is None:  # a custom associator: the lifter undistorts the pixels itself
+                persons = [PersonViews(cameras=[self.cameras[c] for c in sorted(members)],
+                                       pixels=np.stack([usable[c].pixels[members[c]] for c in sorted(members)]),
+                                       confidence=np.stack([usable[c].confidence[members[c]] for c in sorted(members)]))
+                           for members in groups]
                 res = self.lifter.lift(persons, to_lifter)
             else:
                 res = self.lifter.lift_arrays(self._ray_arrays(groups, usable, rays), to_lifter)
@@ -781,7 +865,7 @@ class LiftingPipeline:
             valid_all = res.valid & np.all(np.isfinite(res.joints_world_m), axis=-1)
             covs = None if res.covariance_world_m2 is None else self._joint_covariance(res.covariance_world_m2,
                                                                                         valid_all)
-            for k in range(len(persons)):
+            for k in range(len(groups)):
                 valid = valid_all[k]
                 if not valid.any():
                     self.counters["persons_without_valid_joints"] += 1

@@ -33,7 +33,7 @@ from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.types import Detections2D, SkeletonFrame
 
 from .hri_bodies import HRI_BODIES_FORMAT, BodyMergeConfig, BodyMerger
-from .lifting import LiftingPipeline, PipelineConfig
+from .lifting import LiftingPipeline, PipelineConfig, PreparedView
 from .problems import count_problem
 from .stamp_clock import StampClock
 from .sync import ApproxTimeSync, SyncPolicy
@@ -118,7 +118,7 @@ class LiftingSession:
     def __init__(self, sources: list[CameraSource], lifter: Lifter, config: SessionConfig | None = None) -> None:
         self.config = config or SessionConfig()
         names = [s.name for s in sources]
-        self.sync: ApproxTimeSync[Detections2D] = ApproxTimeSync(SyncPolicy(
+        self.sync: ApproxTimeSync[PreparedView] = ApproxTimeSync(SyncPolicy(
             cameras=tuple(names), slop_ns=self.config.slop_ns, min_views=self.config.min_views,
             deadline_ns=self.config.deadline_ns, max_queue=self.config.max_queue,
             jump_back_ns=self.config.jump_back_ns, jump_forward_ns=self.config.jump_forward_ns))
@@ -261,7 +261,9 @@ class LiftingSession:
             return None
 
     def _on_detections(self, state: CameraState, det: Detections2D, receive_ns: int | None) -> list[SkeletonFrame]:
-        """One camera message's detections: frame check, arrival statistics, synchronisation, lifting."""
+        """One camera message's detections: frame check, arrival statistics, per-camera preparation
+        (``LiftingPipeline.prepare``: done now, so a set's last message leaves less to do), synchronisation,
+        lifting."""
         name = state.source.name
         expected = state.source.optical_frame or state.frame_id
         if expected and det.frame_id and det.frame_id.lstrip("/") != expected.lstrip("/"):
@@ -274,7 +276,7 @@ class LiftingSession:
             state.arrivals_ns.append((receive_ns, det.stamp_ns))
         state.last_stamp_ns = det.stamp_ns
         jumps = self.sync.time_jumps
-        sets = self.sync.push(name, det.stamp_ns, det)
+        sets = self.sync.push(name, det.stamp_ns, self.pipeline.prepare(name, det))
         if receive_ns is not None:
             if self.sync.time_jumps != jumps:  # the receive clock maps onto the new timeline differently
                 self._stamp_clock.clear()

@@ -277,9 +277,9 @@ def run_scenario(model: Path, workdir: Path, frames: int) -> dict[str, Any]:
     converted: list[tuple[str, Any]] = []
     push = lifter.session.sync.push
 
-    def recording_push(name: str, stamp_ns: int, det: Any) -> Any:  # what the input adapters produced
-        converted.append((name, det))
-        return push(name, stamp_ns, det)
+    def recording_push(name: str, stamp_ns: int, view: Any) -> Any:  # what the input adapters produced
+        converted.append((name, view.detections))
+        return push(name, stamp_ns, view)
 
     lifter.session.sync.push = recording_push
     ex = SingleThreadedExecutor(context=ctx)
