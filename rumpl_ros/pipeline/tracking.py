@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -118,6 +118,52 @@ class TrackState(NamedTuple):
     misses: int
 
 
+class _HitHistory:
+    """A track's recent hits, oldest first, in arrays that grow in place: a hit appends a row, the
+    window drops rows at the front, and the rows in use are read as one view (no re-stacking per hit)."""
+
+    def __init__(self, capacity: int = 16) -> None:
+        self._stamps_ns = np.zeros(capacity, dtype=np.int64)
+        self._joints = np.zeros((capacity, NUM_JOINTS, 3))
+        self._seen = np.zeros((capacity, NUM_JOINTS), dtype=bool)
+        self._start = 0
+        self._stop = 0
+
+    def __len__(self) -> int:
+        return self._stop - self._start
+
+    def append(self, stamp_ns: int, observed: np.ndarray) -> None:
+        """Add a hit: its stamp and (17, 3) joints, NaN where not seen."""
+        if self._stop == len(self._stamps_ns):
+            self._make_room()
+        k = self._stop
+        self._stamps_ns[k] = stamp_ns
+        self._joints[k] = observed
+        self._seen[k] = np.all(np.isfinite(observed), axis=-1)
+        self._stop += 1
+
+    def drop_older_than(self, oldest_ns: int) -> None:
+        """Forget the hits stamped before ``oldest_ns``."""
+        while self._start < self._stop and self._stamps_ns[self._start] < oldest_ns:
+            self._start += 1
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(H,) stamps in nanoseconds, (H, 17, 3) joints (NaN where not seen), (H, 17) joints seen."""
+        rows = slice(self._start, self._stop)
+        return self._stamps_ns[rows], self._joints[rows], self._seen[rows]
+
+    def _make_room(self) -> None:
+        """Move the rows in use to the front, and double the arrays when they are more than half full."""
+        size = len(self)
+        grow = 2 if size > len(self._stamps_ns) // 2 else 1
+        for name in ("_stamps_ns", "_joints", "_seen"):
+            old = getattr(self, name)
+            new = np.zeros((len(old) * grow, *old.shape[1:]), dtype=old.dtype) if grow > 1 else old
+            new[:size] = old[self._start:self._stop]
+            setattr(self, name, new)
+        self._start, self._stop = 0, size
+
+
 @dataclass
 class _Track:
     joints: np.ndarray  # (17, 3), NaN where never seen
@@ -126,7 +172,7 @@ class _Track:
     hits: int = 1
     misses: int = 0
     person_id: int = -1
-    history: deque = field(default_factory=deque)  # (stamp_ns, (17, 3) joints, NaN where not seen) of recent hits
+    history: _HitHistory = field(default_factory=_HitHistory)  # recent hits
 
     def predict(self, stamp_ns: int) -> np.ndarray:
         return self.joints + self.velocity * ((stamp_ns - self.last_hit_ns) * 1e-9)
@@ -271,7 +317,8 @@ class Tracker:
         self._tracks = survivors
         for k in free:
             observed = np.where(valid[k][:, None], joints[k], np.nan)
-            t = _Track(observed, np.zeros(3), stamp_ns, history=deque([(stamp_ns, observed)]))
+            t = _Track(observed, np.zeros(3), stamp_ns)
+            t.history.append(stamp_ns, observed)
             self._confirm_if_ready(t)
             self._tracks.append(t)
             ids[k] = t.person_id
@@ -287,15 +334,13 @@ class Tracker:
         """Fold a matched skeleton ((17, 3) joints, (17,) valid) into the track."""
         cfg = self.config
         observed = np.where(valid[:, None], joints, np.nan)
-        window_ns = round(cfg.velocity_window_s * 1e9)
-        while track.history and stamp_ns - track.history[0][0] > window_ns:
-            track.history.popleft()
+        track.history.drop_older_than(stamp_ns - round(cfg.velocity_window_s * 1e9))
         # v = sum(d_k dt_k) / sum(dt_k^2): the least-squares velocity through the newest hit, with d_k the mean
         # displacement of the joints seen both now and at hit k, dt_k seconds before.
-        if track.history:
-            dt = (stamp_ns - np.array([h[0] for h in track.history], dtype=np.int64)) * 1e-9  # (H,)
-            then = np.stack([h[1] for h in track.history])  # (H, 17, 3)
-            common = valid[None] & np.all(np.isfinite(then), axis=-1)  # (H, 17)
+        if len(track.history):
+            stamps_ns, then, seen = track.history.arrays()  # (H,), (H, 17, 3), (H, 17)
+            dt = (stamp_ns - stamps_ns) * 1e-9  # (H,)
+            common = valid[None] & seen  # (H, 17)
             n = common.sum(axis=1)
             use = (dt > 0) & (n > 0)
             if use.any():
@@ -303,7 +348,7 @@ class Tracker:
                 velocity = (step[use] * dt[use, None]).sum(axis=0) / float(np.sum(dt[use] ** 2))
                 speed = float(np.linalg.norm(velocity))
                 track.velocity = velocity * min(1.0, cfg.max_speed_mps / speed) if speed > 0 else velocity
-        track.history.append((stamp_ns, observed))
+        track.history.append(stamp_ns, observed)
         track.joints = np.where(valid[:, None], joints, track.predict(stamp_ns))
         track.last_hit_ns = stamp_ns
         track.hits += 1

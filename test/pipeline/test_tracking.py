@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 import pytest
 
@@ -206,3 +208,57 @@ def test_one_euro_checks_shapes_and_config() -> None:
         OneEuroFilter((17,))(0, np.zeros((16, 3)))
     with pytest.raises(PipelineError, match="min_cutoff_hz must be > 0"):
         OneEuroConfig(min_cutoff_hz=0.0)
+
+
+class _RestackingTracker(Tracker):
+    """The tracker with the velocity fit of the past: every hit stacks the track's history anew (a reference)."""
+
+    def _hit(self, track, stamp_ns, joints, valid) -> None:
+        cfg = self.config
+        if not isinstance(track.history, deque):
+            stamps, then, _seen = track.history.arrays()
+            track.history = deque((int(s), j.copy()) for s, j in zip(stamps, then, strict=True))
+        observed = np.where(valid[:, None], joints, np.nan)
+        window_ns = round(cfg.velocity_window_s * 1e9)
+        while track.history and stamp_ns - track.history[0][0] > window_ns:
+            track.history.popleft()
+        if track.history:
+            dt = (stamp_ns - np.array([h[0] for h in track.history], dtype=np.int64)) * 1e-9
+            then = np.stack([h[1] for h in track.history])
+            common = valid[None] & np.all(np.isfinite(then), axis=-1)
+            n = common.sum(axis=1)
+            use = (dt > 0) & (n > 0)
+            if use.any():
+                step = np.where(common[..., None], joints[None] - then, 0.0).sum(axis=1) / np.maximum(n, 1)[:, None]
+                velocity = (step[use] * dt[use, None]).sum(axis=0) / float(np.sum(dt[use] ** 2))
+                speed = float(np.linalg.norm(velocity))
+                track.velocity = velocity * min(1.0, cfg.max_speed_mps / speed) if speed > 0 else velocity
+        track.history.append((stamp_ns, observed))
+        track.joints = np.where(valid[:, None], joints, track.predict(stamp_ns))
+        track.last_hit_ns = stamp_ns
+        track.hits += 1
+        track.misses = 0
+        self._confirm_if_ready(track)
+
+
+@pytest.mark.parametrize("velocity_window_s", [0.3, 2.0])  # 2 s: a history longer than the first arrays
+def test_incremental_history_gives_the_tracks_of_restacking(velocity_window_s: float) -> None:
+    rng = np.random.default_rng(7)
+    frames = 300
+    paths = _crossing_paths(np.arange(frames) * PERIOD_NS * 1e-9)
+    config = TrackerConfig(velocity_window_s=velocity_window_s)
+    tracker, reference = Tracker(config), _RestackingTracker(config)
+    stamp_ns = T0_NS
+    for f in range(frames):
+        stamp_ns += PERIOD_NS + int(rng.integers(-3_000_000, 3_000_000)) + (PERIOD_NS * 5 if f % 97 == 50 else 0)
+        skeletons = [_skeleton(paths[f, p], rng, drop=0.3) for p in range(4) if rng.random() > 0.15]
+        out, expected = tracker.update(stamp_ns, skeletons), reference.update(stamp_ns, skeletons)
+        assert [s.person_id for s in out] == [s.person_id for s in expected]
+        assert len(tracker.tracks) == len(reference.tracks)
+        for got, want in zip(tracker.tracks, reference.tracks, strict=True):
+            assert (got.person_id, got.last_hit_ns, got.hits, got.misses) == (
+                want.person_id, want.last_hit_ns, want.hits, want.misses)
+            np.testing.assert_array_equal(got.joints_world_m, want.joints_world_m)
+            np.testing.assert_array_equal(got.velocity_mps, want.velocity_mps)
+    assert tracker.counters == reference.counters
+    assert tracker.counters["births"] >= 4
