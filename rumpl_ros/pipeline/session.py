@@ -86,6 +86,11 @@ class SessionConfig:
     hri_bodies: BodyMergeConfig = field(default_factory=BodyMergeConfig)
 
 
+def _has_pose(camera: Camera, R: np.ndarray, t: np.ndarray) -> bool:
+    """The camera's world-to-camera pose is exactly ``(R, t)``."""
+    return np.array_equal(camera.R, R) and np.array_equal(camera.t, t)
+
+
 def keypoints_adapter_name(fmt: str) -> str:
     """The input adapter that converts a camera format's keypoint messages (``hri_bodies``: ``hri_skeleton2d``)."""
     return "hri_skeleton2d" if fmt == HRI_BODIES_FORMAT else fmt
@@ -207,7 +212,11 @@ class LiftingSession:
                  ", keypoints in the rectified image" if state.source.keypoints_rectified else "")
 
     def set_extrinsics(self, name: str, R: np.ndarray, t: np.ndarray) -> None:
-        """World-to-camera-optical pose of a camera (e.g. from TF)."""
+        """World-to-camera-optical pose of a camera (e.g. from TF).
+
+        The pose of the installed camera again (a static rig's transform looked up for every message)
+        keeps that camera object, so the views prepared with it stay valid.
+        """
         state = self.cameras.get(name)
         if state is None:
             return
@@ -215,7 +224,7 @@ class LiftingSession:
         pending, state.pending_info = state.pending_info, None
         if pending is not None:
             self._build_from_info(state, pending)
-        elif state.camera is not None:
+        elif state.camera is not None and not _has_pose(state.camera, *state.pose):
             try:
                 self._install(state, state.camera.with_pose(*state.pose))
             except CameraError as exc:

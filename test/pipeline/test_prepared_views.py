@@ -10,7 +10,7 @@ import pytest
 
 from msg_adapters import RosbagsTypes, detections2d_to_keypoints_cloud, get_input_adapter, make_typestore
 from rumpl_ros.bag.synthetic import SyntheticBagConfig, synthesize_scene
-from rumpl_ros.geometry import Camera
+from rumpl_ros.geometry import Camera, rotation_to_quaternion_xyzw
 from rumpl_ros.geometry.projection import CameraBatch
 from rumpl_ros.model.runtime import Lifter
 from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig, PreparedView
@@ -125,3 +125,31 @@ def test_a_view_prepared_without_calibration_is_prepared_when_the_calibration_co
     assert all(isinstance(v, PreparedView) for v in prepared.values())
     _same_frames([pipe.process(0, prepared)], [LiftingPipeline(lifter, rig, config).process(0, views)])
     assert pipe.counters["no_calibration/" + scene.cameras[0].name] == 0
+
+
+def _transform_of(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """(translation, quaternion xyzw) of the camera optical frame in the world, as TF gives it."""
+    return camera.centre_world, rotation_to_quaternion_xyzw(camera.R.T)
+
+
+def test_the_same_transform_again_keeps_the_camera_and_the_views_prepared_with_it(scene, lifter: Lifter) -> None:
+    config = PipelineConfig(multi_person=True, world_up=(0.0, 0.0, 1.0))
+    session = _session(scene.cameras, lifter, config)
+    first = scene.cameras[0]
+    session.on_transform("world", first.frame_id, *_transform_of(first))  # the pose as TF gives it
+    installed = session.pipeline.cameras[first.name]
+    messages = _frame_messages(scene, 5)
+    assert session.on_keypoints(first.name, messages[first.name]) == []
+    session.on_transform("world", first.frame_id, *_transform_of(first))  # looked up again for the next message
+    assert session.pipeline.cameras[first.name] is installed and session.cameras[first.name].camera is not None
+    rebuilt: list[Detections2D] = []
+    prepare = session.pipeline.prepare
+    session.pipeline.prepare = lambda name, det: rebuilt.append(det) or prepare(name, det)
+    frames: list[SkeletonFrame] = []
+    for name, msg in list(messages.items())[1:]:
+        frames += session.on_keypoints(name, msg)
+    assert len(frames) == 1 and len(rebuilt) == len(messages) - 1  # the first camera's view was not prepared again
+    moved = first.with_pose(first.R, first.t + np.array([0.05, 0.0, 0.0]))
+    session.on_transform("world", first.frame_id, *_transform_of(moved))
+    assert session.pipeline.cameras[first.name] is not installed
+    np.testing.assert_allclose(session.pipeline.cameras[first.name].t, moved.t, atol=1e-12)
