@@ -25,7 +25,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import OneViewRefiner, RumplLifter, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, fit_on_samples, sample_chunks, to_tensors, with_noise_options
+from .train import TrainConfig, _make_data, fit_on_samples, sample_chunks, to_tensors
 
 __all__ = ["OneViewFit", "OneViewSamples", "collect_one_view_samples", "fit_one_view", "one_view_error_mm"]
 
@@ -132,10 +132,6 @@ def _fit(refiner: OneViewRefiner, data: OneViewSamples, cfg: OneViewFit, *, prog
     return float(np.mean(losses[-200:]))
 
 
-def _data_config(train_cfg: TrainConfig, truncation_prob: float) -> TrainConfig:
-    return with_noise_options(train_cfg, truncation_prob=truncation_prob) if truncation_prob > 0 else train_cfg
-
-
 def fit_one_view(checkpoint: str | Path, out_dir: str | Path, cfg: OneViewFit, *,
                  data_config: TrainConfig | None = None, progress: bool = True) -> Path:
     """Add (or refit) the one-view refiner of a trained lifter; returns ``out_dir/best.pt``.
@@ -156,7 +152,7 @@ def fit_one_view(checkpoint: str | Path, out_dir: str | Path, cfg: OneViewFit, *
              if not k.startswith(("uncertainty.", "one_view."))}
     model.load_state_dict(upgrade_state_dict(state, base, target_cfg))
     model.eval()
-    train_gen, val_gen, _, _ = _make_data(_data_config(_train_config(ckpt, data_config), cfg.truncation_prob))
+    train_gen, val_gen, _, _ = _make_data(_train_config(ckpt, data_config, cfg.truncation_prob))
     t0 = time.perf_counter()
     data = collect_one_view_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)
     val_cfg = dataclasses.replace(cfg, samples=max(cfg.chunk, cfg.samples // 10))

@@ -37,6 +37,7 @@ from .train import (
     sample_chunks,
     to_tensors,
     validation_sets,
+    with_noise_options,
 )
 
 __all__ = ["PriorSamples", "PriorTrainConfig", "collect_samples", "fitting_error_mm", "graft_prior", "train_prior",
@@ -236,11 +237,13 @@ def _warm_start(model: RumplLifter, cfg: PriorTrainConfig, checkpoint: str | Pat
     model.prior.load_state_dict(donor.prior.state_dict())
 
 
-def _train_config(ckpt: dict[str, Any], data_config: TrainConfig | None) -> TrainConfig:
-    if data_config is not None:
-        return data_config
-    known = {f.name for f in dataclasses.fields(TrainConfig)}  # keys another version wrote are left out
-    return TrainConfig.from_dict({k: v for k, v in (ckpt.get("train_config") or {}).items() if k in known})
+def _train_config(ckpt: dict[str, Any], data_config: TrainConfig | None, truncation_prob: float = 0.0) -> TrainConfig:
+    """The data settings a fit draws from: ``data_config``, else the checkpoint's own training config;
+    with ``truncation_prob`` > 0 image borders cut that share of the views (``with_noise_options``)."""
+    if data_config is None:
+        known = {f.name for f in dataclasses.fields(TrainConfig)}  # keys another version wrote are left out
+        data_config = TrainConfig.from_dict({k: v for k, v in (ckpt.get("train_config") or {}).items() if k in known})
+    return with_noise_options(data_config, truncation_prob=truncation_prob) if truncation_prob > 0 else data_config
 
 
 def train_prior(

@@ -35,7 +35,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import NETWORK_TO_COVARIANCE_UNITS, RumplLifter, UncertaintyInputs, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, sample_chunks, to_tensors, with_noise_options
+from .train import TrainConfig, _make_data, sample_chunks, to_tensors
 
 __all__ = ["UncertaintyFit", "UncertaintySamples", "collect_uncertainty_samples", "fit_uncertainty",
            "gaussian_nll", "uncertainty_losses"]
@@ -194,9 +194,7 @@ def fit_uncertainty(
                                target_cfg)
     model.load_state_dict(state)
     model.eval()
-    train_cfg = _train_config(ckpt, data_config)
-    if cfg.truncation_prob > 0:
-        train_cfg = with_noise_options(train_cfg, truncation_prob=cfg.truncation_prob)
+    train_cfg = _train_config(ckpt, data_config, cfg.truncation_prob)
     train_gen, val_gen, _, _ = _make_data(train_cfg)
     t0 = time.perf_counter()
     data = collect_uncertainty_samples(model, train_gen, cfg, np.random.default_rng(cfg.seed), progress=progress)

@@ -161,6 +161,9 @@ def test_noise_options_reach_the_training_generator_only(tiny_config: Path) -> N
     base = load_train_config(tiny_config)
     cut = with_noise_options(base, truncation_prob=0.5)
     assert cut.noise_options == {"truncation_prob": 0.5}
+    from rumpl_ros.training.prior import _train_config  # (what the one-view and uncertainty fits draw from)
+
+    assert _train_config({}, base, 0.5) == cut and _train_config({}, base) is base
 
     def missing(gen) -> float:
         batch = gen.sample(np.random.default_rng(0), 512, num_views=2)
