@@ -395,6 +395,15 @@ def person_rows(points: SkeletonPoints, path: str = "PointCloud2") -> tuple[np.n
         AdapterError: one person has the same joint twice.
     """
     person = np.asarray(points.person, dtype=np.int64)
+    step = np.diff(person)
+    if person.size and (np.all(step >= 0) or np.all(step <= 0)):  # (what the writers give: one run per person)
+        change = np.empty(person.size, dtype=bool)
+        change[0] = True
+        np.not_equal(step, 0, out=change[1:])
+        row = np.cumsum(change) - 1
+        key = row * NUM_JOINTS + points.joint
+        if np.all(key[1:] > key[:-1]):  # no joint twice
+            return person[change], row
     ids, first, inverse = np.unique(person, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")
     rank = np.empty_like(order)

@@ -61,6 +61,20 @@ class Detections2D:
     def num_persons(self) -> int:
         return int(self.pixels.shape[0])
 
+    def with_rows(self, pixels: np.ndarray, confidence: np.ndarray, track_ids: tuple[str, ...]) -> Detections2D:
+        """A plain :class:`Detections2D` of the same image with other detections in this record's form.
+
+        For detections derived from this record's own arrays (some rows kept, keypoints dropped
+        as NaN pixels with confidence 0): ``pixels`` (P, 17, 2) float64, NaN exactly where
+        ``confidence`` (P, 17) float64 in [0, 1] is 0, and P ``track_ids``. The values are not
+        checked again (the constructor checks raw input).
+        """
+        out = object.__new__(Detections2D)
+        for name, value in (("stamp_ns", self.stamp_ns), ("frame_id", self.frame_id), ("pixels", pixels),
+                            ("confidence", confidence), ("track_ids", tuple(track_ids)), ("camera", self.camera)):
+            object.__setattr__(out, name, value)
+        return out
+
     @staticmethod
     def empty(stamp_ns: int, frame_id: str = "", camera: str = "") -> Detections2D:
         return Detections2D(stamp_ns, frame_id, np.zeros((0, NUM_JOINTS, 2)), np.zeros((0, NUM_JOINTS)), (), camera)

@@ -193,6 +193,9 @@ class WorldUpEstimator:
     #: The people's estimate is solved again once the directions added since the last solve are at least
     #: this fraction (1 / RESOLVE_FRACTION) of those kept; until the first estimate, at every addition.
     RESOLVE_FRACTION: ClassVar[int] = 20
+    #: The same where ``config.up`` is given: the people's estimate then only checks it (``status``), so it is
+    #: solved again once a quarter of the directions kept are new.
+    CHECK_FRACTION: ClassVar[int] = 4
 
     def __init__(self, config: WorldUpConfig | None = None, logger: logging.Logger | None = None) -> None:
         self.config = config or WorldUpConfig()
@@ -241,7 +244,8 @@ class WorldUpEstimator:
         self._dirs.extend(torso[good] / length[good, None])
         self._across.extend(across[wide] / width[wide, None])
         self._unsolved += int(good.sum())
-        if self._unsolved and (self._people is None or self._unsolved >= len(self._dirs) // self.RESOLVE_FRACTION):
+        fraction = self.RESOLVE_FRACTION if self.config.up is None else self.CHECK_FRACTION
+        if self._unsolved and (self._people is None or self._unsolved >= len(self._dirs) // fraction):
             self._unsolved = 0
             self._people = self._solve()
             self._report()

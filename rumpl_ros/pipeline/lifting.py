@@ -235,8 +235,7 @@ def _most_confident_rows(det: Detections2D, count: int) -> np.ndarray:
 def _most_confident(det: Detections2D, count: int) -> Detections2D:
     """The ``count`` most confident detections of ``det`` (``_most_confident_rows``)."""
     keep = _most_confident_rows(det, count)
-    return Detections2D(det.stamp_ns, det.frame_id, det.pixels[keep], det.confidence[keep],
-                        tuple(det.track_ids[i] for i in keep), det.camera)
+    return det.with_rows(det.pixels[keep], det.confidence[keep], tuple(det.track_ids[i] for i in keep))
 
 
 class LiftingPipeline:
@@ -357,7 +356,7 @@ class LiftingPipeline:
                              "dropped; check the camera's image size and topic", n_out))
         px[drop] = np.nan
         conf[drop] = 0.0
-        return Detections2D(det.stamp_ns, det.frame_id, px, conf, det.track_ids, det.camera)
+        return det.with_rows(px, conf, det.track_ids)
 
     def cap_detections(self, name: str, det: Detections2D) -> Detections2D:
         """Keep the ``max_detections_per_camera`` most confident detections of a view (cleaned keypoints).
@@ -424,8 +423,8 @@ class LiftingPipeline:
         for name, det in views.items():
             if det.num_persons > per_view:
                 keep = _most_confident_rows(det, per_view)
-                views[name] = Detections2D(det.stamp_ns, det.frame_id, det.pixels[keep], det.confidence[keep],
-                                           tuple(det.track_ids[i] for i in keep), det.camera)
+                views[name] = det.with_rows(det.pixels[keep], det.confidence[keep],
+                                            tuple(det.track_ids[i] for i in keep))
                 if name in rays:
                     rays[name] = ViewRays(rays[name].points_norm[keep], rays[name].dirs_world[keep])
         cut = total - sum(d.num_persons for d in views.values())

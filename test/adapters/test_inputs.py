@@ -24,6 +24,7 @@ from msg_adapters import (
     keypoints_cloud_to_detections2d,
     yolo_to_detections2d,
 )
+from msg_adapters.layout import SkeletonPoints, person_rows
 from rumpl_ros.skeleton import NUM_JOINTS, joint_index
 from rumpl_ros.types import Detections2D
 
@@ -218,6 +219,37 @@ def test_keypoints_cloud_duplicate_joint() -> None:
         keypoints_cloud_to_detections2d(cloud([(1.0, 1.0, 0.0, 0.9, 3, 5), (2.0, 2.0, 0.0, 0.9, 3, 5)]))
 
 
+def _person_rows_reference(person: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Person ids in order of first appearance and each point's index into them, one point at a time."""
+    ids: list[int] = []
+    for pid in person.tolist():
+        if pid not in ids:
+            ids.append(pid)
+    return np.array(ids, dtype=np.int64), np.array([ids.index(p) for p in person.tolist()], dtype=np.int64)
+
+
+@pytest.mark.parametrize("layout", ["runs_ascending", "runs_descending", "runs_any_order", "shuffled"])
+def test_person_rows_matches_reference(layout: str) -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        ids = rng.choice(np.arange(-6, 9), size=rng.integers(1, 6), replace=False)
+        ids = {"runs_ascending": np.sort(ids), "runs_descending": np.sort(ids)[::-1]}.get(layout, ids)
+        joints = [np.sort(rng.choice(NUM_JOINTS, rng.integers(1, NUM_JOINTS + 1), replace=False)) for _ in ids]
+        person = np.concatenate([[pid] * len(js) for pid, js in zip(ids, joints, strict=True)]).astype(np.int64)
+        joint = np.concatenate(joints).astype(np.int64)
+        if layout == "shuffled":
+            order = rng.permutation(person.size)
+            person, joint = person[order], joint[order]
+        points = SkeletonPoints(STAMP_NS, "cam0", np.zeros((person.size, 3)), np.ones(person.size), person, joint,
+                                None, None)
+        got, want = person_rows(points), _person_rows_reference(person)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        dup = np.concatenate([joint[:1], joint])  # the first point's joint again, same person
+        with pytest.raises(AdapterError, match="more than once"):
+            person_rows(SkeletonPoints(STAMP_NS, "cam0", np.zeros((dup.size, 3)), np.ones(dup.size),
+                                       np.concatenate([person[:1], person]), dup, None, None))
+
+
 def test_keypoints_cloud_round_trip_rclpy(rclpy_types: RclpyTypes) -> None:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import PointCloud2
@@ -269,3 +301,12 @@ def test_registry_common_signature() -> None:
     for name, adapter in INPUT_ADAPTERS.items():
         dets = adapter.convert(messages[name], camera="c", image_size=IMAGE, drop_outside=False, track_id="1")
         assert isinstance(dets, Detections2D) and dets.camera == "c" and dets.num_persons >= 1
+
+
+def test_with_rows_gives_a_plain_record_of_the_same_image() -> None:
+    dets = keypoints_cloud_to_detections2d(cloud([(5.0, 6.0, 0.0, 0.9, 4, 1), (7.0, 8.0, 0.0, 2.0, 5, 2)]), camera="c")
+    assert dets.confidence_out_of_range == 1  # an adapter's record carries its counts
+    kept = dets.with_rows(dets.pixels[1:], dets.confidence[1:], dets.track_ids[1:])
+    assert type(kept) is Detections2D and not hasattr(kept, "confidence_out_of_range")  # counted once, upstream
+    assert (kept.stamp_ns, kept.frame_id, kept.camera, kept.track_ids) == (dets.stamp_ns, dets.frame_id, "c", ("5",))
+    assert kept.pixels[0, 2].tolist() == [7.0, 8.0] and kept.confidence[0, 2] == 1.0 and kept.num_persons == 1

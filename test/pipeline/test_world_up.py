@@ -210,3 +210,19 @@ def test_a_forward_lean_does_not_tilt_the_estimate() -> None:
     st = est.status()
     assert st.settled and st.source == "people"
     assert math.degrees(math.acos(st.up @ np.array([0.0, 0.0, 1.0]))) < 2.0
+
+
+@pytest.mark.parametrize(("up", "solves"), [(None, 20), (np.array([0.0, 0.0, 1.0]), 4)])
+def test_the_people_estimate_is_solved_less_often_where_it_only_checks_a_configured_up(
+        up: np.ndarray | None, solves: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """600 people kept, 6 added per set: ``auto`` solves again once 5 % are new, a configured up once 25 % are."""
+    rng = np.random.default_rng(2)
+    est = WorldUpEstimator(WorldUpConfig(up=up, rig_weight=0))
+    est.add_skeletons(_standing_people(rng, 600))
+    calls = []
+    solve = est._solve
+    monkeypatch.setattr(est, "_solve", lambda: calls.append(1) or solve())
+    for _ in range(100):  # 600 more directions
+        est.add_skeletons(_standing_people(rng, 6))
+    assert len(calls) == solves
+    assert est.status().people_up @ np.array([0.0, 0.0, 1.0]) > 0.99
