@@ -18,6 +18,8 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from rumpl_ros.training.one_view import OneViewFit
 
+    from .fit_options import add_fit_options
+
     d = OneViewFit()
     p = sub.add_parser("train-one-view", help="fit the one-view refiner of a trained lifter",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -26,16 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default=None,
                    help="training YAML whose pose pools / augmentation / 2D errors to draw from "
                         "(default: the checkpoint's own training config)")
-    p.add_argument("--width", type=int, default=d.width, help="hidden width of the refiner's two layers")
-    p.add_argument("--samples", type=int, default=d.samples, help="synthetic persons drawn for the fit")
-    p.add_argument("--steps", type=int, default=d.steps, help="optimiser steps")
-    p.add_argument("--batch-size", type=int, default=d.batch_size, help="persons per step")
-    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
-    p.add_argument("--truncation-prob", type=float, default=d.truncation_prob,
-                   help="per view, share of persons an image border cuts in the fitting data (people walking "
-                        "into or out of a view), 0-1")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
+    add_fit_options(p, d, "hidden width of the refiner's two layers")
     p.set_defaults(func=run)
 
 
@@ -44,10 +37,10 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.training.one_view import OneViewFit, fit_one_view
     from rumpl_ros.training.train import load_train_config
 
+    from .fit_options import fit_options
+
     try:
-        cfg = OneViewFit(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
-                         lr=args.lr, seed=args.seed, threads=args.threads,
-                         truncation_prob=args.truncation_prob)
+        cfg = OneViewFit(**fit_options(args))
         data_cfg = load_train_config(args.config) if args.config else None
         best = fit_one_view(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:

@@ -24,6 +24,8 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from rumpl_ros.training.prior import PriorTrainConfig
 
+    from .fit_options import add_fit_options
+
     d = PriorTrainConfig()
     p = sub.add_parser("train-prior", help="fit the pose-prior refiner of a trained lifter", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -32,13 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default=None,
                    help="training YAML whose pose pools / augmentation / 2D errors to draw from "
                         "(default: the checkpoint's own training config)")
-    p.add_argument("--width", type=int, default=d.width, help="hidden width of the refiner MLP")
-    p.add_argument("--samples", type=int, default=d.samples, help="synthetic persons drawn for the fit")
-    p.add_argument("--steps", type=int, default=d.steps, help="optimiser steps")
-    p.add_argument("--batch-size", type=int, default=d.batch_size, help="persons per step")
-    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
+    add_fit_options(p, d, "hidden width of the refiner MLP")
     p.add_argument("--max-correction", type=float, default=None,
                    help=f"bound of one joint's correction in metres, applied when the model runs (0: none; "
                         f"default {d.max_correction_m:g}; with --refiner-from: the donor's)")
@@ -64,11 +60,11 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.training.prior import PriorTrainConfig, graft_prior, train_prior
     from rumpl_ros.training.train import load_train_config
 
+    from .fit_options import fit_options
+
     bound = PriorTrainConfig().max_correction_m if args.max_correction is None else args.max_correction
     try:
-        cfg = PriorTrainConfig(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
-                               lr=args.lr, seed=args.seed, threads=args.threads,
-                               max_correction_m=bound, geometry=args.geometry, yaw=args.yaw,
+        cfg = PriorTrainConfig(**fit_options(args), max_correction_m=bound, geometry=args.geometry, yaw=args.yaw,
                                zero_tri_head=args.zero_tri_head, face_corrections=not args.no_face,
                                init_refiner=args.init_refiner)
         data_cfg = load_train_config(args.config) if args.config else None

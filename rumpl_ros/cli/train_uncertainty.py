@@ -22,6 +22,8 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from rumpl_ros.training.uncertainty import UncertaintyFit
 
+    from .fit_options import add_fit_options
+
     d = UncertaintyFit()
     p = sub.add_parser("train-uncertainty", help="fit the per-joint uncertainty head of a trained lifter",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -30,18 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default=None,
                    help="training YAML whose pose pools / augmentation / 2D errors to draw from "
                         "(default: the checkpoint's own training config)")
-    p.add_argument("--width", type=int, default=d.width, help="hidden width of the head's MLP")
-    p.add_argument("--samples", type=int, default=d.samples, help="synthetic persons drawn for the fit")
-    p.add_argument("--steps", type=int, default=d.steps, help="optimiser steps")
-    p.add_argument("--batch-size", type=int, default=d.batch_size, help="persons per step")
-    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
+    add_fit_options(p, d, "hidden width of the head's MLP")
     p.add_argument("--nll-weight", type=float, default=d.nll_weight,
                    help="weight of the likelihood terms against the fused error (cm)")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of the samples and the fit")
-    p.add_argument("--truncation-prob", type=float, default=d.truncation_prob,
-                   help="per view, share of persons an image border cuts in the fitting data (people walking "
-                        "into or out of a view), 0-1")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads (use 1 on a shared 2-core machine)")
     p.add_argument("--geometry-only", action="store_true",
                    help="fit per-joint constants only: uncertainty from the ray geometry and confidences alone")
     p.set_defaults(func=run)
@@ -52,11 +45,10 @@ def run(args: argparse.Namespace) -> int:
     from rumpl_ros.training.train import load_train_config
     from rumpl_ros.training.uncertainty import UncertaintyFit, fit_uncertainty
 
+    from .fit_options import fit_options
+
     try:
-        cfg = UncertaintyFit(width=args.width, samples=args.samples, steps=args.steps, batch_size=args.batch_size,
-                             lr=args.lr, nll_weight=args.nll_weight, seed=args.seed, threads=args.threads,
-                             truncation_prob=args.truncation_prob,
-                             geometry_only=args.geometry_only)
+        cfg = UncertaintyFit(**fit_options(args), nll_weight=args.nll_weight, geometry_only=args.geometry_only)
         data_cfg = load_train_config(args.config) if args.config else None
         best = fit_uncertainty(args.checkpoint, args.out, cfg, data_config=data_cfg)
     except (ValueError, ModelFileError) as exc:

@@ -25,7 +25,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import OneViewRefiner, RumplLifter, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, fit_on_samples, sample_chunks, to_tensors
+from .train import SampledFit, TrainConfig, _make_data, sample_chunks, to_tensors
 
 __all__ = ["OneViewFit", "OneViewSamples", "collect_one_view_samples", "fit_one_view", "one_view_error_mm"]
 
@@ -36,43 +36,20 @@ _TO_CM = POSITION_SCALE_M * 100.0
 
 
 @dataclass(frozen=True)
-class OneViewFit:
-    """Settings of ``rumpl train-one-view``.
+class OneViewFit(SampledFit):
+    """Settings of ``rumpl train-one-view`` (the common ones: ``SampledFit``; ``width``: the refiner's two
+    layers).
 
     Attributes:
-        width: hidden width of the refiner's two layers.
-        samples: synthetic persons drawn (once) for the fit.
-        views: view counts drawn, one count per chunk of ``chunk`` persons.
-        view_weights: sampling weights of ``views``.
-        steps: optimiser steps (AdamW, cosine decay).
-        batch_size: persons per step.
-        lr: peak learning rate.
-        weight_decay: AdamW weight decay.
-        seed: seed of the samples and of the fit.
-        threads: torch threads.
-        chunk: persons per generated batch.
         truncation_prob: per view, share of persons an image border cuts (``ErrorModelConfig``),
             added to the training data's 2D errors: people walking into or out of a view.
     """
 
     width: int = 512
     samples: int = 300_000
-    views: tuple[int, ...] = (1, 2, 3, 4, 5)
     view_weights: tuple[float, ...] = (0.5, 3.0, 1.5, 0.5, 0.5)
     steps: int = 12000
-    batch_size: int = 1024
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    seed: int = 0
-    threads: int = 2
-    chunk: int = 1024
     truncation_prob: float = 0.15
-
-    def __post_init__(self) -> None:
-        if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 1:
-            raise ValueError("views: one weight per view count, counts >= 1")
-        if min(self.width, self.samples, self.steps, self.batch_size, self.chunk) < 1:
-            raise ValueError("width, samples, steps, batch_size and chunk must be positive")
 
 
 class OneViewSamples(NamedTuple):
@@ -126,9 +103,8 @@ def one_view_error_mm(refiner: OneViewRefiner, data: OneViewSamples) -> dict[str
 
 def _fit(refiner: OneViewRefiner, data: OneViewSamples, cfg: OneViewFit, *, progress: bool) -> float:
     """Fit the refiner; returns the last 200 steps' mean one-view error, cm."""
-    losses = fit_on_samples(refiner, data.target.shape[0], lambda idx: _one_view_error_cm(refiner, data, idx),
-                            steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay,
-                            seed=cfg.seed, desc="one-view fit", progress=progress)
+    losses = cfg.fit(refiner, data.target.shape[0], lambda idx: _one_view_error_cm(refiner, data, idx),
+                     desc="one-view fit", progress=progress)
     return float(np.mean(losses[-200:]))
 
 

@@ -18,7 +18,7 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 import torch
@@ -30,10 +30,10 @@ from rumpl_ros.skeleton import FACE_INDICES
 
 from .export import load_checkpoint_model
 from .train import (
+    SampledFit,
     TrainConfig,
     _make_data,
     evaluate_sets,
-    fit_on_samples,
     sample_chunks,
     to_tensors,
     validation_sets,
@@ -47,22 +47,11 @@ log = logging.getLogger("rumpl.prior")
 
 
 @dataclass(frozen=True)
-class PriorTrainConfig:
-    """Settings of ``rumpl train-prior``.
+class PriorTrainConfig(SampledFit):
+    """Settings of ``rumpl train-prior`` (the common ones: ``SampledFit``; ``width``: the refiner MLP's two
+    hidden layers; persons without any triangulated joint are dropped from the samples).
 
     Attributes:
-        width: hidden width of the refiner MLP (two hidden layers).
-        samples: synthetic persons drawn (once) for the fit; persons without any
-            triangulated joint are dropped.
-        views: view counts drawn, one count per chunk of ``chunk`` persons.
-        view_weights: sampling weights of ``views``.
-        steps: optimiser steps (AdamW, cosine decay).
-        batch_size: persons per step.
-        lr: peak learning rate.
-        weight_decay: AdamW weight decay.
-        seed: seed of the samples and of the fit.
-        threads: torch threads.
-        chunk: persons per generated batch.
         max_correction_m: ``LifterConfig.prior_max_correction_m`` of the result (the bound
             applies when the model runs; the fit itself is unbounded). 0: no bound.
         geometry: the refiner also reads each triangulated joint's uncertainty shape and
@@ -84,6 +73,8 @@ class PriorTrainConfig:
             more steps moved validation by 0.1 mm; docs/model.md). None: a fresh refiner.
     """
 
+    MIN_VIEWS: ClassVar[int] = 2
+
     width: int = 1024
     samples: int = 400_000
     views: tuple[int, ...] = (2, 3, 4, 5)
@@ -91,22 +82,12 @@ class PriorTrainConfig:
     steps: int = 12_000
     batch_size: int = 512
     lr: float = 1e-3
-    weight_decay: float = 1e-4
-    seed: int = 0
-    threads: int = 2
-    chunk: int = 1024
     max_correction_m: float = 2.0
     geometry: bool = False
     zero_tri_head: bool = False
     yaw: bool = False
     face_corrections: bool = True
     init_refiner: str | None = None
-
-    def __post_init__(self) -> None:
-        if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 2:
-            raise ValueError("views: one weight per view count, counts >= 2 (one view triangulates nothing)")
-        if self.width < 1 or self.samples < 1 or self.steps < 1 or self.batch_size < 1 or self.chunk < 1:
-            raise ValueError("width, samples, steps, batch_size and chunk must be positive")
 
 
 class PriorSamples(NamedTuple):
@@ -187,9 +168,7 @@ def _fit(prior: torch.nn.Module, data: PriorSamples, cfg: PriorTrainConfig, scal
         err = torch.linalg.vector_norm(pred - data.target[idx], dim=-1) * POSITION_SCALE_M
         return (err * tri).sum() / tri.sum().clamp_min(1.0)
 
-    losses = fit_on_samples(prior, data.features.shape[0], batch_loss, steps=cfg.steps, batch_size=cfg.batch_size,
-                            lr=cfg.lr, weight_decay=cfg.weight_decay, seed=cfg.seed, desc="prior fit",
-                            progress=progress, shown=1000.0)
+    losses = cfg.fit(prior, data.features.shape[0], batch_loss, desc="prior fit", progress=progress, shown=1000.0)
     return float(np.mean(losses[-200:])) * 1000.0
 
 

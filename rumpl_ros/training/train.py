@@ -16,7 +16,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -30,6 +30,7 @@ from rumpl_ros.model.network import RumplLifter, upgrade_state_dict
 from rumpl_ros.skeleton import KPSTAR_INDICES
 
 __all__ = [
+    "SampledFit",
     "TrainConfig",
     "batch_to_inputs",
     "export_pose_pools",
@@ -162,6 +163,55 @@ def batch_to_inputs(batch: Any) -> LifterInputs:
     from rumpl_ros.evaluation.synthetic import batch_to_arrays  # deferred: evaluation imports the runtime
 
     return preprocessing.select().build_inputs(*batch_to_arrays(batch))
+
+
+@dataclass(frozen=True)
+class SampledFit:
+    """Settings every fit of one part of a trained lifter on a fixed set of synthetic persons shares
+    (``rumpl train-prior``, ``train-one-view``, ``train-uncertainty``; each subclass sets its defaults).
+
+    Attributes:
+        width: hidden width of the fitted part's MLP.
+        samples: synthetic persons drawn (once) for the fit.
+        views: view counts drawn, one count per chunk of ``chunk`` persons.
+        view_weights: sampling weights of ``views``.
+        steps: optimiser steps (AdamW, cosine decay).
+        batch_size: persons per step.
+        lr: peak learning rate.
+        weight_decay: AdamW weight decay.
+        seed: seed of the samples and of the fit.
+        threads: torch threads.
+        chunk: persons per generated batch.
+    """
+
+    #: Fewest views a drawn person may have.
+    MIN_VIEWS: ClassVar[int] = 1
+
+    width: int = 64
+    samples: int = 200_000
+    views: tuple[int, ...] = (1, 2, 3, 4, 5)
+    view_weights: tuple[float, ...] = (0.5, 2.0, 1.5, 1.0, 1.0)
+    steps: int = 4000
+    batch_size: int = 1024
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+    threads: int = 2
+    chunk: int = 1024
+
+    def __post_init__(self) -> None:
+        if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < self.MIN_VIEWS:
+            raise ValueError(f"views: one weight per view count, counts >= {self.MIN_VIEWS}"
+                             + (" (one view triangulates nothing)" if self.MIN_VIEWS > 1 else ""))
+        if min(self.width, self.samples, self.steps, self.batch_size, self.chunk) < 1:
+            raise ValueError("width, samples, steps, batch_size and chunk must be positive")
+
+    def fit(self, module: torch.nn.Module, n: int, batch_loss: Any, *, desc: str, progress: bool = True,
+            shown: float = 1.0) -> list[float]:
+        """``fit_on_samples`` with these settings' optimiser, steps, batch size and seed."""
+        return fit_on_samples(module, n, batch_loss, steps=self.steps, batch_size=self.batch_size, lr=self.lr,
+                              weight_decay=self.weight_decay, seed=self.seed, desc=desc, progress=progress,
+                              shown=shown)
 
 
 def fit_on_samples(

@@ -35,7 +35,7 @@ from rumpl_ros.model.features import POSITION_SCALE_M
 from rumpl_ros.model.network import NETWORK_TO_COVARIANCE_UNITS, RumplLifter, UncertaintyInputs, upgrade_state_dict
 
 from .export import load_checkpoint_model
-from .train import TrainConfig, _make_data, sample_chunks, to_tensors
+from .train import SampledFit, TrainConfig, _make_data, sample_chunks, to_tensors
 
 __all__ = ["UncertaintyFit", "UncertaintySamples", "collect_uncertainty_samples", "fit_uncertainty",
            "gaussian_nll", "uncertainty_losses"]
@@ -44,47 +44,20 @@ log = logging.getLogger("rumpl.uncertainty")
 
 
 @dataclass(frozen=True)
-class UncertaintyFit:
-    """Settings of ``rumpl train-uncertainty``.
+class UncertaintyFit(SampledFit):
+    """Settings of ``rumpl train-uncertainty`` (the common ones, with their defaults: ``SampledFit``;
+    ``width``: the head's MLP).
 
     Attributes:
-        width: hidden width of the head's MLP.
-        samples: synthetic persons drawn (once) for the fit.
-        views: view counts drawn, one count per chunk of ``chunk`` persons.
-        view_weights: sampling weights of ``views``.
-        steps: optimiser steps (AdamW, cosine decay).
-        batch_size: persons per step.
-        lr: peak learning rate.
-        weight_decay: AdamW weight decay.
         nll_weight: weight of the three likelihood terms against the fused error (cm).
-        seed: seed of the samples and of the fit.
-        threads: torch threads.
-        chunk: persons per generated batch.
         truncation_prob: per view, share of persons an image border cuts (``ErrorModelConfig``),
             added to the training data's 2D errors: people walking into or out of a view.
         geometry_only: fit only the head's per-joint constants (see the module docstring).
     """
 
-    width: int = 64
-    samples: int = 200_000
-    views: tuple[int, ...] = (1, 2, 3, 4, 5)
-    view_weights: tuple[float, ...] = (0.5, 2.0, 1.5, 1.0, 1.0)
-    steps: int = 4000
-    batch_size: int = 1024
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
     nll_weight: float = 1.0
-    seed: int = 0
-    threads: int = 2
-    chunk: int = 1024
     truncation_prob: float = 0.0
     geometry_only: bool = False
-
-    def __post_init__(self) -> None:
-        if len(self.views) != len(self.view_weights) or not self.views or min(self.views) < 1:
-            raise ValueError("views: one weight per view count, counts >= 1")
-        if min(self.width, self.samples, self.steps, self.batch_size, self.chunk) < 1:
-            raise ValueError("width, samples, steps, batch_size and chunk must be positive")
 
 
 class UncertaintySamples(NamedTuple):
