@@ -19,6 +19,15 @@ AP / PCP / MPJPE of the lifter and of the triangulation of the same associations
 that lacks a true joint counted as no hit, ``missing="fail"``; everyone is seen here, so it rarely matters).
 
     python bench/multi_person.py [--frames 200] [--threads 1] [--clock wall|cpu] [--model FILE.ts]
+
+With ``--pair-costs`` it times only the association's pair costs instead, on the detection sets
+of the soak scene (``rumpl_ros.bag.synthetic``, ``--cameras`` x ``--people``, e.g. 8 x 6):
+``multi_association.pair_costs`` and its pair-cost step with the C kernel (``native.pair_costs``,
+``preprocessing.select("native").pair_costs``) against the numpy reference (``select("numpy")``)
+in the same run, the fastest of ``--rounds`` rounds over the sets, and checks that both give the
+same costs:
+
+    python bench/multi_person.py --pair-costs --cameras 8 --people 6 [--frames 40] [--rounds 7]
 """
 
 from __future__ import annotations
@@ -47,6 +56,7 @@ from rumpl_ros.geometry import Camera, look_at_rotation, project_points_world
 from rumpl_ros.model import preprocessing
 from rumpl_ros.model.runtime import Lifter, PersonViews, views_to_arrays
 from rumpl_ros.pipeline import lifting as lifting_module
+from rumpl_ros.pipeline import multi_association
 from rumpl_ros.pipeline.lifting import LiftingPipeline, PipelineConfig, SetRecord
 from rumpl_ros.pipeline.tracking import TrackerConfig
 from rumpl_ros.synth.noise import ErrorModelConfig, corrupt_keypoints
@@ -139,6 +149,55 @@ def _pct(x: list[float]) -> tuple[float, float]:
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
+def _pair_cost_bench(cameras: int, people: int, frames: int, seed: int, rounds: int, now) -> list[str]:
+    """``--pair-costs``: the pair costs with the C kernel and with the numpy reference, in the same run."""
+    from rumpl_ros.bag.synthetic import SyntheticBagConfig, synthesize_scene
+
+    scene = synthesize_scene(SyntheticBagConfig(frames=frames, cameras=cameras, people=people, seed=seed))
+    cams = {c.name: c for c in scene.cameras}
+    sets = []
+    for f in range(frames):
+        views = {c.name: Detections2D(0, "", scene.people_pixels[f, v], scene.people_confidence[f, v],
+                                      camera=c.name) for v, c in enumerate(scene.cameras)}
+        rays = {name: multi_association.view_rays(cams[name], det) for name, det in views.items()}
+        found = multi_association._gather_detections(views, cams, rays, 3, 0.1)
+        if found is not None:
+            cam_of = found[3][1]
+            ia, ib = np.nonzero(np.triu(cam_of[:, None] != cam_of[None, :], k=1))
+            sets.append((views, rays, (*found[3], ia, ib, 3, multi_association.COCO17_FLIP)))
+    kinds = {"kernel": preprocessing.select("native"), "numpy": preprocessing.select("numpy")}
+    select = preprocessing.select
+    best: dict[tuple[str, str], float] = {}
+    try:
+        for _ in range(rounds):
+            for kind, prep in kinds.items():
+                preprocessing.select = lambda kind="auto", prep=prep: prep  # what pair_costs runs
+                t0 = now()
+                for views, rays, _ in sets:
+                    multi_association.pair_costs(views, cams, rays=rays)
+                t1 = now()
+                for _, _, args in sets:
+                    prep.pair_costs(*args)
+                t2 = now()
+                for key, t in (((kind, "pair_costs"), t1 - t0), ((kind, "step"), t2 - t1)):
+                    best[key] = min(best.get(key, np.inf), t / len(sets))
+    finally:
+        preprocessing.select = select
+    for _, _, args in sets:
+        got, want = kinds["kernel"].pair_costs(*args, True), kinds["numpy"].pair_costs(*args, True)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+    n = np.mean([len(s[2][1]) for s in sets])
+    m = np.mean([len(s[2][4]) for s in sets])
+    lines = [f"{people} people x {cameras} cameras (soak scene), {len(sets)} sets, {n:.0f} detections and {m:.0f} "
+             f"pairs per set; fastest of {rounds} rounds; kernel and numpy costs identical",
+             "| per set | kernel ms | numpy ms | kernel / numpy |\n|---|---|---|---|"]
+    for part, label in (("pair_costs", "multi_association.pair_costs"), ("step", "pair-cost step (_pair_list_costs)")):
+        k, r = best[("kernel", part)] * 1e3, best[("numpy", part)] * 1e3
+        lines.append(f"| {label} | {k:.3f} | {r:.3f} | {k / r:.3f} ({r / k:.1f}x faster) |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=200)
@@ -154,8 +213,18 @@ def main() -> int:
                          "an estimate of the latency on an idle core")
     ap.add_argument("--write-docs", nargs="+", default=[], metavar="FILE",
                     help="fill the <!-- multi_person:begin --> ... <!-- multi_person:end --> block of these files")
+    ap.add_argument("--pair-costs", action="store_true",
+                    help="time only the association's pair costs, C kernel against numpy (see above)")
+    ap.add_argument("--rounds", type=int, default=7, help="--pair-costs: timing rounds (the fastest is reported)")
     args = ap.parse_args()
     now = time.perf_counter if args.clock == "wall" else time.process_time
+    if args.pair_costs:
+        report = Report()
+        report(stamp("python bench/multi_person.py " + " ".join(sys.argv[1:])))
+        report()
+        for line in _pair_cost_bench(args.cameras, args.people, args.frames, args.seed, args.rounds, now):
+            report(line)
+        return 0
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     cams = _cameras(args.cameras, rng)

@@ -1,26 +1,32 @@
 """The one place that chooses how the lifter's preprocessing runs: C kernels or numpy.
 
-Two steps of every lift have an optional C kernel (``rumpl_ros.native``, built by
+Three steps of every set have an optional C kernel (``rumpl_ros.native``, built by
 ``setup.py`` where a compiler is found) beside their numpy reference:
 
 - ``normalize``: reference ``geometry.projection.pixels_to_normalized_many`` (numpy and
   OpenCV), kernel ``native.undistort`` (``undistort.c``);
 - ``build_inputs``: reference ``model.features.build_inputs`` (numpy), kernel
-  ``native.lift_prep`` (``lift_prep.c``).
+  ``native.lift_prep`` (``lift_prep.c``);
+- ``pair_costs``: the multi-person association's pair costs, reference
+  ``pipeline.multi_association._pair_list_costs`` (numpy), kernel ``native.pair_costs``
+  (``pair_costs.c``).
 
-The kernels give the references' values (undistortion bit for bit, the inputs to
-rounding; ``test/native``) more than ten times faster, which the lifter's rate needs. The
-references never call a kernel; :func:`select` returns either the references or
-wrappers of the kernels that take every input the references take: inputs a kernel
-does not handle (``equidistant`` cameras, an explicit ``triangulator``, empty batches,
-shapes other than the runtime's, non-finite projection matrices) go to the reference
-inside the wrapper, so a wrapper is a drop-in replacement of its reference.
+The kernels give the references' values (undistortion and pair costs bit for bit, the
+inputs to rounding; ``test/native``) several to more than ten times faster, which the
+lifter's rate and the latency after the last camera's message need. The references
+never call a kernel; :func:`select` returns either the references or wrappers of the
+kernels that take every input the references take: inputs a kernel does not handle
+(``equidistant`` cameras, an explicit ``triangulator``, empty batches, shapes other than
+the runtime's, non-finite projection matrices, non-finite or negative keypoint weights)
+go to the reference inside the wrapper, so a wrapper is a drop-in replacement of its
+reference.
 
-Usage (the runtime ``Lifter``, training data, evaluation, replay)::
+Usage (the runtime ``Lifter``, the association, training data, evaluation, replay)::
 
     prep = preprocessing.select(kind)           # "auto" (default), "native" or "numpy"
     norm = prep.normalize(camera_batch, pixels)  # as pixels_to_normalized_many
     inp = prep.build_inputs(*ray_arrays)         # as features.build_inputs
+    cost = prep.pair_costs(centres, cam_of, dirs, weights, ia, ib, min_common, flip)
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from rumpl_ros.geometry.projection import (
 )
 from rumpl_ros.geometry.triangulation import DEFAULT_CONF_THRESHOLD, DEFAULT_REPROJ_THRESHOLD_M
 from rumpl_ros.native import kernels as _kernels
+from rumpl_ros.native import pair_costs as _pair_costs
 from rumpl_ros.native import undistort as _undistort
 
 from .errors import ModelError
@@ -64,18 +71,22 @@ class Preprocessing(NamedTuple):
     """The preprocessing functions to use, and what they are.
 
     Attributes:
-        name: what runs: ``"native"`` (both C kernels) or ``"numpy"`` (at least one step on
-            its reference; see ``reason``).
+        name: what runs: ``"native"`` (all three C kernels) or ``"numpy"`` (at least one step
+            on its reference; see ``reason``).
         normalize: ``(cameras | CameraBatch, pixels (C, ..., 2)) -> (C, ..., 2)``, the
             signature and values of ``projection.pixels_to_normalized_many``.
         build_inputs: ``(*RayArrays, triangulator=None) -> LifterInputs``, the signature and
             values of ``features.build_inputs``.
+        pair_costs: ``(centres, cam_of, dirs, weights, ia, ib, min_common, flip,
+            with_variant=False) -> (M,) costs [, (M,) mirrored]``, the signature and values of
+            ``multi_association._pair_list_costs`` (world metres).
         reason: why the kernels are not (all) used; "" when they are.
     """
 
     name: str
     normalize: Callable[[Sequence[Camera] | CameraBatch, np.ndarray], np.ndarray]
     build_inputs: Callable[..., LifterInputs]
+    pair_costs: Callable[..., np.ndarray | tuple[np.ndarray, np.ndarray]]
     reason: str
 
 
@@ -190,48 +201,83 @@ def _native_build_inputs(
     )
 
 
+def _pair_costs_reference() -> Callable[..., np.ndarray | tuple[np.ndarray, np.ndarray]]:
+    """``multi_association._pair_list_costs`` (imported here, at selection time: the pipeline imports this module)."""
+    from rumpl_ros.pipeline.multi_association import _pair_list_costs
+
+    return _pair_list_costs
+
+
+def _native_pair_costs(
+    centres: np.ndarray,
+    cam_of: np.ndarray,
+    dirs: np.ndarray,
+    weights: np.ndarray,
+    ia: np.ndarray,
+    ib: np.ndarray,
+    min_common: int,
+    flip: np.ndarray | None,
+    with_variant: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """``multi_association._pair_list_costs`` through the pair-cost kernel; the reference where the kernel declines.
+
+    The kernel declines non-finite or negative weights, non-finite or huge directions of
+    weighted joints and camera centres, more than ``native.pair_costs.MAX_JOINTS`` joints and
+    shapes other than the reference's (``native.pair_costs.pair_list_costs``).
+    """
+    out = _pair_costs.pair_list_costs(centres, cam_of, dirs, weights, ia, ib, min_common, flip, with_variant)
+    if out is None:
+        return _pair_costs_reference()(centres, cam_of, dirs, weights, ia, ib, min_common, flip, with_variant)
+    return out
+
+
 # --------------------------------------------------------------------------- selection
 
 _SELECTED: dict[str, Preprocessing] = {}
 
 
 def _missing() -> list[str]:
-    """Why each kernel that is not available is not ([] when both are)."""
+    """Why each kernel that is not available is not ([] when all are)."""
     out = []
     if not _kernels.available():
         out.append(f"lift_prep kernel: {_kernels.unavailable_reason() or 'not available'}")
     if not _undistort.available():
         out.append(f"undistortion kernel: {_undistort.unavailable_reason() or 'not available'}")
+    if not _pair_costs.available():
+        out.append(f"pair-cost kernel: {_pair_costs.unavailable_reason() or 'not available'}")
     return out
 
 
 def _choose(kind: str) -> Preprocessing:
+    reference_pairs = _pair_costs_reference()
     if kind == "numpy":
-        return Preprocessing("numpy", pixels_to_normalized_many, build_inputs, "numpy preprocessing requested")
+        return Preprocessing("numpy", pixels_to_normalized_many, build_inputs, reference_pairs,
+                             "numpy preprocessing requested")
     missing = _missing()
     if not missing:
-        return Preprocessing("native", _native_normalize, _native_build_inputs, "")
+        return Preprocessing("native", _native_normalize, _native_build_inputs, _native_pair_costs, "")
     reason = "; ".join(missing)
     if kind == "native":
         raise ModelError(f"native preprocessing unavailable ({reason}); build the kernels with pip install -e .")
     undistort_ok, prep_ok = _undistort.available(), _kernels.available()
     normalize = _native_normalize if undistort_ok else pixels_to_normalized_many
     inputs = _native_build_inputs if prep_ok else build_inputs
-    if undistort_ok or prep_ok:
+    pairs = _native_pair_costs if _pair_costs.available() else reference_pairs
+    if undistort_ok != prep_ok:  # one of the lifter's two kernels is missing
         reason += f" (the {'undistortion' if undistort_ok else 'lift_prep'} kernel still runs)"
     log.info("native preprocessing unavailable, using numpy: %s", reason)
-    return Preprocessing("numpy", normalize, inputs, reason)
+    return Preprocessing("numpy", normalize, inputs, pairs, reason)
 
 
 def select(kind: str = "auto") -> Preprocessing:
     """The preprocessing of ``kind`` (cached: cheap to call at every lift).
 
     Args:
-        kind: ``"native"``: both C kernels (wrapped: they take every input the references
-            take); ``"numpy"``: the reference functions themselves; ``"auto"``: ``"native"``
-            where both kernels are built, else each step on its kernel where that one is
-            built and on its reference otherwise, named ``"numpy"`` with the reason (logged
-            once at info level).
+        kind: ``"native"``: all three C kernels (wrapped: they take every input the
+            references take); ``"numpy"``: the reference functions themselves; ``"auto"``:
+            ``"native"`` where all kernels are built, else each step on its kernel where that
+            one is built and on its reference otherwise, named ``"numpy"`` with the reason
+            (the missing kernels; logged once at info level).
 
     Raises:
         ValueError: an unknown ``kind``.

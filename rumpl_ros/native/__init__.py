@@ -1,4 +1,4 @@
-"""Optional compiled kernels of the lifter's preprocessing (plain C99, loaded with ``ctypes``).
+"""Optional compiled kernels of the lifter's preprocessing and the association (plain C99, loaded with ``ctypes``).
 
 ``lift_prep`` (``kernels``): ``model.features.build_inputs`` with the default robust
 triangulation in one C call (same results as the numpy code to rounding;
@@ -9,6 +9,12 @@ and rational_polynomial cameras in one C call (OpenCV's iteration reproduced bit
 then the same re-distortion check and Newton polish). Its own ``available()`` /
 ``unavailable_reason()`` are in ``rumpl_ros.native.undistort``.
 
+``pair_costs``: ``pipeline.multi_association._pair_list_costs`` (the multi-person
+association's ray-distance pair costs over all detection pairs of a set) in one C call
+(the numpy arithmetic operation by operation: the same costs bit for bit where numpy's
+products round as the kernel's). Its own ``available()`` / ``unavailable_reason()`` are in
+``rumpl_ros.native.pair_costs``.
+
 The numpy functions are the references; ``rumpl_ros.model.preprocessing.select`` is the
 one place that chooses between them and these kernels, and wraps the kernels so that
 they take every input the references take.
@@ -18,7 +24,7 @@ is found; without one the install still succeeds and :func:`available` is False,
 the reason in :func:`unavailable_reason`.
 """
 
-from . import kernels, undistort
+from . import kernels, pair_costs, undistort
 from .kernels import LiftPrep, available, lift_prep, unavailable_reason
 
-__all__ = ["LiftPrep", "available", "kernels", "lift_prep", "unavailable_reason", "undistort"]
+__all__ = ["LiftPrep", "available", "kernels", "lift_prep", "pair_costs", "unavailable_reason", "undistort"]

@@ -378,7 +378,7 @@ def pair_costs(
         cost[np.diag_indices(n)] = np.nan
         ia, ib = np.nonzero(np.triu(cam_of[:, None] != cam_of[None, :], k=1))
         if ia.size:
-            c = _pair_list_costs(centres, cam_of, dirs, weights, ia, ib, min_common_joints, flip)
+            c = preprocessing.select().pair_costs(centres, cam_of, dirs, weights, ia, ib, min_common_joints, flip)
             cost[ia, ib] = c
             cost[ib, ia] = c
     return PairCosts(names, indices, tids, cost, _Rays(centres, cam_of, dirs, weights, flip))
@@ -427,8 +427,8 @@ def _gather_detections(
 def _implausible_pairs(rays: _Rays, ia: np.ndarray, ib: np.ndarray, min_common: int, check: GhostCheck
                        ) -> np.ndarray:
     """(M,) True where the two-view skeleton of the pair ``(ia[m], ib[m])`` fails ``check``."""
-    _, mirrored = _pair_list_costs(rays.centres, rays.cam_of, rays.dirs, rays.weights, ia, ib, min_common,
-                                   rays.flip, with_variant=True)
+    _, mirrored = preprocessing.select().pair_costs(rays.centres, rays.cam_of, rays.dirs, rays.weights, ia, ib,
+                                                    min_common, rays.flip, with_variant=True)
     pts, cos = _pair_points(rays.centres, rays.cam_of, rays.dirs, rays.weights, ia, ib, rays.flip, mirrored)
     return two_view_implausible(pts, cos, check)
 
