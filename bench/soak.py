@@ -14,8 +14,8 @@ counting) into it over Fast DDS in real time, with these faults at fixed fractio
 
 Prints sets sent and skeleton messages received, sets lost outside and inside the fault
 windows, the node's drop counters from ``/diagnostics`` at the end, the latency from publishing
-the last camera message of a set to receiving its skeletons (p50 / p99), and the node's RSS at
-start (after 30 s) and at the end. Targets: no set lost outside the faults, RSS growth under
+the last camera message of a set to receiving its skeletons (p50 / p99), the node's RSS at
+start (after 30 s) and at the end, and its CPU time between the two as a share of one core. Targets: no set lost outside the faults, RSS growth under
 5%, p99 under 25 ms. ``--write-docs FILE`` fills the ``soak`` block.
 
     python bench/soak.py [--minutes 10] [--cameras 8] [--people 6] [--fps 30] [--write-docs docs/sync.md]
@@ -57,6 +57,12 @@ def _scene(cameras: int, people: int, seed: int):
 
     scene = synthesize_scene(SyntheticBagConfig(frames=600, cameras=cameras, people=people, seed=seed))
     return scene.cameras, scene.people_pixels, scene.people_confidence  # (F, V, N, 17, 2), (F, V, N, 17)
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _fault_at(t_s: float, total_s: float) -> str:
@@ -117,6 +123,7 @@ def main() -> int:
     period = 1.0 / args.fps
     base_ns, shift_ns = time.time_ns(), 0
     rss_start = 0
+    cpu_start = (0.0, 0.0)  # (node CPU seconds, monotonic seconds) when the RSS was first read
     t0 = t_next = time.monotonic()
     t_first = time.time_ns()
     bad_sent = False
@@ -149,10 +156,12 @@ def main() -> int:
         sent_ns[stamp_ns] = (time.time_ns(), fault)
         if rss_start == 0 and time.monotonic() - t0 > min(30.0, total_s / 4):
             rss_start = _rss_kib(node.pid)
+            cpu_start = (_cpu_s(node.pid), time.monotonic())
         t_next += period
         player.spin_until(t_next)
     player.spin_for(3.0)
     rss_end = _rss_kib(node.pid)
+    cpu_share = (_cpu_s(node.pid) - cpu_start[0]) / max(time.monotonic() - cpu_start[1], 1e-9)
     node.terminate()
     rc = node.wait(timeout=20)
     player.close()
@@ -183,6 +192,7 @@ def main() -> int:
     growth = 100.0 * (rss_end - rss_start) / max(rss_start, 1)
     report(f"| node RSS at {min(30.0, total_s / 4):.0f} s / at the end, MiB | {rss_start / 1024:.0f} / "
            f"{rss_end / 1024:.0f} ({growth:+.1f}%) | growth < 5% |")
+    report(f"| node CPU from then to the end, share of one core | {100 * cpu_share:.0f}% | |")
     report(f"| node exit status on SIGTERM | {rc} | 0 |")
     keys = ("synchroniser/messages_dropped", "synchroniser/time_jumps", "lifter/sets_limited",
             "lifter/lift_latency_p99_ms")
