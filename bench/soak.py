@@ -15,8 +15,9 @@ counting) into it over Fast DDS in real time, with these faults at fixed fractio
 Prints sets sent and skeleton messages received, sets lost outside and inside the fault
 windows, the node's drop counters from ``/diagnostics`` at the end, the latency from publishing
 the last camera message of a set to receiving its skeletons (p50 / p99), the node's RSS at
-start (after 30 s) and at the end, and its CPU time between the two as a share of one core. Targets: no set lost outside the faults, RSS growth under
-5%, p99 under 25 ms. ``--write-docs FILE`` fills the ``soak`` block.
+start (after 30 s) and at the end, and its CPU time between the two as a share of one core.
+Targets: no set lost outside the faults, RSS growth under 5%, p99 under 25 ms.
+``--write-docs FILE`` fills the ``soak`` block.
 
     python bench/soak.py [--minutes 10] [--cameras 8] [--people 6] [--fps 30] [--write-docs docs/sync.md]
 """
