@@ -52,6 +52,14 @@ PAIR_COSTS_EXTENSION = Extension(
     libraries=["m"] if sys.platform != "win32" else [],
 )
 
+# Optional C kernel of the multi-person association's cluster merges (rumpl_ros/native/clustering.c,
+# loaded with ctypes; docs/geometry.md): same portable flags as the preprocessing kernel.
+CLUSTERING_EXTENSION = Extension(
+    "rumpl_ros.native._clustering",
+    sources=["rumpl_ros/native/clustering.c"],
+    libraries=["m"] if sys.platform != "win32" else [],
+)
+
 class OptionalBuildExt(build_ext):
     """``build_ext`` whose extensions are optional: a failed compile warns and the install goes on
     (``rumpl_ros.native`` then reports the kernel unavailable and the numpy code runs)."""
@@ -88,7 +96,7 @@ setup(
     version=_version(),
     packages=find_packages(include=["rumpl_ros", "rumpl_ros.*", "msg_adapters", "msg_adapters.*"]),
     package_data={"msg_adapters": ["msg/*/*.msg"]},
-    ext_modules=[NATIVE_EXTENSION, UNDISTORT_EXTENSION, PAIR_COSTS_EXTENSION],
+    ext_modules=[NATIVE_EXTENSION, UNDISTORT_EXTENSION, PAIR_COSTS_EXTENSION, CLUSTERING_EXTENSION],
     cmdclass={"build_ext": OptionalBuildExt},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),

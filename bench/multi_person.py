@@ -28,6 +28,16 @@ in the same run, the fastest of ``--rounds`` rounds over the sets, and checks th
 same costs:
 
     python bench/multi_person.py --pair-costs --cameras 8 --people 6 [--frames 40] [--rounds 7]
+
+With ``--merges`` it times only the association's cluster merges instead, on the same sets:
+``multi_association.associate_multi`` and its merge step with the C kernel (``native.clustering``,
+``preprocessing.select("native").merge_clusters``) against the numpy reference
+(``_merge_clusters``, ``select("numpy")``), everything else as ``select()``, in the same run, the
+fastest of ``--rounds`` rounds over the sets (the merges on the ``(state, link)`` that
+``_cluster`` built for each set, copied before the clock starts), and checks that both give the
+same labels, arrays and associations:
+
+    python bench/multi_person.py --merges --cameras 8 --people 6 [--frames 40] [--rounds 7]
 """
 
 from __future__ import annotations
@@ -198,6 +208,61 @@ def _pair_cost_bench(cameras: int, people: int, frames: int, seed: int, rounds: 
     return lines
 
 
+def _merge_bench(cameras: int, people: int, frames: int, seed: int, rounds: int, now) -> list[str]:
+    """``--merges``: the cluster merges with the C kernel and with the numpy reference, in the same run."""
+    from rumpl_ros.bag.synthetic import SyntheticBagConfig, synthesize_scene
+
+    scene = synthesize_scene(SyntheticBagConfig(frames=frames, cameras=cameras, people=people, seed=seed))
+    cams = {c.name: c for c in scene.cameras}
+    sets = [{c.name: Detections2D(0, "", scene.people_pixels[f, v], scene.people_confidence[f, v], camera=c.name)
+             for v, c in enumerate(scene.cameras)} for f in range(frames)]
+    kinds = {"kernel": preprocessing.select("native"), "numpy": preprocessing.select("numpy")}
+    select = preprocessing.select
+    inputs: list[tuple[np.ndarray, np.ndarray]] = []  # every (state, link) _cluster built, as built
+
+    def spy(state: np.ndarray, link: np.ndarray) -> np.ndarray:
+        inputs.append((state.copy(), link.copy()))
+        return kinds["numpy"].merge_clusters(state, link)
+
+    try:
+        spying = select()._replace(merge_clusters=spy)
+        preprocessing.select = lambda kind="auto": spying
+        for views in sets:
+            multi_association.associate_multi(views, cams)
+        best: dict[tuple[str, str], float] = {}
+        out: dict[str, list] = {}
+        for _ in range(rounds):
+            for kind, prep in kinds.items():
+                swapped = select()._replace(merge_clusters=prep.merge_clusters)
+                preprocessing.select = lambda kind="auto", prep=swapped: prep  # what associate_multi runs
+                t0 = now()
+                out[kind] = [multi_association.associate_multi(views, cams) for views in sets]
+                t1 = now()
+                copies = [(s.copy(), lk.copy()) for s, lk in inputs]
+                t2 = now()
+                for s, lk in copies:
+                    prep.merge_clusters(s, lk)
+                t3 = now()
+                for key, t in (((kind, "associate"), t1 - t0), ((kind, "step"), t3 - t2)):
+                    best[key] = min(best.get(key, np.inf), t / len(sets))
+    finally:
+        preprocessing.select = select
+    assert out["kernel"] == out["numpy"]
+    for state, link in inputs:
+        got, want = (state.copy(), link.copy()), (state.copy(), link.copy())
+        np.testing.assert_array_equal(kinds["kernel"].merge_clusters(*got), kinds["numpy"].merge_clusters(*want))
+        assert got[0].tobytes() == want[0].tobytes() and got[1].tobytes() == want[1].tobytes()
+    n = np.mean([len(lk) for _, lk in inputs])
+    lines = [f"{people} people x {cameras} cameras (soak scene), {len(sets)} sets, {len(inputs) / len(sets):.2f} "
+             f"clusterings of {n:.0f} detections per set; fastest of {rounds} rounds; kernel and numpy labels, "
+             "arrays and associations identical",
+             "| per set | kernel ms | numpy ms | kernel / numpy |\n|---|---|---|---|"]
+    for part, label in (("associate", "multi_association.associate_multi"), ("step", "merge step (_merge_clusters)")):
+        k, r = best[("kernel", part)] * 1e3, best[("numpy", part)] * 1e3
+        lines.append(f"| {label} | {k:.3f} | {r:.3f} | {k / r:.3f} ({r / k:.1f}x faster) |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=200)
@@ -215,14 +280,18 @@ def main() -> int:
                     help="fill the <!-- multi_person:begin --> ... <!-- multi_person:end --> block of these files")
     ap.add_argument("--pair-costs", action="store_true",
                     help="time only the association's pair costs, C kernel against numpy (see above)")
-    ap.add_argument("--rounds", type=int, default=7, help="--pair-costs: timing rounds (the fastest is reported)")
+    ap.add_argument("--merges", action="store_true",
+                    help="time only the association's cluster merges, C kernel against numpy (see above)")
+    ap.add_argument("--rounds", type=int, default=7,
+                    help="--pair-costs, --merges: timing rounds (the fastest is reported)")
     args = ap.parse_args()
     now = time.perf_counter if args.clock == "wall" else time.process_time
-    if args.pair_costs:
+    if args.pair_costs or args.merges:
         report = Report()
         report(stamp("python bench/multi_person.py " + " ".join(sys.argv[1:])))
         report()
-        for line in _pair_cost_bench(args.cameras, args.people, args.frames, args.seed, args.rounds, now):
+        bench = _pair_cost_bench if args.pair_costs else _merge_bench
+        for line in bench(args.cameras, args.people, args.frames, args.seed, args.rounds, now):
             report(line)
         return 0
     torch.set_num_threads(args.threads)

@@ -1,6 +1,6 @@
 """The one place that chooses how the lifter's preprocessing runs: C kernels or numpy.
 
-Three steps of every set have an optional C kernel (``rumpl_ros.native``, built by
+Four steps of every set have an optional C kernel (``rumpl_ros.native``, built by
 ``setup.py`` where a compiler is found) beside their numpy reference:
 
 - ``normalize``: reference ``geometry.projection.pixels_to_normalized_many`` (numpy and
@@ -9,15 +9,18 @@ Three steps of every set have an optional C kernel (``rumpl_ros.native``, built 
   ``native.lift_prep`` (``lift_prep.c``);
 - ``pair_costs``: the multi-person association's pair costs, reference
   ``pipeline.multi_association._pair_list_costs`` (numpy), kernel ``native.pair_costs``
-  (``pair_costs.c``).
+  (``pair_costs.c``);
+- ``merge_clusters``: the association's greedy average-linkage merges, reference
+  ``pipeline.multi_association._merge_clusters`` (numpy), kernel ``native.clustering``
+  (``clustering.c``).
 
-The kernels give the references' values (undistortion and pair costs bit for bit, the
+The kernels give the references' values (undistortion, pair costs and cluster merges bit for bit, the
 inputs to rounding; ``test/native``) several to more than ten times faster, which the
 lifter's rate and the latency after the last camera's message need. The references
 never call a kernel; :func:`select` returns either the references or wrappers of the
 kernels that take every input the references take: inputs a kernel does not handle
 (``equidistant`` cameras, an explicit ``triangulator``, empty batches, shapes other than
-the runtime's, non-finite projection matrices, non-finite or negative keypoint weights)
+the runtime's, non-finite projection matrices, non-finite or negative keypoint weights, NaN links)
 go to the reference inside the wrapper, so a wrapper is a drop-in replacement of its
 reference.
 
@@ -27,6 +30,7 @@ Usage (the runtime ``Lifter``, the association, training data, evaluation, repla
     norm = prep.normalize(camera_batch, pixels)  # as pixels_to_normalized_many
     inp = prep.build_inputs(*ray_arrays)         # as features.build_inputs
     cost = prep.pair_costs(centres, cam_of, dirs, weights, ia, ib, min_common, flip)
+    label = prep.merge_clusters(state, link)    # as multi_association._merge_clusters
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from rumpl_ros.geometry.projection import (
     pixels_to_normalized_many,
 )
 from rumpl_ros.geometry.triangulation import DEFAULT_CONF_THRESHOLD, DEFAULT_REPROJ_THRESHOLD_M
+from rumpl_ros.native import clustering as _clustering
 from rumpl_ros.native import kernels as _kernels
 from rumpl_ros.native import pair_costs as _pair_costs
 from rumpl_ros.native import undistort as _undistort
@@ -71,7 +76,7 @@ class Preprocessing(NamedTuple):
     """The preprocessing functions to use, and what they are.
 
     Attributes:
-        name: what runs: ``"native"`` (all three C kernels) or ``"numpy"`` (at least one step
+        name: what runs: ``"native"`` (all four C kernels) or ``"numpy"`` (at least one step
             on its reference; see ``reason``).
         normalize: ``(cameras | CameraBatch, pixels (C, ..., 2)) -> (C, ..., 2)``, the
             signature and values of ``projection.pixels_to_normalized_many``.
@@ -80,6 +85,8 @@ class Preprocessing(NamedTuple):
         pair_costs: ``(centres, cam_of, dirs, weights, ia, ib, min_common, flip,
             with_variant=False) -> (M,) costs [, (M,) mirrored]``, the signature and values of
             ``multi_association._pair_list_costs`` (world metres).
+        merge_clusters: ``(state (N, N, 3), link (N, N)) -> (N,) labels``, both arrays updated
+            in place, the signature and values of ``multi_association._merge_clusters``.
         reason: why the kernels are not (all) used; "" when they are.
     """
 
@@ -87,6 +94,7 @@ class Preprocessing(NamedTuple):
     normalize: Callable[[Sequence[Camera] | CameraBatch, np.ndarray], np.ndarray]
     build_inputs: Callable[..., LifterInputs]
     pair_costs: Callable[..., np.ndarray | tuple[np.ndarray, np.ndarray]]
+    merge_clusters: Callable[[np.ndarray, np.ndarray], np.ndarray]
     reason: str
 
 
@@ -231,6 +239,25 @@ def _native_pair_costs(
     return out
 
 
+def _merge_clusters_reference() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``multi_association._merge_clusters`` (imported here, at selection time: the pipeline imports this module)."""
+    from rumpl_ros.pipeline.multi_association import _merge_clusters
+
+    return _merge_clusters
+
+
+def _native_merge_clusters(state: np.ndarray, link: np.ndarray) -> np.ndarray:
+    """``multi_association._merge_clusters`` through the clustering kernel; the reference where the kernel declines.
+
+    The kernel declines a NaN in ``link``, N = 0 and arrays it cannot update in place (not
+    float64, not C-contiguous, read-only; ``native.clustering.merge_clusters``).
+    """
+    out = _clustering.merge_clusters(state, link)
+    if out is None:
+        return _merge_clusters_reference()(state, link)
+    return out
+
+
 # --------------------------------------------------------------------------- selection
 
 _SELECTED: dict[str, Preprocessing] = {}
@@ -245,17 +272,20 @@ def _missing() -> list[str]:
         out.append(f"undistortion kernel: {_undistort.unavailable_reason() or 'not available'}")
     if not _pair_costs.available():
         out.append(f"pair-cost kernel: {_pair_costs.unavailable_reason() or 'not available'}")
+    if not _clustering.available():
+        out.append(f"clustering kernel: {_clustering.unavailable_reason() or 'not available'}")
     return out
 
 
 def _choose(kind: str) -> Preprocessing:
-    reference_pairs = _pair_costs_reference()
+    reference_pairs, reference_merges = _pair_costs_reference(), _merge_clusters_reference()
     if kind == "numpy":
-        return Preprocessing("numpy", pixels_to_normalized_many, build_inputs, reference_pairs,
+        return Preprocessing("numpy", pixels_to_normalized_many, build_inputs, reference_pairs, reference_merges,
                              "numpy preprocessing requested")
     missing = _missing()
     if not missing:
-        return Preprocessing("native", _native_normalize, _native_build_inputs, _native_pair_costs, "")
+        return Preprocessing("native", _native_normalize, _native_build_inputs, _native_pair_costs,
+                             _native_merge_clusters, "")
     reason = "; ".join(missing)
     if kind == "native":
         raise ModelError(f"native preprocessing unavailable ({reason}); build the kernels with pip install -e .")
@@ -263,17 +293,18 @@ def _choose(kind: str) -> Preprocessing:
     normalize = _native_normalize if undistort_ok else pixels_to_normalized_many
     inputs = _native_build_inputs if prep_ok else build_inputs
     pairs = _native_pair_costs if _pair_costs.available() else reference_pairs
+    merges = _native_merge_clusters if _clustering.available() else reference_merges
     if undistort_ok != prep_ok:  # one of the lifter's two kernels is missing
         reason += f" (the {'undistortion' if undistort_ok else 'lift_prep'} kernel still runs)"
     log.info("native preprocessing unavailable, using numpy: %s", reason)
-    return Preprocessing("numpy", normalize, inputs, pairs, reason)
+    return Preprocessing("numpy", normalize, inputs, pairs, merges, reason)
 
 
 def select(kind: str = "auto") -> Preprocessing:
     """The preprocessing of ``kind`` (cached: cheap to call at every lift).
 
     Args:
-        kind: ``"native"``: all three C kernels (wrapped: they take every input the
+        kind: ``"native"``: all four C kernels (wrapped: they take every input the
             references take); ``"numpy"``: the reference functions themselves; ``"auto"``:
             ``"native"`` where all kernels are built, else each step on its kernel where that
             one is built and on its reference otherwise, named ``"numpy"`` with the reason

@@ -15,6 +15,11 @@ association's ray-distance pair costs over all detection pairs of a set) in one 
 products round as the kernel's). Its own ``available()`` / ``unavailable_reason()`` are in
 ``rumpl_ros.native.pair_costs``.
 
+``clustering``: ``pipeline.multi_association._merge_clusters`` (the association's greedy
+average-linkage merges and the detections' cluster labels) in one C call (the numpy
+arithmetic element by element: the same labels, costs and links bit for bit). Its own
+``available()`` / ``unavailable_reason()`` are in ``rumpl_ros.native.clustering``.
+
 The numpy functions are the references; ``rumpl_ros.model.preprocessing.select`` is the
 one place that chooses between them and these kernels, and wraps the kernels so that
 they take every input the references take.
@@ -24,7 +29,8 @@ is found; without one the install still succeeds and :func:`available` is False,
 the reason in :func:`unavailable_reason`.
 """
 
-from . import kernels, pair_costs, undistort
+from . import clustering, kernels, pair_costs, undistort
 from .kernels import LiftPrep, available, lift_prep, unavailable_reason
 
-__all__ = ["LiftPrep", "available", "kernels", "lift_prep", "pair_costs", "unavailable_reason", "undistort"]
+__all__ = ["LiftPrep", "available", "clustering", "kernels", "lift_prep", "pair_costs", "unavailable_reason",
+           "undistort"]

@@ -701,7 +701,8 @@ def _cluster(names: tuple[str, ...], gate_cost: np.ndarray, rank_cost: np.ndarra
     # veto[a, b]: clusters a and b may not merge (a pair over the gate, a shared camera, or b merged away)
     veto = pair_bad | ((cam_of[:, None] == cam_of[None, :]) & ~np.eye(n, dtype=bool))
     link = np.where(veto | ~known, np.inf, total / np.maximum(count, 1))
-    label = _merge_clusters(np.stack([total, count, np.where(veto, np.inf, 0.0)], axis=-1), link)
+    state = np.stack([total, count, np.where(veto, np.inf, 0.0)], axis=-1)
+    label = preprocessing.select().merge_clusters(state, link)  # _merge_clusters or its C kernel
     label = _refine(label, cam_of, known, pair_bad, np.where(known, rank_cost - gate_m, 0.0))
     members: dict[int, list[int]] = {}
     for d, c in enumerate(label.tolist()):
