@@ -463,6 +463,23 @@ class UncertaintyInputs(NamedTuple):
     triangulated: Tensor
 
 
+def _step_one_view_joints(estimate: Tensor, one: Tensor, direction: Tensor, centring: Tensor, w1: Tensor,
+                          b1: Tensor, w2: Tensor, b2: Tensor, w3: Tensor, b3: Tensor) -> Tensor:
+    """``OneViewRefiner.forward`` with its layers' weights; ``estimate`` itself where no joint is one-view
+    (the step would be multiplied by 0 everywhere, so the layers are skipped)."""
+    if bool((one != 0.0).any()):
+        relative = torch.matmul(centring, estimate)  # minus the hip centre
+        features = torch.cat([relative, one.unsqueeze(-1), direction], dim=-1).flatten(1)
+        step = F.linear(F.gelu(F.linear(F.gelu(F.linear(features, w1, b1)), w2, b2)), w3, b3)  # (B, J) network units
+        return estimate + (step * one).unsqueeze(-1) * direction
+    return estimate
+
+
+#: ``_step_one_view_joints`` compiled, for tracing: a traced graph (the ONNX export) keeps its branch as a branch
+#: (an ONNX ``If``) instead of the one the example inputs took.
+_step_one_view_joints_traceable = torch.jit.script(_step_one_view_joints)
+
+
 class OneViewRefiner(nn.Module):
     """Depth of the joints one view sees, from the whole person.
 
@@ -500,11 +517,13 @@ class OneViewRefiner(nn.Module):
         return eye - 0.5 * _pick(eye, 0, [11, 12]).sum(0)
 
     def forward(self, estimate: Tensor, one: Tensor, direction: Tensor) -> Tensor:
-        """``estimate`` (B, J, 3) with each one-view joint moved along its ray."""
-        relative = torch.matmul(self._centring(estimate), estimate)  # minus the hip centre
-        features = torch.cat([relative, one.unsqueeze(-1), direction], dim=-1).flatten(1)
-        step = self.out(F.gelu(self.fc2(F.gelu(self.fc1(features)))))  # (B, J) network units
-        return estimate + (step * one).unsqueeze(-1) * direction
+        """``estimate`` (B, J, 3) with each one-view joint moved along its ray (the same tensor where the
+        persons have none: ``_step_one_view_joints``)."""
+        args = (estimate, one, direction, self._centring(estimate), self.fc1.weight, self.fc1.bias, self.fc2.weight,
+                self.fc2.bias, self.out.weight, self.out.bias)
+        if torch.jit.is_tracing():
+            return _step_one_view_joints_traceable(*args)
+        return _step_one_view_joints(*args)
 
 
 def matvec3(m: Tensor, v: Tensor) -> Tensor:

@@ -83,6 +83,8 @@ def collect_one_view_samples(model: RumplLifter, gen: Any, cfg: OneViewFit, rng:
 def _one_view_error_cm(refiner: OneViewRefiner, data: OneViewSamples, idx: torch.Tensor | None = None) -> torch.Tensor:
     pick = (lambda t: t) if idx is None else (lambda t: t[idx])
     one = pick(data.one)
+    if not bool(one.any()):  # the refiner skips such a batch: a zero loss that still reaches its weights
+        return refiner.out.bias.sum() * 0.0
     moved = refiner(pick(data.estimate), one, pick(data.direction))
     err = torch.linalg.vector_norm(moved - pick(data.target), dim=-1) * _TO_CM
     return (err * one).sum() / one.sum().clamp_min(1.0)

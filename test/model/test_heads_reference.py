@@ -160,3 +160,40 @@ def test_matrix_helpers_equal_their_linear_algebra() -> None:
     torch.testing.assert_close(network.covariance_upper(spd), spd[..., pick[0], pick[1]], rtol=0, atol=0)
     v = torch.randn(5, 17, 3, generator=g, dtype=torch.float64)
     torch.testing.assert_close(network.matvec3(m, v), (m @ v[..., None])[..., 0], rtol=0, atol=1e-12)
+
+
+def test_persons_without_one_view_joints_skip_the_one_view_refiner_in_every_backend() -> None:
+    """With no joint that one view sees, the refiner's step would be multiplied by 0 everywhere: its layers
+    are skipped (a branch, an ONNX ``If``), and the lifter's output is the same as when they run."""
+    import numpy as np
+    import onnx
+    import onnxruntime as ort
+
+    from rumpl_ros.model.onnx_network import onnx_graph, output_difference
+    from rumpl_ros.model.runtime import BACKEND_TOLERANCE
+
+    model = _model(seed=5).float()
+    feats, conf, mask, init, state = _geometry_inputs(3, 4, seed=2)
+    state[..., 0] = 1.0  # every joint triangulated: none is one-view
+    args = (feats, conf, mask, init, state)
+    with torch.no_grad():
+        one, direction = model.one_view.inputs(feats, mask, state)
+        assert not one.any()
+        assert model.one_view(init, one, direction) is init  # the layers did not run
+        eager = model(*args)
+        model.use_one_view = False  # the same network without the refiner
+        without = model(*args)
+        model.use_one_view = True
+    torch.testing.assert_close(eager, without, rtol=0, atol=0)
+    scripted = torch.jit.script(model)
+    graph = onnx_graph(model)
+    assert "If" in {n.op_type for n in onnx.load_from_string(graph).graph.node}
+    session = ort.InferenceSession(graph, providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
+    for make in (lambda: args, lambda: _geometry_inputs(3, 4, seed=2)):  # without and with one-view joints
+        inputs = make()
+        with torch.no_grad():
+            want = model(*inputs)
+            assert output_difference(scripted(*inputs).numpy(), want.numpy()) <= BACKEND_TOLERANCE
+        got = session.run(None, {n: a.numpy() for n, a in zip(names, inputs, strict=True)})[0]
+        assert np.isfinite(got).all() and output_difference(got, want.numpy()) <= BACKEND_TOLERANCE

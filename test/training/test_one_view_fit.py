@@ -58,3 +58,14 @@ def test_train_one_view_fits_exports_and_lifts(tiny_config: Path, tiny_checkpoin
         res = lifter.lift_arrays(batch_to_arrays(val_gen.sample(np.random.default_rng(views), 8, num_views=views)))
         assert np.isfinite(res.joints_world_m[res.valid]).all() and res.valid.any()
     assert main(["train-one-view", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
+
+
+def test_a_batch_without_one_view_joints_gives_a_zero_loss_that_still_backpropagates() -> None:
+    from rumpl_ros.training.one_view import OneViewSamples, _one_view_error_cm
+
+    refiner = OneViewRefiner(17, 8)
+    data = OneViewSamples(torch.randn(4, 17, 3), torch.zeros(4, 17), torch.zeros(4, 17, 3), torch.randn(4, 17, 3),
+                          torch.full((4,), 2.0))
+    loss = _one_view_error_cm(refiner, data, torch.arange(4))
+    loss.backward()  # (the refiner skips its layers for such a batch; the fit's step must not fail)
+    assert float(loss) == 0.0 and refiner.out.bias.grad is not None and not refiner.out.bias.grad.any()
