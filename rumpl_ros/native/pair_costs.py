@@ -91,14 +91,6 @@ def _orders(j: int, flip: np.ndarray | None) -> np.ndarray:
     return hit
 
 
-def _f64(a: np.ndarray) -> np.ndarray:
-    return a if a.dtype == np.float64 and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _i64arr(a: np.ndarray) -> np.ndarray:
-    return a if a.dtype == np.int64 and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.int64)
-
-
 def pair_list_costs(
     centres: np.ndarray,
     cam_of: np.ndarray,
@@ -134,12 +126,11 @@ def pair_list_costs(
     """
     if _RUN is None:
         raise RuntimeError(f"native pair-cost kernel unavailable: {_REASON}")
-    d, w = _f64(np.asarray(dirs)), _f64(np.asarray(weights))
-    c = _f64(np.asarray(centres))
+    d, w, c = (np.ascontiguousarray(x, dtype=np.float64) for x in (dirs, weights, centres))  # (no copy if already so)
     if d.ndim != 3 or d.shape[2] != 3 or w.shape != d.shape[:2] or c.ndim != 2 or c.shape[1] != 3:
         return None
     n, j = w.shape
-    a, b, cams = _i64arr(np.asarray(ia)), _i64arr(np.asarray(ib)), _i64arr(np.asarray(cam_of))
+    a, b, cams = (np.ascontiguousarray(x, dtype=np.int64) for x in (ia, ib, cam_of))
     m = a.shape[0] if a.ndim == 1 else -1
     if j > MAX_JOINTS or j == 0 or b.shape != (m,) or cams.shape != (n,) or (flip is not None and len(flip) != j):
         return None
